@@ -1,0 +1,1 @@
+"""detect/: AprilTag centres in images become bearing vectors of the control points."""

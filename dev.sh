@@ -1,0 +1,67 @@
+#!/usr/bin/env bash
+# Sets up everything the project needs on a fresh Debian/Ubuntu machine, then runs one job.
+#
+#   ./dev.sh run  [p3p run options]   render, detect, track and evaluate the built-in default
+#   ./dev.sh test [pytest options]    the default test suite (slow suites: ./dev.sh test -m slow)
+#   ./dev.sh setup                    only set up
+#
+# Set-up is idempotent and quick when nothing changed: it installs Debian's libllvm19 (Mitsuba's
+# LLVM backend needs LLVM >= 19) when it is missing and we are root, creates .venv and installs the
+# project with its dev extras there, and reinstalls only when pyproject.toml changes.
+set -euo pipefail
+cd "$(dirname "${BASH_SOURCE[0]}")"
+
+VENV="${P3P_VENV:-.venv}"
+PYTHON="${PYTHON:-python3}"
+
+say() { printf 'dev.sh: %s\n' "$*" >&2; }
+
+have_llvm19() {
+    # Dr.Jit loads the newest libLLVM it finds in the system library folders (or DRJIT_LIBLLVM_PATH).
+    [ -n "${DRJIT_LIBLLVM_PATH:-}" ] && [ -e "${DRJIT_LIBLLVM_PATH}" ] && return 0
+    ldconfig -p 2>/dev/null | grep -Eq 'libLLVM(-|\.so\.)(19|[2-9][0-9])' && return 0
+    ls /usr/lib/*/libLLVM*.so.* /usr/lib/libLLVM*.so.* 2>/dev/null | grep -Eq 'libLLVM(-|\.so\.)(19|[2-9][0-9])'
+}
+
+ensure_system_packages() {
+    if have_llvm19; then return 0; fi
+    if [ "$(id -u)" -eq 0 ] && command -v apt-get >/dev/null 2>&1; then
+        say "installing libllvm19 (Mitsuba's llvm_ad_rgb variant needs LLVM >= 19)"
+        DEBIAN_FRONTEND=noninteractive apt-get install -y -q libllvm19 >/dev/null 2>&1 || {
+            apt-get update -q >/dev/null 2>&1 || true
+            DEBIAN_FRONTEND=noninteractive apt-get install -y -q libllvm19 >/dev/null 2>&1 ||
+                say "could not install libllvm19; rendering falls back to the slow scalar_rgb variant"
+        }
+    else
+        say "libLLVM >= 19 not found and not root: rendering will fall back to the slow scalar_rgb variant."
+        say "  fix: sudo apt-get install libllvm19   (or set DRJIT_LIBLLVM_PATH to a libLLVM.so >= 19)"
+    fi
+}
+
+ensure_venv() {
+    local stamp="$VENV/.p3p-installed"
+    local want
+    want="$(sha256sum pyproject.toml | cut -d' ' -f1)"
+    if [ -x "$VENV/bin/python" ] && [ -f "$stamp" ] && [ "$(cat "$stamp")" = "$want" ]; then
+        return 0
+    fi
+    if [ ! -x "$VENV/bin/python" ]; then
+        say "creating $VENV"
+        "$PYTHON" -m venv "$VENV"
+    fi
+    say "installing the project and its dependencies into $VENV"
+    "$VENV/bin/python" -m pip install -q --upgrade pip >/dev/null
+    "$VENV/bin/python" -m pip install -q -e '.[dev]'
+    echo "$want" >"$stamp"
+}
+
+job="${1:-run}"
+[ $# -gt 0 ] && shift
+ensure_system_packages
+ensure_venv
+case "$job" in
+    setup) say "set-up complete" ;;
+    run) exec "$VENV/bin/p3p" run "$@" ;;
+    test) exec "$VENV/bin/python" -m pytest -q "$@" ;;
+    *) say "unknown job '$job': use run, test or setup"; exit 2 ;;
+esac

@@ -1,0 +1,1 @@
+"""scenes/: control-point layouts (three AprilTags), camera intrinsics and trajectories."""

@@ -1,0 +1,84 @@
+"""The canonical frame of Rieck's section 2.2 and 5.1, and the danger cylinder's distance."""
+
+import math
+
+import numpy as np
+import pytest
+
+from track import DangerCylinder, TrackError
+
+
+def random_triangles(n, seed=0):
+    rng = np.random.default_rng(seed)
+    for _ in range(n):
+        P = rng.normal(size=(3, 3)) * rng.uniform(0.1, 10)
+        if np.linalg.norm(np.cross(P[1] - P[0], P[2] - P[0])) > 1e-2 * np.abs(P).max() ** 2:
+            yield P
+
+
+def test_canonical_frame_puts_points_on_unit_circle_with_zero_t_sum():
+    for P in random_triangles(300):
+        cyl = DangerCylinder(P)
+        pc = cyl.to_canonical(P)
+        assert np.allclose(pc[:, 2], 0, atol=1e-12)
+        assert np.allclose(np.hypot(pc[:, 0], pc[:, 1]), 1, atol=1e-12)
+        k = cyl.canonical
+        assert abs(k.t1 + k.t2 + k.t3) < 1e-9 * (1 + k.t_sigma)
+        assert np.allclose(cyl.to_world(pc), P, atol=1e-12 * np.abs(P).max())
+
+
+def test_rotation_solves_the_papers_cubic_in_u():
+    # Section 5.1: with u = tan(alpha / 2), sum_j (t_j - u)/(1 + t_j u) = 0 for the initial t_j.
+    for P in random_triangles(100, seed=1):
+        cyl = DangerCylinder(P)
+        k = cyl.canonical
+        t_new = np.array([k.t1, k.t2, k.t3])
+        # Undo the rotation: initial angles are phi + alpha (mod 2 pi).
+        t0 = np.tan((cyl.phi + cyl.alpha) / 2)
+        u = math.tan(cyl.alpha / 2)
+        assert np.allclose((t0 - u) / (1 + t0 * u), t_new, rtol=1e-8, atol=1e-8)
+        cubic = sum((t0[j] - u) * np.prod([1 + t0[m] * u for m in range(3) if m != j])
+                    for j in range(3))
+        scale = np.prod(1 + np.abs(t0) * abs(u))
+        assert abs(cubic) < 1e-9 * scale
+
+
+def test_paper_layout_is_reproduced():
+    # Section 5.3: t = (4.3, -4.0, -0.3) already sums to zero.
+    t = np.array([4.3, -4.0, -0.3])
+    phi = 2 * np.arctan(t)
+    P = np.stack([np.cos(phi), np.sin(phi), np.zeros(3)], axis=1) * 2.5 + [1, 2, 3]
+    cyl = DangerCylinder(P)
+    assert cyl.radius == pytest.approx(2.5)
+    assert np.allclose(np.sort(cyl.canonical.t), np.sort(t), atol=1e-9) or \
+        abs(sum(cyl.canonical.t)) < 1e-12
+
+
+def test_signed_distance_is_negative_inside_and_works_on_batches():
+    P = np.array([[1.0, 0, 0], [-0.5, 0.8660254037844386, 0], [-0.5, -0.8660254037844386, 0]])
+    cyl = DangerCylinder(P * 3)
+    assert cyl.radius == pytest.approx(3)
+    C = np.array([[0, 0, 5], [3, 0, 1], [4, 0, -2], [0, 2.5, 7]])
+    assert np.allclose(cyl.signed_distance(C), [-3, 0, 1, -0.5])
+    assert cyl.signed_distance(C[2]) == pytest.approx(1)
+
+
+def test_tilted_plane_cylinder_axis_is_the_plane_normal():
+    rng = np.random.default_rng(3)
+    Q, _ = np.linalg.qr(rng.normal(size=(3, 3)))
+    P = np.array([[1.0, 0, 0], [0, 1, 0], [-1, 0, 0]]) @ Q.T
+    cyl = DangerCylinder(P)
+    assert abs(abs(cyl.axis_world @ Q[:, 2]) - 1) < 1e-12
+    C = cyl.center_world + 5 * cyl.axis_world + 1.0 * (P[0] - cyl.center_world)
+    assert cyl.signed_distance(C) == pytest.approx(0, abs=1e-12)
+
+
+@pytest.mark.parametrize("P, what", [
+    ([[0, 0, 0], [1, 1, 1], [2, 2, 2]], "collinear"),
+    ([[0, 0, 0], [0, 0, 0], [1, 0, 0]], "coincide"),
+    ([[0, 0, 0], [1, 0, 0]], "shape"),
+    ([[0, 0, np.nan], [1, 0, 0], [0, 1, 0]], "NaN"),
+])
+def test_bad_control_points_are_named(P, what):
+    with pytest.raises(TrackError, match=what):
+        DangerCylinder(P)

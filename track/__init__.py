@@ -1,0 +1,13 @@
+"""track/: P3P camera tracking from three bearings, above all near the danger cylinder.
+
+Rieck's iterative tracker (basic-iteration, lock-onto-cylinder, exit-cylinder and the state
+machine of Appendix A) lives here beside algebraic solvers and peers for comparison.
+``track/`` knows nothing of images: it takes unit bearings and control points. The frames, pose
+convention and point order are stated once in :mod:`track.conventions`.
+"""
+
+from .cylinder import DangerCylinder
+from .errors import TrackError
+from .pose import Pose
+
+__all__ = ["DangerCylinder", "Pose", "TrackError"]
