@@ -1,0 +1,50 @@
+"""Elementwise helpers that work on Python floats (fast scalar path) and numpy arrays (batches).
+
+The kernels of ``track/`` are written once, in components (x, y, z, r1, r2, r3, ...), with only
+arithmetic and these helpers, so the same code serves one track (floats, no numpy overhead) and
+N tracks (arrays of shape (N,)).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+
+def sqrt(v):
+    return math.sqrt(v) if type(v) is float else np.sqrt(v)
+
+
+def sqrt0(v):
+    """sqrt(max(v, 0))."""
+    if type(v) is float:
+        return math.sqrt(v) if v > 0.0 else 0.0
+    return np.sqrt(np.maximum(v, 0.0))
+
+
+def where(cond, a, b):
+    if type(cond) is bool:
+        return a if cond else b
+    return np.where(cond, a, b)
+
+
+def clip_away_from_zero(v, limit):
+    """v, or sign(v) * limit when |v| < limit (Appendix B's JCLIP); sign(0) counts as +."""
+    if type(v) is float:
+        if abs(v) < limit:
+            return limit if v >= 0.0 else -limit
+        return v
+    return np.where(np.abs(v) < limit, np.where(v >= 0.0, limit, -limit), v)
+
+
+def is_negative(v):
+    return v < 0.0 if type(v) is float else np.asarray(v) < 0.0
+
+
+def cos(v):
+    return math.cos(v) if type(v) is float else np.cos(v)
+
+
+def sin(v):
+    return math.sin(v) if type(v) is float else np.sin(v)
