@@ -48,3 +48,9 @@ def cos(v):
 
 def sin(v):
     return math.sin(v) if type(v) is float else np.sin(v)
+
+
+def maximum(a, b):
+    if type(a) is float and type(b) is float:
+        return a if a >= b else b
+    return np.maximum(a, b)

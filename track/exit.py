@@ -26,7 +26,7 @@ from __future__ import annotations
 
 from . import _ops
 from .basic import basic_iteration
-from .cosines import cosines, jacobian, position_from_distances
+from .cosines import cosines, distances, jacobian, position_from_distances
 
 
 def _second_derivatives(r1, r2, r3, k):
@@ -80,24 +80,37 @@ def exit_candidates(r1, r2, r3, c1h, c2h, c3h, k):
     return out[0], out[1], kappa
 
 
-def exit_cylinder(x, y, z, c1h, c2h, c3h, k, jclip=1e-50, refine_steps=2):
-    """exit-cylinder from the point (x, y, z) on the cylinder: two positions off it.
+def exit_points(x, y, z, c1h, c2h, c3h, k):
+    """The two candidate positions (unpolished) around the point (x, y, z) on the cylinder.
 
     Returns (x+, y+, z+), (x-, y-, z-), kappa in the canonical frame; z keeps the sign of z.
     """
-    from .cosines import distances
-
     side = _ops.where(_ops.is_negative(z), -1.0, 1.0)
     r1, r2, r3 = distances(x, y, z, k)
     plus, minus, kappa = exit_candidates(r1, r2, r3, c1h, c2h, c3h, k)
     out = []
     for rr in (plus, minus):
         xc, yc, Zc = position_from_distances(rr[0] ** 2, rr[1] ** 2, rr[2] ** 2, k)
-        zc = side * _ops.sqrt0(Zc)
-        if refine_steps:
-            xc, yc, zc, *_ = basic_iteration(xc, yc, zc, c1h, c2h, c3h, k, jclip, refine_steps)
-        out.append((xc, yc, zc))
+        out.append((xc, yc, side * _ops.sqrt0(Zc)))
     return out[0], out[1], kappa
+
+
+def polish(point, c1h, c2h, c3h, k, jclip=1e-50, steps=1):
+    """``steps`` basic-iteration steps from a candidate with the measured cosines."""
+    if not steps:
+        return point
+    x, y, z, *_ = basic_iteration(*point, c1h, c2h, c3h, k, jclip, steps)
+    return x, y, z
+
+
+def exit_cylinder(x, y, z, c1h, c2h, c3h, k, jclip=1e-50, refine_steps=1):
+    """exit-cylinder from the point (x, y, z) on the cylinder: two positions off it, polished.
+
+    Returns (x+, y+, z+), (x-, y-, z-), kappa in the canonical frame; z keeps the sign of z.
+    """
+    plus, minus, kappa = exit_points(x, y, z, c1h, c2h, c3h, k)
+    return (polish(plus, c1h, c2h, c3h, k, jclip, refine_steps),
+            polish(minus, c1h, c2h, c3h, k, jclip, refine_steps), kappa)
 
 
 def _dot(a, b):
