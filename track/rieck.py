@@ -50,25 +50,28 @@ from dataclasses import dataclass
 import numpy as np
 
 from .basic import basic_iteration
-from .conventions import UNIT_TOLERANCE, check_bearings, check_control_points, cosines_from_bearings
+from .conventions import UNIT_TOLERANCE, check_bearings, check_control_points
 from .cosines import eta_squared
 from .cylinder import DangerCylinder
 from .errors import TrackError
 from .estimate import DIVERGED, IN_PLANE, LOCKED, NEGATIVE_Z, UNLOCKED, Estimate
 from .exit import exit_points, polish
 from .lock import lock_onto_cylinder
-from .orientation import rotation_from_bearings, rotation_from_bearings_scalar
+from .orientation import rotation_components, rotation_from_bearings_scalar
 
 #: Below this eta^2 the bearings are taken as coplanar: the camera is in the points' plane.
 ETA2_MIN = 1e-12
 
 EXIT_SELECTIONS = ("motion", "oracle")
+_EVENTS = ("basic", "lock", "lock-rejected", "exit", "coast")
+_EVENT_NAMES = np.array(_EVENTS)
 
 
 @dataclass(frozen=True)
 class TrackerConfig:
     """Parameters of :class:`RieckTracker` (defaults: the paper's section 5.3 values).
 
+    lock : False gives basic-iteration alone (no lock-onto-cylinder, no exit-cylinder).
     close : CLOSE, in units of the circumradius R: how near the cylinder an estimate must be
         for the tracker to try locking.
     costol : COSTOL: the largest sum of squared cosine differences for which a point on the
@@ -80,6 +83,7 @@ class TrackerConfig:
         docstring (max_newton_step in units of R, or None).
     """
 
+    lock: bool = True
     close: float = 0.03
     costol: float = 1e-6
     jclip: float = 1e-50
@@ -234,8 +238,8 @@ class RieckTracker:
             px, py, pz = x, y, z
         d_now = math.hypot(x, y) - 1.0
         d_pred = math.hypot(px, py) - 1.0
-        near = (st.locked or abs(d_now) <= cfg.close or abs(d_pred) <= cfg.close
-                or d_now * d_pred < 0.0)
+        near = cfg.lock and (st.locked or abs(d_now) <= cfg.close or abs(d_pred) <= cfg.close
+                             or d_now * d_pred < 0.0)
         was_locked = st.locked
         if near:
             (lx, ly, lz), _, (l1, l2, l3), _ = lock_onto_cylinder(
@@ -315,18 +319,22 @@ class RieckTracker:
         if len(B) != n:
             raise TrackError(f"bearings_cam has {len(B)} frames but the tracker was reset with "
                              f"{n} tracks")
-        c = cosines_from_bearings(B)
-        c1, c2, c3 = c[:, 0], c[:, 1], c[:, 2]
+        # Components as contiguous (N,) arrays, shared by the cosines and the orientation.
+        bc = [tuple(np.ascontiguousarray(B[:, j, i]) for i in range(3)) for j in range(3)]
+        (b1x, b1y, b1z), (b2x, b2y, b2z), (b3x, b3y, b3z) = bc
+        c1 = b2x * b3x + b2y * b3y + b2z * b3z
+        c2 = b3x * b1x + b3y * b1y + b3z * b1z
+        c3 = b1x * b2x + b1y * b2y + b1z * b2z
         pos = st["pos"]
         flags = np.zeros(n, np.int64)
-        event = np.full(n, "basic", dtype=object)
+        event = np.zeros(n, np.int8)  # index into _EVENTS
         in_plane = eta_squared(c1, c2, c3) < ETA2_MIN
         pred = np.where((cfg.predict & st["have_vel"])[:, None], pos + st["vel"], pos)
         d_now = np.hypot(pos[:, 0], pos[:, 1]) - 1.0
         d_pred = np.hypot(pred[:, 0], pred[:, 1]) - 1.0
         was_locked = st["locked"].copy()
         near = (was_locked | (np.abs(d_now) <= cfg.close) | (np.abs(d_pred) <= cfg.close)
-                | (d_now * d_pred < 0.0)) & ~in_plane
+                | (d_now * d_pred < 0.0)) & ~in_plane & cfg.lock
         new = pos.copy()
         side = np.where(pos[:, 2] >= 0, 1.0, -1.0)
 
@@ -350,7 +358,7 @@ class RieckTracker:
             j = idx[stay]
             new[j] = np.stack([lx[stay], ly[stay], lz[stay]], axis=1)
             locked_now[j] = True
-            event[j] = "lock"
+            event[j] = _EVENTS.index("lock")
             entering = j[~was_locked[j]]
             st["anchor"][entering] = pos[entering]
             st["anchor_vel"][entering] = st["vel"][entering]
@@ -373,7 +381,7 @@ class RieckTracker:
                 use_plus = (np.sum((plus - target) ** 2, axis=1)
                             <= np.sum((minus - target) ** 2, axis=1))
                 new[j] = np.where(use_plus[:, None], plus, minus)
-                event[j] = "exit"
+                event[j] = _EVENTS.index("exit")
                 st["vel"][j] = st["anchor_vel"][j]
                 st["have_vel"][j] = st["have_anchor_vel"][j]
                 candidates = np.full((n, 2, 3), np.nan)
@@ -392,16 +400,18 @@ class RieckTracker:
             res[bad] = pred[j][bad]
             flags[j[bad]] |= DIVERGED
             new[j] = res
-            event[j[near[j]]] = "lock-rejected"
+            event[j[near[j]]] = _EVENTS.index("lock-rejected")
             fresh = j[~was_locked[j]]
             st["vel"][fresh] = new[fresh] - pos[fresh]
             st["have_vel"][fresh] = True
 
         flags[in_plane] |= IN_PLANE
-        event[in_plane] = "coast"
+        event[in_plane] = _EVENTS.index("coast")
         st["locked"] = np.where(in_plane, was_locked, locked_now)
         st["pos"] = new
         C = self.cylinder.to_world(new)
-        R = rotation_from_bearings(B, C, self.points_world)
+        rows = rotation_components(bc, tuple(np.ascontiguousarray(C[:, i]) for i in range(3)),
+                                   self._points_list)
+        R = np.stack([np.stack(r, axis=-1) for r in rows], axis=-2)
         state = np.where(st["locked"], LOCKED, UNLOCKED)
-        return Estimate(C, R, state, candidates, event.astype(str), flags)
+        return Estimate(C, R, state, candidates, _EVENT_NAMES[event], flags)
