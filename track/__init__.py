@@ -8,6 +8,8 @@ convention and point order are stated once in :mod:`track.conventions`.
 
 from .cylinder import DangerCylinder
 from .errors import TrackError
+from .estimate import Estimate
 from .pose import Pose
+from .rieck import RieckTracker, TrackerConfig
 
-__all__ = ["DangerCylinder", "Pose", "TrackError"]
+__all__ = ["DangerCylinder", "Estimate", "Pose", "RieckTracker", "TrackError", "TrackerConfig"]

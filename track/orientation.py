@@ -5,8 +5,10 @@ Closed form, symmetric in the three points: both triples of unit vectors (bearin
 camera frame, u_j = (P_j - C) / |P_j - C| in the world) get the same orthonormal triad, built from
 their sum m and the normal n of the triangle through their tips, e1 = m / |m|,
 e2 = (n - (n . e1) e1) / |...|, e3 = e1 x e2. Both m and n commute with rotations, so for exact
-data R_world_cam = E_world E_cam^T is the exact rotation; for noisy bearings it is a symmetric
-estimate close to the least-squares (Kabsch) rotation.
+data R_world_cam = E_world E_cam^T is the exact rotation. With noisy bearings n is the weak part
+(it only sets the roll about e1), so the roll is then set by the closed-form 2D Procrustes angle
+of all three vectors about that axis, which keeps the result close to the least-squares (Kabsch)
+rotation.
 
 Written in components, so one frame runs on plain floats and N frames on (N,) arrays.
 """
@@ -28,7 +30,8 @@ def _triad(a, b, c):
     nx, ny, nz = py * qz - pz * qy, pz * qx - px * qz, px * qy - py * qx
     d = nx * mx + ny * my + nz * mz
     nx, ny, nz = nx - d * mx, ny - d * my, nz - d * mz
-    s = 1.0 / _ops.sqrt(nx * nx + ny * ny + nz * nz)
+    # (Degenerate only for a camera absurdly far away; keep it finite rather than raise.)
+    s = 1.0 / _ops.sqrt(_ops.maximum(nx * nx + ny * ny + nz * nz, 1e-300))
     nx, ny, nz = nx * s, ny * s, nz * s
     return (mx, my, mz), (nx, ny, nz), (my * nz - mz * ny, mz * nx - mx * nz, mx * ny - my * nx)
 
@@ -45,15 +48,39 @@ def rotation_components(bearings, C, points):
         s = 1.0 / _ops.sqrt(ux * ux + uy * uy + uz * uz)
         U.append((ux * s, uy * s, uz * s))
     w1, w2, w3 = _triad(*U)
-    b1, b2, b3 = _triad(*bearings)
-    # R = E_w E_b^T = sum_k w_k b_k^T.
-    return [[w1[i] * b1[j] + w2[i] * b2[j] + w3[i] * b3[j] for j in range(3)] for i in range(3)]
+    e1, e2, e3 = _triad(*bearings)
+    # The triads agree on e1 (the mean direction, stable under noise); e2 comes from the normal
+    # of the tips' triangle, which is noisy when the points subtend a small angle. So fix the
+    # roll about w1 by the 2D Procrustes angle of the bearings' components across w1 and e1:
+    # in (e2, e3) coordinates the bearing is (p, q), in (w2, w3) the world direction is (s, t),
+    # and the best roll is atan2(sum(p t - q s), sum(p s + q t)).
+    sin_sum = cos_sum = 0.0
+    for b, u in ((bearings[0], U[0]), (bearings[1], U[1]), (bearings[2], U[2])):
+        p = b[0] * e2[0] + b[1] * e2[1] + b[2] * e2[2]
+        q = b[0] * e3[0] + b[1] * e3[1] + b[2] * e3[2]
+        s_ = u[0] * w2[0] + u[1] * w2[1] + u[2] * w2[2]
+        t_ = u[0] * w3[0] + u[1] * w3[1] + u[2] * w3[2]
+        sin_sum = sin_sum + (p * t_ - q * s_)
+        cos_sum = cos_sum + (p * s_ + q * t_)
+    inv = 1.0 / _ops.sqrt(_ops.maximum(sin_sum * sin_sum + cos_sum * cos_sum, 1e-300))
+    sn, cs = sin_sum * inv, cos_sum * inv
+    # Rotating by the roll maps e2 -> cs w2 + sn w3 and e3 -> -sn w2 + cs w3.
+    (a2x, a2y, a2z), (a3x, a3y, a3z) = w2, w3
+    v2 = (cs * a2x + sn * a3x, cs * a2y + sn * a3y, cs * a2z + sn * a3z)
+    v3 = (cs * a3x - sn * a2x, cs * a3y - sn * a2y, cs * a3z - sn * a2z)
+    # R = sum_k v_k e_k^T with v1 = w1.
+    (e1x, e1y, e1z), (e2x, e2y, e2z), (e3x, e3y, e3z) = e1, e2, e3
+    return [[w1[i] * e1x + v2[i] * e2x + v3[i] * e3x, w1[i] * e1y + v2[i] * e2y + v3[i] * e3y,
+             w1[i] * e1z + v2[i] * e2z + v3[i] * e3z] for i in (0, 1, 2)]
 
 
 def rotation_from_bearings(bearings_cam, C_world, points_world) -> np.ndarray:
     """R_world_cam (3, 3) or (N, 3, 3) from bearings (.., 3, 3), centres (.., 3), points (3, 3)."""
     B = np.asarray(bearings_cam, dtype=float)
     C = np.asarray(C_world, dtype=float)
+    if B.ndim == 2:
+        return np.array(rotation_components(B.tolist(), C.tolist(),
+                                            np.asarray(points_world, dtype=float).tolist()))
     bear = [tuple(np.ascontiguousarray(B[..., j, i]) for i in range(3)) for j in range(3)]
     cent = tuple(np.ascontiguousarray(C[..., i]) for i in range(3))
     rows = rotation_components(bear, cent, np.asarray(points_world, dtype=float).tolist())

@@ -62,6 +62,9 @@ from .orientation import rotation_components, rotation_from_bearings_scalar
 #: Below this eta^2 the bearings are taken as coplanar: the camera is in the points' plane.
 ETA2_MIN = 1e-12
 
+#: A Newton step that lands farther than this (in R) from the cylinder's axis has diverged.
+DIVERGED_AT = 1e6
+
 EXIT_SELECTIONS = ("motion", "oracle")
 _EVENTS = ("basic", "lock", "lock-rejected", "exit", "coast")
 _EVENT_NAMES = np.array(_EVENTS)
@@ -277,7 +280,7 @@ class RieckTracker:
             if Z < 0.0:
                 flags |= NEGATIVE_Z
             new = (nx, ny, nz)
-            if not all(map(math.isfinite, new)):
+            if not (abs(nx) + abs(ny) + abs(nz) < DIVERGED_AT):  # also catches NaN
                 new, flags = (px, py, pz), flags | DIVERGED
             event = "lock-rejected" if near else "basic"
             if not was_locked:
@@ -396,7 +399,7 @@ class RieckTracker:
                                                   cfg.max_newton_step)
             res = np.stack([nx, ny, nz], axis=1)
             flags[j[Z < 0.0]] |= NEGATIVE_Z
-            bad = ~np.all(np.isfinite(res), axis=1)
+            bad = ~(np.abs(res).sum(axis=1) < DIVERGED_AT)
             res[bad] = pred[j][bad]
             flags[j[bad]] |= DIVERGED
             new[j] = res

@@ -1,0 +1,26 @@
+import numpy as np
+import pytest
+
+from track import DangerCylinder
+from track.synthetic import points_on_circle
+
+
+def triangle_with_min_angle(rng, min_angle_deg=15.0):
+    """Random non-degenerate triangle in a random plane, any scale and position."""
+    while True:
+        P = rng.normal(size=(3, 3)) * rng.uniform(0.2, 5.0) + rng.normal(size=3) * 3
+        e = [P[(j + 1) % 3] - P[j] for j in range(3)]
+        ang = [np.degrees(np.arccos(np.clip(-e[j - 1] @ e[j] / np.linalg.norm(e[j - 1])
+                                            / np.linalg.norm(e[j]), -1, 1))) for j in range(3)]
+        if min(ang) >= min_angle_deg:
+            return P
+
+
+@pytest.fixture
+def paper_cylinder():
+    return DangerCylinder(points_on_circle())
+
+
+def camera_at(cyl, rho, phi, h):
+    """Canonical point (rho cos phi, rho sin phi, h) in the cylinder's world frame."""
+    return cyl.to_world(np.array([rho * np.cos(phi), rho * np.sin(phi), h]))

@@ -1,0 +1,83 @@
+"""exit-cylinder: candidates off the cylinder around a locked point."""
+
+import math
+
+import numpy as np
+
+from track.cosines import cosines, distances
+from track.cylinder import DangerCylinder
+from track.exit import exit_cylinder, exit_points
+from track.lock import lock_onto_cylinder
+from track.synthetic import points_on_circle
+
+from .conftest import triangle_with_min_angle
+
+
+def moved_off(k, rng, delta):
+    """A locked point Q (lock of a camera on the cylinder) and the camera P moved delta off it."""
+    phi, h = rng.uniform(-np.pi, np.pi), rng.uniform(0.2, 5.0)
+    Q = np.array([math.cos(phi), math.sin(phi), h])
+    (qx, qy, qz), *_ = lock_onto_cylinder(*cosines(*distances(*Q, k), k), k)
+    # Off the cylinder: radially by delta, plus a move of up to delta along it.
+    t = rng.normal(size=2) * delta / 2
+    P = np.array([(1 + delta) * math.cos(phi + t[0]), (1 + delta) * math.sin(phi + t[0]),
+                  h + t[1]])
+    return np.array([qx, qy, qz]), P
+
+
+def test_one_candidate_is_five_times_closer_than_the_locked_point():
+    rng = np.random.default_rng(0)
+    for layout in (points_on_circle(), triangle_with_min_angle(rng, 30),
+                   triangle_with_min_angle(rng, 15)):
+        k = DangerCylinder(layout).canonical
+        ratios = []
+        for _ in range(700):
+            delta = rng.uniform(0.005, 0.05) * rng.choice([-1, 1])
+            Q, P = moved_off(k, rng, delta)
+            c = cosines(*distances(*P, k), k)
+            plus, minus, _ = exit_cylinder(*Q, *c, k)
+            best = min(np.linalg.norm(np.array(plus) - P), np.linalg.norm(np.array(minus) - P))
+            ratios.append(np.linalg.norm(Q - P) / max(best, 1e-300))
+        assert min(ratios) >= 5, np.sort(ratios)[:5]
+
+
+def test_candidates_are_second_order_accurate():
+    """Unpolished candidates: error falls like delta^2 as the camera nears the cylinder."""
+    k = DangerCylinder(points_on_circle()).canonical
+    phi, h = 0.7, 2.0
+    errs = []
+    for delta in (0.04, 0.02, 0.01):
+        Q = np.array([math.cos(phi), math.sin(phi), h])
+        P = np.array([(1 + delta) * math.cos(phi), (1 + delta) * math.sin(phi), h])
+        c = cosines(*distances(*P, k), k)
+        plus, minus, kappa = exit_points(*Q, *c, k)
+        errs.append(min(np.linalg.norm(np.array(plus) - P), np.linalg.norm(np.array(minus) - P)))
+        assert kappa > 0
+    assert errs[0] / errs[1] > 3.0 and errs[1] / errs[2] > 3.0
+
+
+def test_the_nearer_candidate_explains_the_cosines():
+    k = DangerCylinder(points_on_circle()).canonical
+    rng = np.random.default_rng(1)
+    for _ in range(200):
+        Q, P = moved_off(k, rng, rng.uniform(0.02, 0.05) * rng.choice([-1, 1]))
+        c = np.array(cosines(*distances(*P, k), k))
+        plus, minus, kappa = exit_cylinder(*Q, *c, k, refine_steps=2)
+        before = np.sum((np.array(cosines(*distances(*Q, k), k)) - c) ** 2)
+        cand = min((plus, minus), key=lambda p: np.linalg.norm(np.subtract(p, P)))
+        after = np.sum((np.array(cosines(*distances(*cand, k), k)) - c) ** 2)
+        assert after < 1e-4 * before
+        assert np.linalg.norm(np.subtract(plus, minus)) > 0.005
+
+
+def test_exit_vectorises():
+    k = DangerCylinder(points_on_circle()).canonical
+    rng = np.random.default_rng(2)
+    pairs = [moved_off(k, rng, 0.02) for _ in range(20)]
+    Q = np.array([q for q, _ in pairs])
+    c = np.array([cosines(*distances(*p, k), k) for _, p in pairs])
+    plus, minus, _ = exit_cylinder(Q[:, 0], Q[:, 1], Q[:, 2], c[:, 0], c[:, 1], c[:, 2], k)
+    for i in range(20):
+        p1, m1, _ = exit_cylinder(*Q[i], *c[i], k)
+        assert np.allclose(p1, [v[i] for v in plus], atol=1e-12)
+        assert np.allclose(m1, [v[i] for v in minus], atol=1e-12)

@@ -1,0 +1,116 @@
+"""lock-onto-cylinder (Rieck, Appendix C) and its generated formulas."""
+
+import importlib.util
+import math
+import sys
+
+import numpy as np
+import pytest
+
+from track import _lock_generated
+from track.cosines import cosines, distances
+from track.cylinder import DangerCylinder
+from track.lock import lock_onto_cylinder
+from track.theorem import corollary3_gh, mu_nu
+
+from .conftest import triangle_with_min_angle
+
+sympy = pytest.importorskip("sympy", reason="the derivation needs sympy (a dev dependency)")
+
+
+def test_generated_module_matches_the_derivation(tmp_path):
+    from track.derive import lock_onto_cylinder as derive
+
+    out = tmp_path / "regenerated.py"
+    derive.main(["--out", str(out)])
+    fresh = out.read_text()
+    committed = open(_lock_generated.__file__).read()
+    if f"sympy {sympy.__version__}" in committed.splitlines()[0]:
+        assert fresh == committed, "rerun python -m track.derive.lock_onto_cylinder"
+    # With another sympy the text may differ in form; the formulas must still agree.
+    spec = importlib.util.spec_from_file_location("regenerated", out)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    rng = np.random.default_rng(0)
+    for _ in range(50):
+        a = rng.normal(size=4)
+        for name in ("t_prime_fraction", "t_prime_fraction_flipped"):
+            n1, d1 = getattr(mod, name)(*a)
+            n2, d2 = getattr(_lock_generated, name)(*a)
+            assert math.isclose(n1 * d2, n2 * d1, rel_tol=1e-9, abs_tol=1e-9)
+        b = rng.uniform(0.1, 2, size=9)
+        n1, d1 = mod.z_prime_fraction(*b)
+        n2, d2 = _lock_generated.z_prime_fraction(*b)
+        assert math.isclose(n1 * d2, n2 * d1, rel_tol=1e-9, abs_tol=1e-12)
+
+
+def test_t_prime_is_the_common_root_of_corollary_3_at_W_0():
+    """Independent check of the elimination: brute-force the common root on a fine circle."""
+    rng = np.random.default_rng(1)
+    for _ in range(30):
+        cyl = DangerCylinder(triangle_with_min_angle(rng, 20))
+        k = cyl.canonical
+        phi = rng.uniform(-2.5, 2.5)
+        mu, nu = corollary3_gh(math.cos(phi), math.sin(phi), 0.0, k)
+        N, D = _lock_generated.t_prime_fraction(mu, nu, k.t_pi, k.t_sigma)
+        grid = np.linspace(-np.pi, np.pi, 200001)
+        g, h = corollary3_gh(np.cos(grid), np.sin(grid), 0.0, k)
+        best = grid[np.argmin((g - mu) ** 2 + (h - nu) ** 2)]
+        assert abs(math.atan2(math.sin(best - 2 * math.atan2(N, D)),
+                              math.cos(best - 2 * math.atan2(N, D)))) < 1e-3
+
+
+def cameras_on_cylinder(n, seed, min_angle=5.0):
+    rng = np.random.default_rng(seed)
+    for _ in range(n):
+        cyl = DangerCylinder(triangle_with_min_angle(rng, min_angle))
+        phi, h = rng.uniform(-np.pi, np.pi), rng.uniform(0.2, 5.0) * rng.choice([-1, 1])
+        yield cyl, np.array([math.cos(phi), math.sin(phi), h])
+
+
+def test_lock_is_exact_on_the_cylinder():
+    worst = 0.0
+    for cyl, X in cameras_on_cylinder(3000, 2):
+        k = cyl.canonical
+        c = cosines(*distances(*X, k), k)
+        (x, y, z), r, c_lock, Z = lock_onto_cylinder(*c, k, side=math.copysign(1, X[2]))
+        worst = max(worst, float(np.linalg.norm(np.array([x, y, z]) - X)))
+        assert abs(x * x + y * y - 1) < 1e-12
+    assert worst <= 1e-9
+
+
+def test_closed_form_alone_is_exact_for_well_shaped_layouts():
+    """The paper's formula without the refinement step, where it is well conditioned."""
+    errs = []
+    for cyl, X in cameras_on_cylinder(1000, 3, min_angle=30.0):
+        k = cyl.canonical
+        c = cosines(*distances(*X, k), k)
+        (x, y, z), *_ = lock_onto_cylinder(*c, k, side=math.copysign(1, X[2]), refine_steps=0)
+        errs.append(np.linalg.norm(np.array([x, y, z]) - X))
+    assert np.median(errs) < 1e-10
+    assert np.quantile(errs, 0.95) < 1e-6
+
+
+def test_lock_batched_equals_scalar():
+    cyl = DangerCylinder(triangle_with_min_angle(np.random.default_rng(4), 20))
+    k = cyl.canonical
+    rng = np.random.default_rng(5)
+    X = np.stack([np.cos(a := rng.uniform(-3, 3, 40)) * 1.01, np.sin(a) * 1.01,
+                  rng.uniform(0.5, 3, 40)], axis=1)
+    c = np.array([cosines(*distances(*x, k), k) for x in X])
+    (bx, by, bz), *_ = lock_onto_cylinder(c[:, 0], c[:, 1], c[:, 2], k, np.ones(40))
+    for i in range(40):
+        (x, y, z), *_ = lock_onto_cylinder(*c[i], k, 1.0)
+        assert np.allclose([x, y, z], [bx[i], by[i], bz[i]], atol=1e-13)
+
+
+def test_mu_nu_vectorises():
+    cyl = DangerCylinder(triangle_with_min_angle(np.random.default_rng(6), 20))
+    c = np.array([[0.9, 0.8, 0.85], [0.95, 0.9, 0.92]])
+    mu, nu = mu_nu(c[:, 0], c[:, 1], c[:, 2], cyl.canonical)
+    for i in range(2):
+        assert np.allclose(mu_nu(*c[i], cyl.canonical), (mu[i], nu[i]))
+
+
+if __name__ == "__main__":
+    sys.exit(pytest.main([__file__]))

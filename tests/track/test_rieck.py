@@ -1,0 +1,185 @@
+"""RieckTracker: the state machine of Appendix A through the danger cylinder."""
+
+import math
+
+import numpy as np
+import pytest
+
+from track import DangerCylinder, RieckTracker, TrackerConfig, TrackError
+from track.estimate import IN_PLANE
+from track.synthetic import bearings, look_at, points_on_circle, random_rotation, straight_crossing
+
+from .conftest import triangle_with_min_angle
+
+PAPER = points_on_circle(radius=2.0, center=(0.5, -0.3, 0.0))
+
+
+def run_crossing(points, seed, speed_range, config, clearance_frames=20):
+    cyl = DangerCylinder(points)
+    rng = np.random.default_rng(seed)
+    cr = straight_crossing(cyl, rng, rng.uniform(*speed_range), frames_after=clearance_frames)
+    B = bearings(points, cr.C_world, cr.R_world_cam)
+    trk = RieckTracker(points, config)
+    trk.reset(cr.C_world[0])
+    for i in range(1, len(B)):
+        est = trk.step(B[i], C_true_world=cr.C_world[i])
+    return np.linalg.norm(est.C_world - cr.C_world[-1]) / cyl.radius
+
+
+def success_rate(speed_range, config, n, points=PAPER):
+    return np.mean([run_crossing(points, s, speed_range, config) < 1e-3 for s in range(n)])
+
+
+def test_crossing_never_follows_the_ghost_at_1_to_5_percent_per_frame():
+    assert success_rate((0.01, 0.05), TrackerConfig(), 1000) >= 0.99
+
+
+def test_crossing_fast_moves_5_to_10_percent_per_frame():
+    # A camera that jumps over the CLOSE band in one frame: the prediction handles it.
+    assert success_rate((0.05, 0.10), TrackerConfig(), 1000) >= 0.99
+
+
+def test_crossing_on_other_layouts():
+    rng = np.random.default_rng(7)
+    for points in (triangle_with_min_angle(rng, 40), triangle_with_min_angle(rng, 20)):
+        assert success_rate((0.01, 0.05), TrackerConfig(), 150, points) >= 0.99
+
+
+def test_without_prediction_the_fast_crossing_goes_to_the_ghost():
+    """The paper's algorithm as printed (no prediction, COSTOL-only exit) loses fast crossings:
+    this is what the extensions are for, and the test keeps them honest."""
+    paper = TrackerConfig(predict=False, exit_distance=None, max_newton_step=None)
+    assert success_rate((0.05, 0.10), paper, 100) < 0.5
+
+
+def test_estimate_transforms_with_the_world():
+    rng = np.random.default_rng(3)
+    cyl = DangerCylinder(PAPER)
+    cr = straight_crossing(cyl, rng, 0.03)
+    B = bearings(PAPER, cr.C_world, cr.R_world_cam)
+    Q = random_rotation(rng)
+    s, t = 3.7, np.array([10.0, -4.0, 2.5])
+    P2 = s * PAPER @ Q.T + t
+    a, b = RieckTracker(PAPER), RieckTracker(P2)
+    a.reset(cr.C_world[0])
+    b.reset(s * cr.C_world[0] @ Q.T + t)
+    for i in range(1, len(B)):
+        ea, eb = a.step(B[i]), b.step(B[i])  # bearings are the same in the camera frame
+        assert np.allclose(eb.C_world, s * ea.C_world @ Q.T + t, atol=1e-8 * s)
+        assert np.allclose(eb.R_world_cam, Q @ ea.R_world_cam, atol=1e-8)
+        assert ea.state == eb.state and ea.event == eb.event
+
+
+def test_scalar_and_batched_calls_agree():
+    cyl = DangerCylinder(PAPER)
+    paths = [straight_crossing(cyl, np.random.default_rng(s), 0.02 + 0.001 * s, frames_after=15)
+             for s in range(40)]
+    F = min(len(p.C_world) for p in paths)
+    C = np.stack([p.C_world[-F:] for p in paths], axis=1)            # (F, N, 3)
+    R = np.stack([p.R_world_cam[-F:] for p in paths], axis=1)
+    B = bearings(PAPER, C, R)
+    batch = RieckTracker(PAPER)
+    batch.reset(C[0])
+    singles = [RieckTracker(PAPER) for _ in paths]
+    for trk, c0 in zip(singles, C[0]):
+        trk.reset(c0)
+    events = set()
+    for f in range(1, F):
+        eb = batch.step(B[f])
+        for i, trk in enumerate(singles):
+            e = trk.step(B[f, i])
+            assert np.allclose(e.C_world, eb.C_world[i], atol=1e-9), (f, i, e.event)
+            assert np.allclose(e.R_world_cam, eb.R_world_cam[i], atol=1e-9)
+            assert e.state == eb.state[i] and e.event == eb.event[i]
+            events.add(e.event)
+    assert {"basic", "lock", "exit"} <= events  # every branch was exercised
+
+
+def test_exit_reports_both_candidates_and_unlocks():
+    cyl = DangerCylinder(PAPER)
+    cr = straight_crossing(cyl, np.random.default_rng(11), 0.02)
+    B = bearings(PAPER, cr.C_world, cr.R_world_cam)
+    trk = RieckTracker(PAPER)
+    trk.reset(cr.C_world[0])
+    seen = []
+    for i in range(1, len(B)):
+        e = trk.step(B[i])
+        seen.append(e.state)
+        if e.event == "exit":
+            assert e.state == "unlocked" and e.candidates.shape == (2, 3)
+            d = np.linalg.norm(e.candidates - cr.C_world[i], axis=1)
+            assert np.isclose(np.linalg.norm(e.C_world - cr.C_world[i]), d.min())
+        else:
+            assert e.candidates is None
+    assert "locked" in seen
+
+
+def test_oracle_selection_needs_the_truth():
+    trk = RieckTracker(PAPER, TrackerConfig(exit_selection="oracle"))
+    trk.reset([3.0, 0.0, 4.0])
+    C = np.array([3.0, 0.1, 4.0])
+    b = bearings(PAPER, C, look_at(C, [0, 0, 0]))
+    with pytest.raises(TrackError, match="C_true_world"):
+        trk.step(b)
+    trk.step(b, C_true_world=C)
+
+
+def test_camera_in_the_plane_is_reported_not_divided_by():
+    trk = RieckTracker(PAPER)
+    trk.reset([4.0, 0.0, 3.0])
+    C = np.array([4.0, 0.0, 0.0])  # in the control points' plane: bearings coplanar, eta = 0
+    b = bearings(PAPER, C, look_at(C, [0, 0, 0]))
+    e = trk.step(b)
+    assert e.flags & IN_PLANE and e.event == "coast"
+    assert np.all(np.isfinite(e.C_world))
+    with pytest.raises(TrackError, match="plane"):
+        trk.reset(C)
+
+
+@pytest.mark.parametrize("bad, what", [
+    (np.zeros((2, 3)), "shape"),
+    (np.full((3, 3), np.nan), "NaN"),
+    (np.eye(3) * 2, "unit"),
+    ([[1, 0, 0], [0, 1, 0], [0, 0, 1.1]], "unit"),
+])
+def test_bad_bearings_get_a_clear_error(bad, what):
+    trk = RieckTracker(PAPER)
+    trk.reset([3.0, 0.0, 4.0])
+    with pytest.raises(TrackError, match=what):
+        trk.step(bad)
+
+
+def test_bad_use_gets_a_clear_error():
+    with pytest.raises(TrackError, match="collinear"):
+        RieckTracker([[0, 0, 0], [1, 0, 0], [2, 0, 0]])
+    trk = RieckTracker(PAPER)
+    with pytest.raises(TrackError, match="reset"):
+        trk.step(np.eye(3))
+    with pytest.raises(TrackError, match="shape"):
+        trk.reset([1, 2])
+    trk.reset(np.array([[3.0, 0, 4], [3.0, 1, 4]]))
+    with pytest.raises(TrackError, match="2 tracks"):
+        trk.step(np.stack([np.eye(3)] * 3))
+    with pytest.raises(TrackError, match="exit_selection"):
+        TrackerConfig(exit_selection="nearest")
+    with pytest.raises(TrackError, match="close"):
+        TrackerConfig(close=-1)
+
+
+def test_locks_on_the_cylinder_and_tracks_the_true_point():
+    """A camera moving along the cylinder (on it) stays locked with a near-exact estimate."""
+    cyl = DangerCylinder(PAPER)
+    phis = np.linspace(0.3, 0.8, 30)
+    C = cyl.to_world(np.stack([np.cos(phis), np.sin(phis), np.full(30, 2.0)], axis=1))
+    R = look_at(C, cyl.center_world)
+    B = bearings(PAPER, C, R)
+    trk = RieckTracker(PAPER)
+    trk.reset(C[0] + 0.001)
+    states = []
+    for i in range(1, 30):
+        e = trk.step(B[i])
+        states.append(e.state)
+        if e.state == "locked":
+            assert np.linalg.norm(e.C_world - C[i]) < 1e-8 * cyl.radius
+            assert abs(cyl.signed_distance(e.C_world)) < 1e-9
+    assert states.count("locked") >= 25
