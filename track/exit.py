@@ -95,11 +95,11 @@ def exit_points(x, y, z, c1h, c2h, c3h, k):
     return out[0], out[1], kappa
 
 
-def polish(point, c1h, c2h, c3h, k, jclip=1e-50, steps=1):
+def polish(point, c1h, c2h, c3h, k, jclip=1e-50, steps=1, max_step=None):
     """``steps`` basic-iteration steps from a candidate with the measured cosines."""
     if not steps:
         return point
-    x, y, z, *_ = basic_iteration(*point, c1h, c2h, c3h, k, jclip, steps)
+    x, y, z, *_ = basic_iteration(*point, c1h, c2h, c3h, k, jclip, steps, max_step)
     return x, y, z
 
 

@@ -7,39 +7,51 @@ One step per frame, from the measured cosines c^_j of the new bearings:
 2. Otherwise lock-onto-cylinder. If the point's cosines match (sum of squared differences
    <= COSTOL) the track locks (or stays locked) onto that point.
 3. If they do not match: a locked track leaves the cylinder by exit-cylinder (two candidates,
-   chosen by ``exit_selection``); an unlocked one uses basic-iteration. Either way it is unlocked.
+   one chosen by ``exit_selection``); an unlocked one uses basic-iteration. Either way it is
+   unlocked afterwards.
 
 What this implementation adds to the paper, each switchable in :class:`TrackerConfig`:
 
-- ``exit_selection``, the choice the paper leaves open. ``"motion"``: predict where the camera
-  is now by extrapolating, at constant velocity, the track's last unlocked position and velocity
-  over the frames spent locked, and take the candidate nearer the prediction. This follows
-  straight and gently curved crossings and grazing passes (the prediction stays on the side the
-  camera leaves towards). ``"oracle"``: the candidate nearer the true position, passed to
-  :meth:`RieckTracker.step` as ``C_true_world`` (the paper's Figure 9 selection, for studies).
-- ``predict`` (default on): basic-iteration starts from the constant-velocity prediction
-  rather than the last estimate, and the CLOSE test looks at both. A camera that moves more than
-  the width of the CLOSE band in one frame (2 CLOSE = 0.06 R) jumps from one side of the
-  cylinder to the other without ever being tested for locking; Newton from the old estimate then
-  converges to the ghost solution on the old side, while from the prediction it lands on the
-  right one. The band test on the prediction also catches such a jump and tries to lock.
+- A motion model. An alpha-beta filter (``motion_alpha``, ``motion_beta``) follows the
+  estimates, but learns only from basic-iteration estimates outside the CLOSE band, where P3P
+  is well conditioned; inside the band and while locked it coasts at constant velocity. Noisy
+  estimates near the cylinder (where even the best algebraic solution is poor) therefore never
+  reach the velocity. With noise-free constant-velocity motion it predicts exactly.
+- ``exit_selection``, the choice the paper leaves open. ``"motion"``: the candidate nearer the
+  motion model's prediction for the frame. A straight crossing, a gently curved one and a
+  grazing pass (the prediction coasts along the tangent line and stays on the side the camera
+  leaves towards) all choose right. ``"oracle"``: the candidate nearer the true position,
+  passed to :meth:`RieckTracker.step` as ``C_true_world`` (the paper's Figure 9, for studies).
+- ``predict`` (default on): basic-iteration starts from the prediction rather than the last
+  estimate, and the CLOSE test looks at both. A camera that moves more than the CLOSE band's
+  width (2 CLOSE = 0.06 R) in one frame jumps across the cylinder without ever being tested for
+  locking; Newton from the old estimate then converges to the ghost on the old side, from the
+  prediction to the right solution. The test on the prediction also catches such a jump.
+- ``exit_distance`` (default 0.045 R, 1.5 CLOSE; None for the paper's test alone): a locked
+  track also leaves when exit-cylinder's candidates lie farther than this from the cylinder.
+  COSTOL alone holds a track locked far too long: moving off the cylinder changes the cosines
+  only at second order (J is singular there), so the best point on the cylinder matches them to
+  O(delta^4), and with exact bearings a camera 0.1-0.3 R off can still pass COSTOL = 1e-6. The
+  candidates measure delta directly. Being larger than CLOSE, the threshold gives the lock a
+  hysteresis, so noisy bearings do not make the track flap in and out.
+- ``max_exit_jump`` (default 0.5 R): a candidate farther than this from the point it was
+  expanded around is discarded (the expansion holds only nearby); if both are, the track leaves
+  by basic-iteration from the prediction.
+- ``max_newton_step`` (default 0.25 R; None for the paper's unbounded step): with J nearly
+  singular and JCLIP = 1e-50 a Newton step can throw the estimate anywhere; it is scaled down so
+  no r_j changes by more than this in one step.
 - ``lock_refine_steps`` (default 1): a Gauss-Newton step along the cylinder after the closed
-  form (see :func:`track.lock.lock_onto_cylinder`); 0 is the paper's closed form alone.
-- ``newton_steps`` (default 1, the paper's): basic-iteration steps per frame.
-- ``exit_refine_steps`` (default 1): basic-iteration steps that polish each exit candidate.
-- ``exit_distance`` (default 0.03 R, the paper's CLOSE; None for the paper's test alone): a
-  locked track also leaves the cylinder when exit-cylinder's two candidates around it lie
-  farther than this from the cylinder. COSTOL alone holds a track locked far too long: moving
-  off the cylinder changes the cosines only at second order (J is singular there), so the best
-  point on the cylinder matches them to O(delta^4) and, with exact bearings, a camera 0.1 to
-  0.3 R off can still pass COSTOL = 1e-6. The candidates measure delta directly.
-- ``max_newton_step`` (default 0.25 R; None for the paper's unbounded step): near the cylinder
-  J is nearly singular and with JCLIP = 1e-50 a Newton step can throw the estimate anywhere;
-  the step is scaled down so no distance r_j changes by more than this in one frame.
+  form (see :func:`track.lock.lock_onto_cylinder`); 0 is the closed form alone.
+- ``newton_steps`` (default 1, the paper's): basic-iteration steps per frame;
+  ``exit_refine_steps`` (default 1): basic-iteration steps that polish each exit candidate.
 
 Units: positions in the canonical frame are in units of the circumradius R (the paper's radius-1
-frame). CLOSE is a distance in units of R. COSTOL bounds a sum of squared cosine differences,
-which is scale-free: the paper's value means the same at any scale.
+frame); CLOSE and the other distances are in R. COSTOL bounds a sum of squared cosine
+differences, which is scale-free: the paper's value means the same at any scale.
+
+The single-track path runs on Python floats (several times faster than numpy for one 3 x 3
+problem), the batch path on (N,) arrays; both call the same kernels, only the branching of
+Appendix A is written twice, as ifs and as masks, and the tests check that they agree.
 """
 
 from __future__ import annotations
@@ -57,11 +69,10 @@ from .errors import TrackError
 from .estimate import DIVERGED, IN_PLANE, LOCKED, NEGATIVE_Z, UNLOCKED, Estimate
 from .exit import exit_points, polish
 from .lock import lock_onto_cylinder
-from .orientation import rotation_components, rotation_from_bearings_scalar
+from .orientation import rotation_components
 
 #: Below this eta^2 the bearings are taken as coplanar: the camera is in the points' plane.
 ETA2_MIN = 1e-12
-
 #: A Newton step that lands farther than this (in R) from the cylinder's axis has diverged.
 DIVERGED_AT = 1e6
 
@@ -70,20 +81,26 @@ _EVENTS = ("basic", "lock", "lock-rejected", "exit", "coast")
 _EVENT_NAMES = np.array(_EVENTS)
 
 
+def _positive(name, v, upper=None):
+    if not (isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
+            and v > 0 and (upper is None or v <= upper)):
+        rng = "a positive number" if upper is None else f"a number in (0, {upper}]"
+        raise TrackError(f"TrackerConfig.{name} must be {rng}, got {v!r}")
+
+
 @dataclass(frozen=True)
 class TrackerConfig:
-    """Parameters of :class:`RieckTracker` (defaults: the paper's section 5.3 values).
+    """Parameters of :class:`RieckTracker`; defaults are the paper's section 5.3 values where
+    the paper has one. Distances are in units of the circumradius R.
 
     lock : False gives basic-iteration alone (no lock-onto-cylinder, no exit-cylinder).
-    close : CLOSE, in units of the circumradius R: how near the cylinder an estimate must be
-        for the tracker to try locking.
-    costol : COSTOL: the largest sum of squared cosine differences for which a point on the
+    close : CLOSE, in R: how near the cylinder an estimate must be for a locking attempt.
+    costol : COSTOL: the largest sum of squared cosine differences at which a point on the
         cylinder is accepted (cosines are scale-free, so the value holds at any radius).
     jclip : JCLIP: |J| of Appendix B is kept at least this large.
-    exit_selection : ``"motion"`` or ``"oracle"`` (see the module docstring).
-    predict : start basic-iteration from the constant-velocity prediction.
-    newton_steps, exit_refine_steps, lock_refine_steps, max_newton_step : see the module
-        docstring (max_newton_step in units of R, or None).
+    exit_selection : ``"motion"`` or ``"oracle"``.
+    predict, exit_distance, max_exit_jump, max_newton_step, motion_alpha, motion_beta,
+    newton_steps, exit_refine_steps, lock_refine_steps : see :mod:`track.rieck`.
     """
 
     lock: bool = True
@@ -92,43 +109,42 @@ class TrackerConfig:
     jclip: float = 1e-50
     exit_selection: str = "motion"
     predict: bool = True
+    exit_distance: float | None = 0.045
+    max_exit_jump: float = 0.5
+    max_newton_step: float | None = 0.25
+    motion_alpha: float = 0.5
+    motion_beta: float = 0.2
     newton_steps: int = 1
     exit_refine_steps: int = 1
     lock_refine_steps: int = 1
-    max_newton_step: float | None = 0.25
-    exit_distance: float | None = 0.03
 
     def __post_init__(self):
-        for name in ("close", "costol", "jclip"):
-            v = getattr(self, name)
-            if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
-                raise TrackError(f"TrackerConfig.{name} must be a positive number, got {v!r}")
+        for name in ("close", "costol", "jclip", "max_exit_jump"):
+            _positive(name, getattr(self, name))
+        for name in ("exit_distance", "max_newton_step"):
+            if getattr(self, name) is not None:
+                _positive(name, getattr(self, name))
+        for name in ("motion_alpha", "motion_beta"):
+            _positive(name, getattr(self, name), upper=1)
         if self.exit_selection not in EXIT_SELECTIONS:
             raise TrackError(f"TrackerConfig.exit_selection must be one of {EXIT_SELECTIONS}, "
                              f"got {self.exit_selection!r}")
-        m = self.max_newton_step
-        if m is not None and not (isinstance(m, (int, float)) and math.isfinite(m) and m > 0):
-            raise TrackError(f"TrackerConfig.max_newton_step must be a positive number or None, "
-                             f"got {m!r}")
-        for name in ("newton_steps", "exit_refine_steps", "lock_refine_steps"):
+        for name, low in (("newton_steps", 1), ("exit_refine_steps", 0), ("lock_refine_steps", 0)):
             v = getattr(self, name)
-            if not (isinstance(v, int) and v >= 0) or (name == "newton_steps" and v < 1):
-                raise TrackError(f"TrackerConfig.{name} must be an integer >= "
-                                 f"{1 if name == 'newton_steps' else 0}, got {v!r}")
+            if not (isinstance(v, int) and not isinstance(v, bool) and v >= low):
+                raise TrackError(f"TrackerConfig.{name} must be an integer >= {low}, got {v!r}")
 
 
 class _Track:
-    """State of one track, in canonical coordinates (floats)."""
+    """State of one track, in canonical coordinates (float 3-tuples)."""
 
-    __slots__ = ("pos", "vel", "locked", "anchor", "anchor_vel", "frames_locked")
+    __slots__ = ("pos", "locked", "smooth", "vel")
 
     def __init__(self, pos):
-        self.pos = pos              # (x, y, z)
-        self.vel = None             # (vx, vy, vz) per frame, or None before two estimates
+        self.pos = pos          # the last estimate
         self.locked = False
-        self.anchor = pos           # last unlocked position before the lock
-        self.anchor_vel = None
-        self.frames_locked = 0
+        self.smooth = pos       # the motion model's position for the last frame
+        self.vel = None         # its velocity per frame; None until two estimates
 
 
 class RieckTracker:
@@ -145,7 +161,7 @@ class RieckTracker:
 
     def __init__(self, points_world, config: TrackerConfig | None = None):
         self.points_world = check_control_points(points_world)
-        self.config = config or TrackerConfig()
+        self.config = TrackerConfig() if config is None else config
         if not isinstance(self.config, TrackerConfig):
             raise TrackError(f"config must be a TrackerConfig, got {type(self.config).__name__}")
         self.cylinder = DangerCylinder(self.points_world)
@@ -176,11 +192,8 @@ class RieckTracker:
         if batch:
             n = len(C)
             self._one = None
-            self._batch = dict(
-                pos=can.copy(), vel=np.zeros((n, 3)), have_vel=np.zeros(n, bool),
-                locked=np.zeros(n, bool), anchor=can.copy(), anchor_vel=np.zeros((n, 3)),
-                have_anchor_vel=np.zeros(n, bool), frames_locked=np.zeros(n, np.int64),
-            )
+            self._batch = dict(pos=can.copy(), locked=np.zeros(n, bool), smooth=can.copy(),
+                               vel=np.zeros((n, 3)), have_vel=np.zeros(n, bool))
         else:
             self._batch = None
             self._one = _Track(tuple(can.tolist()))
@@ -208,19 +221,14 @@ class RieckTracker:
             return self._step_one(bearings_cam, C_true_world)
         return self._step_batch(bearings_cam, C_true_world)
 
-    # The single-track path works on Python floats: for one 3 x 3 problem that is several times
-    # faster than numpy. It shares every formula with the batch path (the kernels take floats
-    # or arrays); only the branching of Appendix A is written twice, as ifs and as masks, and
-    # tests/track/test_rieck.py checks that the two agree.
-
+    # -- one track, plain floats ---------------------------------------------------------------
     def _bearings_one(self, bearings_cam):
         if type(bearings_cam) is np.ndarray and bearings_cam.shape == (3, 3):
             rows = bearings_cam.tolist()
         else:
             rows = check_bearings(bearings_cam, batch=False).tolist()
-        for i, (bx, by, bz) in enumerate(rows):
-            n2 = bx * bx + by * by + bz * bz
-            if not abs(n2 - 1.0) <= 2.0 * UNIT_TOLERANCE:  # also False for NaN
+        for bx, by, bz in rows:
+            if not abs(bx * bx + by * by + bz * bz - 1.0) <= 2.0 * UNIT_TOLERANCE:  # or NaN
                 check_bearings(rows, batch=False)  # raises with the precise message
         return rows
 
@@ -231,72 +239,98 @@ class RieckTracker:
         c1 = b2x * b3x + b2y * b3y + b2z * b3z
         c2 = b3x * b1x + b3y * b1y + b3z * b1z
         c3 = b1x * b2x + b1y * b2y + b1z * b2z
-        x, y, z = st.pos
-        flags, candidates = 0, None
         if eta_squared(c1, c2, c3) < ETA2_MIN:
             return self._estimate_one(st.pos, b, "coast", IN_PLANE, None)
-        if cfg.predict and st.vel is not None:
-            px, py, pz = x + st.vel[0], y + st.vel[1], z + st.vel[2]
+        x, y, z = st.pos
+        # The motion model's prediction for this frame (coasting at constant velocity).
+        if st.vel is not None:
+            sx, sy, sz = st.smooth
+            vx, vy, vz = st.vel
+            pred = (sx + vx, sy + vy, sz + vz)
         else:
-            px, py, pz = x, y, z
+            pred = st.pos
+        start = pred if cfg.predict else st.pos
         d_now = math.hypot(x, y) - 1.0
-        d_pred = math.hypot(px, py) - 1.0
+        d_pred = math.hypot(start[0], start[1]) - 1.0
         near = cfg.lock and (st.locked or abs(d_now) <= cfg.close or abs(d_pred) <= cfg.close
                              or d_now * d_pred < 0.0)
-        was_locked = st.locked
+        was_locked, flags, candidates = st.locked, 0, None
         if near:
             (lx, ly, lz), _, (l1, l2, l3), _ = lock_onto_cylinder(
                 c1, c2, c3, k, 1.0 if z >= 0 else -1.0, cfg.lock_refine_steps)
-            match = (l1 - c1) ** 2 + (l2 - c2) ** 2 + (l3 - c3) ** 2 <= cfg.costol
+            stay = (l1 - c1) ** 2 + (l2 - c2) ** 2 + (l3 - c3) ** 2 <= cfg.costol
             if was_locked:
                 plus, minus, _ = exit_points(x, y, z, c1, c2, c3, k)
-                far = cfg.exit_distance is not None and max(
-                    abs(math.hypot(plus[0], plus[1]) - 1.0),
-                    abs(math.hypot(minus[0], minus[1]) - 1.0)) > cfg.exit_distance
-                stay = match and not far
-            else:
-                stay = match
-                if match:
-                    st.anchor, st.anchor_vel, st.frames_locked = st.pos, st.vel, 0
+                if stay and cfg.exit_distance is not None:
+                    stay = max(abs(math.hypot(plus[0], plus[1]) - 1.0),
+                               abs(math.hypot(minus[0], minus[1]) - 1.0)) <= cfg.exit_distance
             if stay:
-                st.locked = True
-                st.frames_locked += 1
-                st.pos = (lx, ly, lz)
+                st.locked, st.pos = True, (lx, ly, lz)
+                self._coast_one(pred)
                 return self._estimate_one(st.pos, b, "lock", 0, None)
             st.locked = False
         if near and was_locked:
-            plus = polish(plus, c1, c2, c3, k, cfg.jclip, cfg.exit_refine_steps)
-            minus = polish(minus, c1, c2, c3, k, cfg.jclip, cfg.exit_refine_steps)
-            target = self._exit_target_one(st, C_true_world)
-            dp = sum((a - t) ** 2 for a, t in zip(plus, target))
-            dm = sum((a - t) ** 2 for a, t in zip(minus, target))
-            new = plus if dp <= dm else minus
-            candidates = (plus, minus)
+            new, flags, candidates = self._exit_one(plus, minus, (x, y, z), (c1, c2, c3), pred,
+                                                    C_true_world)
             event = "exit"
-            st.vel = st.anchor_vel
+            self._coast_one(pred)
         else:
-            nx, ny, nz, _, _, Z = basic_iteration(px, py, pz, c1, c2, c3, k, cfg.jclip,
+            nx, ny, nz, _, _, Z = basic_iteration(*start, c1, c2, c3, k, cfg.jclip,
                                                   cfg.newton_steps, cfg.max_newton_step)
+            new = (nx, ny, nz)
             if Z < 0.0:
                 flags |= NEGATIVE_Z
-            new = (nx, ny, nz)
             if not (abs(nx) + abs(ny) + abs(nz) < DIVERGED_AT):  # also catches NaN
-                new, flags = (px, py, pz), flags | DIVERGED
-            event = "lock-rejected" if near else "basic"
-            if not was_locked:
-                st.vel = (new[0] - x, new[1] - y, new[2] - z)
+                new, flags = start, flags | DIVERGED
+            if near:
+                event = "lock-rejected"
+                self._coast_one(pred)
+            else:
+                event = "basic"
+                self._learn_one(new, pred)
         st.pos = new
         return self._estimate_one(new, b, event, flags, candidates)
 
-    def _exit_target_one(self, st, C_true_world):
-        if self.config.exit_selection == "oracle":
-            return tuple(self.cylinder.to_canonical(np.asarray(C_true_world, float)).tolist())
-        ax, ay, az = st.anchor
-        if st.anchor_vel is None:
-            return st.anchor
-        m = st.frames_locked + 1
-        vx, vy, vz = st.anchor_vel
-        return (ax + m * vx, ay + m * vy, az + m * vz)
+    def _exit_one(self, plus, minus, at, c, pred, C_true_world):
+        """Polish both candidates, drop implausible ones and choose.
+
+        Returns (position, flags, (plus, minus) polished)."""
+        cfg, k = self.config, self._k
+        pol = (*c, k, cfg.jclip, cfg.exit_refine_steps, cfg.max_newton_step)
+        plus, minus = polish(plus, *pol), polish(minus, *pol)
+        if cfg.exit_selection == "oracle":
+            target = tuple(self.cylinder.to_canonical(np.asarray(C_true_world, float)).tolist())
+        else:
+            target = pred
+        jump2 = cfg.max_exit_jump ** 2
+        best, best_d = None, math.inf
+        for cand in (plus, minus):
+            if sum((a - b) ** 2 for a, b in zip(cand, at)) < jump2:
+                d = sum((a - t) ** 2 for a, t in zip(cand, target))
+                if d < best_d:
+                    best, best_d = cand, d
+        if best is not None:
+            return best, 0, (plus, minus)
+        new = basic_iteration(*target, *c, k, cfg.jclip, cfg.newton_steps, cfg.max_newton_step)[:3]
+        if not (abs(new[0]) + abs(new[1]) + abs(new[2]) < DIVERGED_AT):
+            return tuple(target), DIVERGED, (plus, minus)
+        return new, 0, (plus, minus)
+
+    def _coast_one(self, pred):
+        if self._one.vel is not None:
+            self._one.smooth = pred
+
+    def _learn_one(self, new, pred):
+        """Alpha-beta update of the motion model with a well-conditioned estimate."""
+        st, cfg = self._one, self.config
+        if st.vel is None:
+            st.vel = (new[0] - st.pos[0], new[1] - st.pos[1], new[2] - st.pos[2])
+            st.smooth = new
+            return
+        a, b = cfg.motion_alpha, cfg.motion_beta
+        r0, r1, r2 = new[0] - pred[0], new[1] - pred[1], new[2] - pred[2]
+        st.smooth = (pred[0] + a * r0, pred[1] + a * r1, pred[2] + a * r2)
+        st.vel = (st.vel[0] + b * r0, st.vel[1] + b * r1, st.vel[2] + b * r2)
 
     def _to_world_one(self, p):
         (ox, oy, oz), (ex, ey, ez) = self._origin, self._axes
@@ -307,14 +341,14 @@ class RieckTracker:
 
     def _estimate_one(self, pos, bearings, event, flags, candidates) -> Estimate:
         C = self._to_world_one(pos)
-        R = rotation_from_bearings_scalar(bearings, C, self._points_list)
+        R = rotation_components(bearings, C, self._points_list)
         cand = None
         if candidates is not None:
             cand = np.array([self._to_world_one(candidates[0]), self._to_world_one(candidates[1])])
         state = LOCKED if self._one.locked else UNLOCKED
         return Estimate(np.array(C), np.array(R), state, cand, event, flags)
 
-    # -- N tracks at once ----------------------------------------------------------------------
+    # -- N tracks, (N,) arrays -----------------------------------------------------------------
     def _step_batch(self, bearings_cam, C_true_world) -> Estimate:
         cfg, k, st = self.config, self._k, self._batch
         n = len(st["pos"])
@@ -332,28 +366,30 @@ class RieckTracker:
         flags = np.zeros(n, np.int64)
         event = np.zeros(n, np.int8)  # index into _EVENTS
         in_plane = eta_squared(c1, c2, c3) < ETA2_MIN
-        pred = np.where((cfg.predict & st["have_vel"])[:, None], pos + st["vel"], pos)
+        have = st["have_vel"]
+        pred = np.where(have[:, None], st["smooth"] + st["vel"], pos)
+        start = pred if cfg.predict else pos
         d_now = np.hypot(pos[:, 0], pos[:, 1]) - 1.0
-        d_pred = np.hypot(pred[:, 0], pred[:, 1]) - 1.0
+        d_pred = np.hypot(start[:, 0], start[:, 1]) - 1.0
         was_locked = st["locked"].copy()
         near = (was_locked | (np.abs(d_now) <= cfg.close) | (np.abs(d_pred) <= cfg.close)
                 | (d_now * d_pred < 0.0)) & ~in_plane & cfg.lock
         new = pos.copy()
         side = np.where(pos[:, 2] >= 0, 1.0, -1.0)
-
         locked_now = np.zeros(n, bool)
         exiting = np.zeros(n, bool)
         candidates = None
+
         idx = np.nonzero(near)[0]
         if idx.size:
             (lx, ly, lz), _, (l1, l2, l3), _ = lock_onto_cylinder(
                 c1[idx], c2[idx], c3[idx], k, side[idx], cfg.lock_refine_steps)
             stay = (l1 - c1[idx]) ** 2 + (l2 - c2[idx]) ** 2 + (l3 - c3[idx]) ** 2 <= cfg.costol
             held = was_locked[idx]
-            j = idx[held]
-            if j.size:
-                plus, minus, _ = exit_points(pos[j, 0], pos[j, 1], pos[j, 2],
-                                             c1[j], c2[j], c3[j], k)
+            jh = idx[held]
+            if jh.size:
+                plus, minus, _ = exit_points(pos[jh, 0], pos[jh, 1], pos[jh, 2],
+                                             c1[jh], c2[jh], c3[jh], k)
                 if cfg.exit_distance is not None:
                     far = np.maximum(np.abs(np.hypot(plus[0], plus[1]) - 1.0),
                                      np.abs(np.hypot(minus[0], minus[1]) - 1.0)) > cfg.exit_distance
@@ -362,51 +398,47 @@ class RieckTracker:
             new[j] = np.stack([lx[stay], ly[stay], lz[stay]], axis=1)
             locked_now[j] = True
             event[j] = _EVENTS.index("lock")
-            entering = j[~was_locked[j]]
-            st["anchor"][entering] = pos[entering]
-            st["anchor_vel"][entering] = st["vel"][entering]
-            st["have_anchor_vel"][entering] = st["have_vel"][entering]
-            st["frames_locked"][entering] = 0
-            st["frames_locked"][j] += 1
             leave = ~stay[held]
-            j = idx[held][leave]
+            j = jh[leave]
             exiting[j] = True
             if j.size:
-                jc = (c1[j], c2[j], c3[j], k, cfg.jclip, cfg.exit_refine_steps)
-                plus = np.stack(polish(tuple(p[leave] for p in plus), *jc), axis=1)
-                minus = np.stack(polish(tuple(p[leave] for p in minus), *jc), axis=1)
-                if cfg.exit_selection == "oracle":
-                    target = self.cylinder.to_canonical(np.asarray(C_true_world, float))[j]
-                else:
-                    m = (st["frames_locked"][j] + 1)[:, None]
-                    target = np.where(st["have_anchor_vel"][j][:, None],
-                                      st["anchor"][j] + m * st["anchor_vel"][j], st["anchor"][j])
-                use_plus = (np.sum((plus - target) ** 2, axis=1)
-                            <= np.sum((minus - target) ** 2, axis=1))
-                new[j] = np.where(use_plus[:, None], plus, minus)
+                plus = tuple(p[leave] for p in plus)
+                minus = tuple(p[leave] for p in minus)
+                new[j], flags[j], (pp, mm) = self._exit_batch(j, plus, minus, pos, (c1, c2, c3),
+                                                              pred, C_true_world)
                 event[j] = _EVENTS.index("exit")
-                st["vel"][j] = st["anchor_vel"][j]
-                st["have_vel"][j] = st["have_anchor_vel"][j]
                 candidates = np.full((n, 2, 3), np.nan)
-                candidates[j, 0] = self.cylinder.to_world(plus)
-                candidates[j, 1] = self.cylinder.to_world(minus)
+                candidates[j, 0] = self.cylinder.to_world(pp)
+                candidates[j, 1] = self.cylinder.to_world(mm)
 
         basic = ~in_plane & ~locked_now & ~exiting
         j = np.nonzero(basic)[0]
+        learn = np.zeros(n, bool)
         if j.size:
-            nx, ny, nz, _, _, Z = basic_iteration(pred[j, 0], pred[j, 1], pred[j, 2], c1[j], c2[j],
-                                                  c3[j], k, cfg.jclip, cfg.newton_steps,
+            s = start[j]
+            nx, ny, nz, _, _, Z = basic_iteration(s[:, 0], s[:, 1], s[:, 2], c1[j], c2[j], c3[j],
+                                                  k, cfg.jclip, cfg.newton_steps,
                                                   cfg.max_newton_step)
             res = np.stack([nx, ny, nz], axis=1)
             flags[j[Z < 0.0]] |= NEGATIVE_Z
             bad = ~(np.abs(res).sum(axis=1) < DIVERGED_AT)
-            res[bad] = pred[j][bad]
+            res[bad] = s[bad]
             flags[j[bad]] |= DIVERGED
             new[j] = res
             event[j[near[j]]] = _EVENTS.index("lock-rejected")
-            fresh = j[~was_locked[j]]
-            st["vel"][fresh] = new[fresh] - pos[fresh]
-            st["have_vel"][fresh] = True
+            learn[j[~near[j]]] = True
+
+        # Motion model: learn from basic-iteration estimates outside the band, else coast.
+        first = learn & ~have
+        st["vel"][first] = new[first] - pos[first]
+        st["smooth"][first] = new[first]
+        more = learn & have
+        r = new[more] - pred[more]
+        st["smooth"][more] = pred[more] + cfg.motion_alpha * r
+        st["vel"][more] += cfg.motion_beta * r
+        coast = ~learn & have & ~in_plane
+        st["smooth"][coast] = pred[coast]
+        st["have_vel"] = have | first
 
         flags[in_plane] |= IN_PLANE
         event[in_plane] = _EVENTS.index("coast")
@@ -418,3 +450,32 @@ class RieckTracker:
         R = np.stack([np.stack(r, axis=-1) for r in rows], axis=-2)
         state = np.where(st["locked"], LOCKED, UNLOCKED)
         return Estimate(C, R, state, candidates, _EVENT_NAMES[event], flags)
+
+    def _exit_batch(self, j, plus, minus, pos, c, pred, C_true_world):
+        cfg, k = self.config, self._k
+        cj = (c[0][j], c[1][j], c[2][j])
+        pol = (*cj, k, cfg.jclip, cfg.exit_refine_steps, cfg.max_newton_step)
+        plus = np.stack(polish(plus, *pol), axis=1)
+        minus = np.stack(polish(minus, *pol), axis=1)
+        if cfg.exit_selection == "oracle":
+            target = self.cylinder.to_canonical(np.asarray(C_true_world, float))[j]
+        else:
+            target = pred[j]
+        jump2 = cfg.max_exit_jump ** 2
+        dp = np.sum((plus - target) ** 2, axis=1)
+        dm = np.sum((minus - target) ** 2, axis=1)
+        dp[~(np.sum((plus - pos[j]) ** 2, axis=1) < jump2)] = np.inf
+        dm[~(np.sum((minus - pos[j]) ** 2, axis=1) < jump2)] = np.inf
+        chosen = np.where((dp <= dm)[:, None], plus, minus)
+        flags = np.zeros(len(j), np.int64)
+        none = np.isinf(dp) & np.isinf(dm)
+        if np.any(none):
+            t = target[none]
+            res = np.stack(basic_iteration(t[:, 0], t[:, 1], t[:, 2], cj[0][none], cj[1][none],
+                                           cj[2][none], k, cfg.jclip, cfg.newton_steps,
+                                           cfg.max_newton_step)[:3], axis=1)
+            bad = ~(np.abs(res).sum(axis=1) < DIVERGED_AT)
+            res[bad] = t[bad]
+            flags[np.nonzero(none)[0][bad]] |= DIVERGED
+            chosen[none] = res
+        return chosen, flags, (plus, minus)

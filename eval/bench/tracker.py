@@ -1,0 +1,195 @@
+"""Benchmark of Rieck's tracker against the peers, printed as tables.
+
+    python -m eval.bench.tracker [--frames 3000] [--batch 100000] [--crossings 1000]
+
+1. Time per frame from Python, on the same exact frames of the paper's layout (heights 1-4 R,
+   camera looking at the tags): the tracker's step (position and orientation) on each path of
+   its state machine, beside cv2.solveP3P (P3P, AP3P) and poselib.p3p called once per frame.
+2. The batched step at N tracks: microseconds per track.
+3. Crossings: share of random straight crossings on the true solution 20 frames after the
+   crossing, per speed band, for the full tracker, the paper's algorithm as printed, and
+   basic-iteration alone.
+Timings are medians over frames, wall-clock, on whatever machine runs this: compare rows of one
+run, not numbers across machines.
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+import numpy as np
+
+from track import DangerCylinder, RieckTracker, TrackerConfig
+from track.synthetic import bearings, look_at, points_on_circle, straight_crossing
+
+
+def _frames(cyl, rng, n, distance_range):
+    """n camera poses at heights 1-4 R with |rho - R| in distance_range (units of R)."""
+    d = rng.uniform(*distance_range, n) * rng.choice([-1, 1], n)
+    phi = rng.uniform(-np.pi, np.pi, n)
+    h = rng.uniform(1, 4, n)
+    C = cyl.to_world(np.stack([(1 + d) * np.cos(phi), (1 + d) * np.sin(phi), h], axis=1))
+    return C, look_at(C, cyl.center_world, cyl.axis_world)
+
+
+def _median_us(fn, items):
+    ts = []
+    for it in items:
+        t0 = time.perf_counter()
+        fn(it)
+        ts.append(time.perf_counter() - t0)
+    return 1e6 * float(np.median(ts))
+
+
+def time_per_frame(points, n_frames, rng):
+    cyl = DangerCylinder(points)
+    rows = []
+    # Tracker paths: far from the cylinder (basic-iteration), on it (locked), leaving it (exit).
+    C, R = _frames(cyl, rng, n_frames, (0.1, 1.0))
+    B = bearings(points, C, R)
+    trk = RieckTracker(points)
+
+    def basic_step(i):
+        trk.step(B[i])
+
+    def reset_then(fn):
+        def go(i):
+            return fn(i)
+        return go
+
+    # Each timed call starts from the truth of the previous frame so every call takes the same
+    # path; the reset is outside the timed region.
+    ts = []
+    for i in range(n_frames):
+        trk.reset(C[i] + 1e-3 * cyl.radius)
+        t0 = time.perf_counter()
+        e = trk.step(B[i])
+        ts.append(time.perf_counter() - t0)
+        assert e.event == "basic"
+    rows.append(("rieck: basic-iteration step", 1e6 * np.median(ts)))
+
+    Con, Ron = _frames(cyl, rng, n_frames, (0.0, 0.0))
+    Bon = bearings(points, Con, Ron)
+    ts = []
+    for i in range(n_frames):
+        trk.reset(Con[i] + 1e-4 * cyl.radius)
+        trk.step(Bon[i])                               # enters the lock
+        t0 = time.perf_counter()
+        e = trk.step(Bon[i])                           # stays locked: lock + exit test
+        ts.append(time.perf_counter() - t0)
+    rows.append(("rieck: locked step (lock + exit test)", 1e6 * np.median(ts)))
+
+    Coff, Roff = _frames(cyl, rng, n_frames, (0.04, 0.06))
+    Boff = bearings(points, Coff, Roff)
+    ts, n_exit = [], 0
+    for i in range(n_frames):
+        Q = Coff[i] - cyl.signed_distance(Coff[i]) * _radial(cyl, Coff[i])
+        trk.reset(Q)
+        trk.step(bearings(points, Q, Roff[i]))         # locked at the foot point
+        t0 = time.perf_counter()
+        e = trk.step(Boff[i])                          # camera moved off: exit-cylinder
+        ts.append(time.perf_counter() - t0)
+        n_exit += e.event == "exit"
+    rows.append((f"rieck: exit step ({n_exit}/{n_frames} exited)", 1e6 * np.median(ts)))
+
+    basic_only = RieckTracker(points, TrackerConfig(lock=False))
+
+    def basic_alone(i):
+        basic_only.reset(C[i] + 1e-3 * cyl.radius)
+        basic_only.step(B[i])
+    rows.append(("rieck-basic step (incl. reset)", _median_us(basic_alone, range(n_frames))))
+
+    import cv2
+
+    obj = np.ascontiguousarray(points, dtype=np.float64)
+    K = np.eye(3)
+    img = [np.ascontiguousarray(B[i][:, :2] / B[i][:, 2:3]) for i in range(n_frames)]
+    for name, flag in (("cv2.solveP3P SOLVEPNP_P3P", cv2.SOLVEPNP_P3P),
+                       ("cv2.solveP3P SOLVEPNP_AP3P", cv2.SOLVEPNP_AP3P)):
+        rows.append((name, _median_us(lambda i: cv2.solveP3P(obj, img[i], K, None, flags=flag),
+                                      range(n_frames))))
+    try:
+        import poselib
+    except ImportError:
+        rows.append(("poselib.p3p (not installed)", float("nan")))
+    else:
+        Xs = [points] * n_frames
+        rows.append(("poselib.p3p", _median_us(lambda i: poselib.p3p(B[i], Xs[i]),
+                                               range(n_frames))))
+    return rows
+
+
+def _radial(cyl, C):
+    d = C - cyl.center_world
+    d = d - (d @ cyl.axis_world) * cyl.axis_world
+    return d / np.linalg.norm(d)
+
+
+def time_batch(points, n, rng):
+    cyl = DangerCylinder(points)
+    C, R = _frames(cyl, rng, n, (0.0, 1.0))
+    B = bearings(points, C, R)
+    trk = RieckTracker(points)
+    ts = []
+    for _ in range(7):
+        trk.reset(C + 1e-3 * cyl.radius)
+        t0 = time.perf_counter()
+        trk.step(B)
+        ts.append(time.perf_counter() - t0)
+    return 1e6 * float(np.median(ts)) / n
+
+
+def crossing_success(points, n, speed_range, config):
+    cyl = DangerCylinder(points)
+    ok = 0
+    for seed in range(n):
+        rng = np.random.default_rng(seed)
+        cr = straight_crossing(cyl, rng, rng.uniform(*speed_range))
+        B = bearings(points, cr.C_world, cr.R_world_cam)
+        trk = RieckTracker(points, config)
+        trk.reset(cr.C_world[0])
+        for i in range(1, len(B)):
+            e = trk.step(B[i], C_true_world=cr.C_world[i])
+        ok += np.linalg.norm(e.C_world - cr.C_world[-1]) < 1e-3 * cyl.radius
+    return ok / n
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--frames", type=int, default=3000, help="frames per timing row")
+    parser.add_argument("--batch", type=int, default=100_000, help="tracks in the batched step")
+    parser.add_argument("--crossings", type=int, default=1000, help="crossings per cell")
+    args = parser.parse_args(argv)
+    rng = np.random.default_rng(0)
+    points = points_on_circle(radius=2.0)
+
+    print(f"Time per frame from Python (median of {args.frames} frames, paper layout)")
+    print(f"{'method':<44} {'us/frame':>9}")
+    for name, us in time_per_frame(points, args.frames, rng):
+        print(f"{name:<44} {us:9.1f}")
+    print()
+    us = time_batch(points, args.batch, rng)
+    print(f"Batched RieckTracker.step, N = {args.batch:,}: {us:.3f} us per track")
+    print()
+    configs = [
+        ("rieck (motion exit selection)", TrackerConfig()),
+        ("rieck (oracle exit selection)", TrackerConfig(exit_selection="oracle")),
+        ("paper as printed (no prediction, COSTOL exit)",
+         TrackerConfig(predict=False, exit_distance=None, max_newton_step=None)),
+        ("basic-iteration alone, with prediction", TrackerConfig(lock=False)),
+        ("basic-iteration alone, as printed", TrackerConfig(lock=False, predict=False,
+                                                             max_newton_step=None)),
+    ]
+    bands = [(0.01, 0.05), (0.05, 0.10)]
+    print(f"On the true solution 20 frames after a straight crossing ({args.crossings} crossings "
+          "per cell, exact bearings, heights 1-4 R)")
+    print(f"{'tracker':<48}" + "".join(f" {f'{lo:.0%}-{hi:.0%} R/frame':>16}" for lo, hi in bands))
+    for name, cfg in configs:
+        cells = [crossing_success(points, args.crossings, b, cfg) for b in bands]
+        print(f"{name:<48}" + "".join(f" {c:16.1%}" for c in cells))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
