@@ -183,3 +183,31 @@ def test_locks_on_the_cylinder_and_tracks_the_true_point():
             assert np.linalg.norm(e.C_world - C[i]) < 1e-8 * cyl.radius
             assert abs(cyl.signed_distance(e.C_world)) < 1e-9
     assert states.count("locked") >= 25
+
+
+def noisy_success(config, n, sigma=5e-5, speed_range=(0.01, 0.05)):
+    cyl = DangerCylinder(PAPER)
+    ok = 0
+    for seed in range(n):
+        rng = np.random.default_rng(seed)
+        cr = straight_crossing(cyl, rng, rng.uniform(*speed_range))
+        B = bearings(PAPER, cr.C_world, cr.R_world_cam)
+        B = B + rng.normal(scale=sigma, size=B.shape)
+        B /= np.linalg.norm(B, axis=-1, keepdims=True)
+        trk = RieckTracker(PAPER, config)
+        trk.reset(cr.C_world[0])
+        for i in range(1, len(B)):
+            e = trk.step(B[i])
+        ok += np.linalg.norm(e.C_world - cr.C_world[-1]) < 0.05 * cyl.radius
+    return ok / n
+
+
+def test_with_detection_noise_the_full_tracker_beats_the_paper_and_basic_iteration():
+    """Bearing noise of 5e-5 rad (about 0.03 px at f = 554 px): near the cylinder every
+    estimate is poor, and what matters is leaving on the right side."""
+    full = noisy_success(TrackerConfig(), 200)
+    paper = noisy_success(TrackerConfig(predict=False, exit_distance=None, max_newton_step=None),
+                          200)
+    basic = noisy_success(TrackerConfig(lock=False), 200)
+    assert full >= 0.9
+    assert full > paper + 0.05 and full > basic + 0.05
