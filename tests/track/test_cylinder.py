@@ -82,3 +82,26 @@ def test_tilted_plane_cylinder_axis_is_the_plane_normal():
 def test_bad_control_points_are_named(P, what):
     with pytest.raises(TrackError, match=what):
         DangerCylinder(P)
+
+
+from hypothesis import given, settings, strategies as st  # noqa: E402
+
+coords = st.floats(-100, 100, allow_nan=False, allow_infinity=False)
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.lists(st.tuples(coords, coords, coords), min_size=3, max_size=3),
+       st.tuples(coords, coords, coords))
+def test_canonical_round_trip_and_distance_for_any_triangle(pts, cam):
+    P = np.array(pts)
+    sides = np.linalg.norm(P[[1, 2, 0]] - P[[2, 0, 1]], axis=1)
+    area2 = np.linalg.norm(np.cross(P[1] - P[0], P[2] - P[0]))
+    if sides.min() < 1e-3 or area2 < 1e-2 * sides.max() ** 2:
+        return  # degenerate triangles are rejected elsewhere
+    cyl = DangerCylinder(P)
+    C = np.array(cam)
+    assert np.allclose(cyl.to_world(cyl.to_canonical(C)), C, atol=1e-9 * (1 + np.abs(C).max()))
+    can = cyl.to_canonical(C)
+    rho = np.hypot(can[0], can[1]) * cyl.radius
+    assert np.isclose(cyl.signed_distance(C), rho - cyl.radius,
+                      atol=1e-9 * (1 + np.abs(C).max() + cyl.radius))
