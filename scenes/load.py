@@ -199,10 +199,12 @@ def _build(data: dict, source: str, default_name: str) -> Scene:
                                                       "albedos lie in [0, 1]"))),
         checker_size_R=bg_t.get("checker_size_R", "float", 0.25, check=_positive),
         light_height_R=bg_t.get("light_height_R", "float", 6.0, check=_positive),
-        light_size_R=bg_t.get("light_size_R", "float", 3.0, check=_positive),
-        light_power=bg_t.get("light_power", "float", 0.6, check=_nonneg),
-        ambient=bg_t.get("ambient", "float", 0.3, check=_nonneg),
+        light_size_R=bg_t.get("light_size_R", "float", 8.0, check=_positive),
+        light_power=bg_t.get("light_power", "float", 0.8, check=_nonneg),
+        ambient=bg_t.get("ambient", "float", 0.0, check=_nonneg),
     )
+    n_props = bg_t.get("props", "int", 6, check=_nonneg)
+    background = _place_props(background, n_props, tags, frame, seed)
     cfg["background"] = bg_t.done()
 
     sen_t = top.table("sensor")
@@ -286,6 +288,26 @@ def _build(data: dict, source: str, default_name: str) -> Scene:
                   segments=tuple(segments), trajectory=trajectory, config=cfg, source=source)
     _check_views(scene, min_tag_px=min_tag_px, margin_px=margin_px)
     return scene
+
+
+def _place_props(bg: Background, n: int, tags, frame: LayoutFrame, seed: int) -> Background:
+    """Put the ground below the tags and ``n`` boxes on it, 1.8 R to 3.5 R from the axis, where
+    they cast shadows but cannot come between the tags and a camera inside rho < 1.8 R."""
+    from dataclasses import replace
+
+    R = frame.radius_m
+    lowest = min(float(t.center_world[2] - 0.5 * t.printed_size_m
+                       * (abs(t.R_world_tag[2, 0]) + abs(t.R_world_tag[2, 1]))) for t in tags)
+    ground_z = min(0.0, lowest - 0.002 * R)
+    rng = np.random.default_rng([seed, 11])
+    props = []
+    for _ in range(n):
+        rho, th = rng.uniform(1.8, 3.5), rng.uniform(0, 2 * math.pi)
+        half = np.array([rng.uniform(0.06, 0.15), rng.uniform(0.06, 0.15), rng.uniform(0.08, 0.2)]) * R
+        c = frame.to_world(np.array([rho * math.cos(th), rho * math.sin(th), 0.0]))
+        c[2] = ground_z + half[2]
+        props.append((c, half))
+    return replace(bg, ground_z_m=ground_z, props=tuple(props))
 
 
 def _seg_name(i: int) -> str:
@@ -473,6 +495,9 @@ def _check_views(scene: Scene, *, min_tag_px: float, margin_px: float) -> None:
         if np.any(z <= 1e-6):
             raise SceneError(f"{scene.source}: {where}: a tag is behind the camera; aim the "
                              "camera at the tags (look.target)")
+        if np.any(scene.occluded(C, corners.reshape(-1, 3))):
+            raise SceneError(f"{scene.source}: {where}: a prop on the ground hides a tag; set "
+                             "background.props = 0 or keep the camera within 1.8 R of the axis")
         inside = cam.in_image(uv, margin_px)
         if not np.all(inside):
             j = int(np.nonzero(~inside)[0][0]) // 4

@@ -165,6 +165,22 @@ class Background:
     light_size_R: float
     light_power: float  # irradiance from the area light on the tags' plane, relative units
     ambient: float  # constant environment radiance
+    ground_z_m: float = 0.0  # the ground is the world plane z = ground_z_m, facing +z
+    props: tuple = ()  # boxes on the ground that cast shadows: ((center (3,), half_extent (3,)), ...)
+
+
+def segment_hits_box(A, B, center, half_extent) -> np.ndarray:
+    """Whether segments A -> B (..., 3) pass through an axis-aligned box (slab test)."""
+    A, B = np.asarray(A, float), np.asarray(B, float)
+    d = B - A
+    lo, hi = np.asarray(center) - half_extent, np.asarray(center) + half_extent
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t1, t2 = (lo - A) / d, (hi - A) / d
+    t1 = np.where(d == 0, np.where((A >= lo) & (A <= hi), -np.inf, np.inf), t1)
+    t2 = np.where(d == 0, np.where((A >= lo) & (A <= hi), np.inf, -np.inf), t2)
+    t_near = np.minimum(t1, t2).max(axis=-1)
+    t_far = np.maximum(t1, t2).min(axis=-1)
+    return (t_near <= t_far) & (t_far > 0) & (t_near < 1)
 
 
 @dataclass(frozen=True)
@@ -235,6 +251,14 @@ class Scene:
     @property
     def radius_m(self) -> float:
         return self.layout.radius_m
+
+    def occluded(self, C_world, X_world) -> np.ndarray:
+        """Whether the lines of sight from ``C_world`` to points (N, 3) are blocked by a prop."""
+        X = np.asarray(X_world, float)
+        hit = np.zeros(X.shape[:-1], bool)
+        for center, half in self.background.props:
+            hit |= segment_hits_box(np.broadcast_to(C_world, X.shape), X, center, half)
+        return hit
 
     def frame_indices(self, frames: int | None = None) -> np.ndarray:
         """Indices of ``frames`` frames spread evenly over the trajectory (all when None)."""
