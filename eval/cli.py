@@ -13,7 +13,90 @@ def build_parser() -> argparse.ArgumentParser:
     )
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     sub.required = True
+    add_render_commands(sub)
     return parser
+
+
+# -- p3p render / p3p dataset: thin wrappers over render.render_sequence / render_datasets ------
+def add_render_commands(sub) -> None:
+    """Register ``p3p render`` (one sequence) and ``p3p dataset`` (many, in parallel)."""
+    common = argparse.ArgumentParser(add_help=False)
+    common.add_argument("--frames", type=int, default=None, metavar="N",
+                        help="render N frames spread evenly over the trajectory (default: all)")
+    common.add_argument("--quality", choices=("clean", "shaded"), default="clean",
+                        help="clean: noise-free albedo (fast); shaded: light, shadows, Monte Carlo")
+    common.add_argument("--variant", default=None,
+                        help="Mitsuba variant (default: cuda_ad_rgb on a GPU, else llvm_ad_rgb, "
+                             "else scalar_rgb)")
+    common.add_argument("--spp", type=int, default=None,
+                        help="samples per pixel (default: 4 clean, 16 shaded)")
+    common.add_argument("--no-progress", action="store_true", help="no progress bar")
+
+    p = sub.add_parser("render", parents=[common],
+                       help="render one scene into a dataset folder (resumes an interrupted run)")
+    p.add_argument("--scene", required=True, metavar="PRESET_OR_FILE",
+                   help="a preset name (see --list) or a scene TOML file")
+    p.add_argument("--out", required=True, metavar="DIR", help="dataset folder")
+    p.add_argument("--overwrite", action="store_true",
+                   help="replace a different render found in DIR")
+    p.set_defaults(func=_cmd_render)
+
+    p = sub.add_parser("dataset", parents=[common],
+                       help="render several scenes, each into ROOT/<scene name>, in parallel")
+    p.add_argument("--scenes", nargs="+", required=True, metavar="PRESET_OR_FILE")
+    p.add_argument("--out", required=True, metavar="ROOT")
+    p.add_argument("--jobs", type=int, default=1, metavar="N", help="parallel processes")
+    p.set_defaults(func=_cmd_dataset)
+
+    p = sub.add_parser("scenes", help="list the scene presets")
+    p.set_defaults(func=_cmd_scenes)
+
+
+def _one_line_errors(fn):
+    """Scene and render errors become one line on stderr and exit code 2."""
+    def run(args):
+        from render import RenderError
+        from scenes import SceneError
+
+        try:
+            return fn(args)
+        except (SceneError, RenderError) as exc:
+            print(f"p3p {args.command}: error: {exc}", file=sys.stderr)
+            return 2
+    return run
+
+
+@_one_line_errors
+def _cmd_render(args) -> int:
+    import render
+
+    r = render.render_sequence(args.scene, args.out, frames=args.frames, quality=args.quality,
+                               variant=args.variant, spp=args.spp,
+                               progress=not args.no_progress, overwrite=args.overwrite)
+    print(f"{r.out_dir}: {r.frames} frames ({r.rendered} rendered, {r.skipped} already there)"
+          + (f", variant {r.variant}" if r.variant else ""))
+    return 0
+
+
+@_one_line_errors
+def _cmd_dataset(args) -> int:
+    import render
+
+    results = render.render_datasets(args.scenes, args.out, jobs=args.jobs, frames=args.frames,
+                                     quality=args.quality, variant=args.variant, spp=args.spp,
+                                     progress=not args.no_progress)
+    for r in results:
+        print(f"{r['out_dir']}: {r['frames']} frames ({r['rendered']} rendered)")
+    return 0
+
+
+def _cmd_scenes(args) -> int:
+    import scenes
+
+    for name in scenes.presets():
+        s = scenes.load(name)
+        print(f"{name:24s} {len(s.trajectory):5d} frames  {s.description}")
+    return 0
 
 
 def main(argv: list[str] | None = None) -> int:

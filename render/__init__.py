@@ -6,8 +6,10 @@ processes. The variant (cuda_ad_rgb, llvm_ad_rgb, scalar_rgb) is chosen by :mod:
 """
 
 from .errors import RenderError, RenderWarning
+from .dataset import RenderJob, render_datasets, run_job
 from .sequence import RenderResult, render_sequence
 from .variant import choose_variant, set_variant
 
-__all__ = ["RenderError", "RenderResult", "RenderWarning", "choose_variant", "render_sequence",
+__all__ = ["RenderError", "RenderJob", "RenderResult", "RenderWarning", "choose_variant",
+           "render_datasets", "render_sequence", "run_job",
            "set_variant"]
