@@ -3,7 +3,8 @@
 Mitsuba's ``look_at`` camera frame has columns (left, up, forward); ours is OpenCV's (right, down,
 forward), so ``T_world_mitsuba = T_world_cv @ diag(-1, -1, 1, 1)``. Mitsuba puts pixel centres at
 i + 0.5; with ``fov_axis = x``, fx = (W / 2) / tan(fov_x / 2) and the principal point at the
-image centre, which in OpenCV's convention is (W / 2 - 0.5, H / 2 - 0.5).
+image centre, which in OpenCV's convention is (W / 2 - 0.5, H / 2 - 0.5), unless moved by
+``principal_point_offset_x/y`` (fractions of the image size).
 
 ``rectangle`` UVs run u = (x + 1) / 2, v = (y + 1) / 2 with bitmap row 0 at y = -1, so a texture
 seen from +z would come out mirrored vertically: tag images are flipped upside down before they
@@ -81,6 +82,10 @@ def scene_dict(scene: Scene, quality: str = "clean", *, spp: int | None = None,
             "type": "perspective",
             "fov": cam.fov_x_deg,
             "fov_axis": "x",
+            # Mitsuba shifts the sampled image position by this fraction of the image: a point
+            # that a centred camera shows at u appears at u - offset * W
+            "principal_point_offset_x": (cam.width / 2 - 0.5 - cam.cx) / cam.width,
+            "principal_point_offset_y": (cam.height / 2 - 0.5 - cam.cy) / cam.height,
             "near_clip": 0.01 * R,
             "far_clip": 1000.0 * R,
             "to_world": mi.ScalarTransform4f(mitsuba_to_world(scene.trajectory.R_world_cam[0],

@@ -183,21 +183,21 @@ def render_sequence(scene: Scene | str | os.PathLike, out_dir: str | os.PathLike
                 "frames": len(indices), "quality": quality, "spp": spp,
                 "variants_used": variants_used, "versions": _versions(), "job": job,
                 "scene": scene.config}
-    tr = scene.trajectory
-    atomic_write_json(out_dir / "camera.json", camera_record(scene))
-    atomic_write_json(out_dir / "tags.json", tags_record(scene))
-    atomic_write_text(out_dir / "groundtruth.txt",
-                      "# timestamp tx ty tz qx qy qz qw (camera-to-world, world frame in metres)\n"
-                      + "".join(tum_line(tr.timestamps[f], tr.R_world_cam[f], tr.C_world[f]) + "\n"
-                                for f in indices))
-    atomic_write_text(out_dir / "frames.jsonl", "".join(
-        json.dumps(frame_record(scene, i, int(f), image_name(i))) + "\n"
-        for i, f in enumerate(indices)))
     todo = [i for i in range(len(indices)) if not (out_dir / image_name(i)).exists()]
     if not todo and meta.get("complete") and meta.get("fingerprint") == fingerprint:
         return RenderResult(out_dir, len(indices), 0, len(indices), None,
                             time.perf_counter() - t_start)
+    # metadata first: a folder with metadata.json is a dataset this function may resume
     atomic_write_json(out_dir / "metadata.json", metadata)
+    tr = scene.trajectory
+    atomic_write_json(out_dir / "camera.json", camera_record(scene))
+    atomic_write_json(out_dir / "tags.json", tags_record(scene))
+    atomic_write_text(out_dir / "groundtruth.txt",
+                      "".join(tum_line(tr.timestamps[f], tr.R_world_cam[f], tr.C_world[f]) + "\n"
+                                for f in indices))
+    atomic_write_text(out_dir / "frames.jsonl", "".join(
+        json.dumps(frame_record(scene, i, int(f), image_name(i))) + "\n"
+        for i, f in enumerate(indices)))
 
     result = RenderResult(out_dir, len(indices), 0, len(indices) - len(todo), None, 0.0)
     if todo:

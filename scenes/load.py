@@ -407,10 +407,9 @@ def _camera(t: _Table, source: str) -> Camera:
         if abs(fx - fy) > 1e-9 * fx:
             t.fail(t.name("K"), f"fx = {fx} and fy = {fy} differ; the renderer has square pixels "
                    "(set fy = fx)")
-        if abs(cx - (W / 2 - 0.5)) > 1e-9 or abs(cy - (H / 2 - 0.5)) > 1e-9:
-            t.fail(t.name("K"), f"principal point ({cx}, {cy}) is off-centre; the renderer "
-                   f"needs cx = width/2 - 0.5 = {W / 2 - 0.5}, cy = height/2 - 0.5 = {H / 2 - 0.5} "
-                   "(OpenCV's pixel convention)")
+        if not (-0.5 < cx < W - 0.5 and -0.5 < cy < H - 0.5):
+            t.fail(t.name("K"), f"principal point ({cx}, {cy}) lies outside the {W} x {H} image "
+                   "(OpenCV's pixel convention: the centre is (width/2 - 0.5, height/2 - 0.5))")
     else:
         fov = t.get("fov_x_deg", "float", 60.0,
                     check=lambda v: (0.5 < v < 170, "a horizontal field of view in (0.5, 170) deg"))

@@ -23,6 +23,7 @@ the printed tag adds a white border of one cell around it.
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -244,8 +245,9 @@ class Scene:
         """(3, 3) rows P1, P2, P3: the tag centres in the scene's tag order."""
         return np.stack([t.center_world for t in self.tags])
 
-    @property
+    @functools.cached_property
     def cylinder(self) -> DangerCylinder:
+        """The danger cylinder through the tag centres (:class:`track.DangerCylinder`)."""
         return DangerCylinder(self.control_points_world)
 
     @property

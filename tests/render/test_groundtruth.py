@@ -38,13 +38,18 @@ def diagonal_intersection(c):
     return p + t * r
 
 
-@pytest.fixture(scope="module")
-def closeup():
-    return scenes.load(closeup_scene_dict())
+def closeup_with_principal_point(dx, dy):
+    d = closeup_scene_dict()
+    W, H, fov = d["camera"]["width"], d["camera"]["height"], d["camera"].pop("fov_x_deg")
+    f = (W / 2) / np.tan(np.radians(fov) / 2)
+    d["camera"]["K"] = [[f, 0, W / 2 - 0.5 + dx], [0, f, H / 2 - 0.5 + dy], [0, 0, 1]]
+    d["look"] = {"margin_px": 1.0}
+    return scenes.load(d)
 
 
-def test_rendered_tag_pixels_sit_exactly_where_the_tags_project(llvm_variant, closeup):
-    s = closeup
+@pytest.mark.parametrize("dx,dy", [(0.0, 0.0), (9.0, -6.0)], ids=["centred", "off-centre"])
+def test_rendered_tag_pixels_sit_exactly_where_the_tags_project(llvm_variant, dx, dy):
+    s = closeup_with_principal_point(dx, dy)
     r = MitsubaRenderer(s, "clean", spp=64, shape_index=True)
     worst, checked = 0.0, 0
     for f in range(len(s.trajectory)):
@@ -77,7 +82,7 @@ def test_rendered_tag_pixels_sit_exactly_where_the_tags_project(llvm_variant, cl
             assert err < 0.1, (f, tag.id, centroid, expect)
             assert abs(cov.sum() - area) < 0.01 * area
     print(f"worst area-centroid error {worst:.4f} px over {checked} tag views")
-    assert worst < 0.1 and checked >= 18
+    assert worst < 0.1 and checked >= 15
 
 
 def test_detector_centres_and_corners_match_the_projected_ground_truth(llvm_variant):

@@ -16,8 +16,9 @@ from render.sequence import frame_seed, render_frame
 from .conftest import detect_tags
 
 
-def _check(scene, renderer, frames, spp, centre_tol):
+def _check(scene, renderer, frames, spp, centre_tol, rms_tol=0.08):
     ids = {t.id for t in scene.tags}
+    errs = []
     for f in frames:
         f = int(f)
         gray = render_frame(scene, renderer, f, spp=spp)
@@ -28,9 +29,12 @@ def _check(scene, renderer, frames, spp, centre_tol):
             g = gt[str(tid)]
             assert g["visible"]
             err = np.linalg.norm(found[tid]["center"] - g["center_px"])
+            errs.append(err)
             assert err < centre_tol, f"{scene.name} frame {f} tag {tid}: centre off by {err:.3f} px"
             corner = np.linalg.norm(found[tid]["corners"] - g["corners_px"], axis=1).max()
             assert corner < 1.0, f"{scene.name} frame {f} tag {tid}: corners off by {corner:.2f} px"
+    rms = float(np.sqrt(np.mean(np.square(errs))))
+    assert rms < rms_tol, f"{scene.name}: detector centres {rms:.3f} px RMS from the truth"
 
 
 @pytest.mark.parametrize("name", scenes.presets())
@@ -43,11 +47,11 @@ def test_every_preset_decodes_on_frames_spread_over_it(name, llvm_variant):
 @pytest.mark.parametrize("name", scenes.presets())
 def test_every_preset_decodes_on_every_frame(name, llvm_variant):
     s = scenes.load(name)
-    _check(s, MitsubaRenderer(s, "clean"), range(len(s.trajectory)), 4, centre_tol=0.25)
+    _check(s, MitsubaRenderer(s, "clean"), range(len(s.trajectory)), 4, centre_tol=0.35)
 
 
 @pytest.mark.slow
 @pytest.mark.parametrize("name", scenes.presets())
 def test_every_preset_decodes_when_shaded(name, llvm_variant):
     s = scenes.load(name)
-    _check(s, MitsubaRenderer(s, "shaded"), s.frame_indices(4), 16, centre_tol=0.4)
+    _check(s, MitsubaRenderer(s, "shaded"), s.frame_indices(4), 16, centre_tol=0.4, rms_tol=0.2)

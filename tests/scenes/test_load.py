@@ -193,7 +193,7 @@ BAD = [
     ("camera.width", -640, "camera.width"),
     ("camera.fov_x_deg", 20.0, "out of view"),
     ("camera.K", [[500, 0, 319.5], [0, 510, 239.5], [0, 0, 1]], "camera.K"),
-    ("camera.K", [[500, 0, 300], [0, 500, 239.5], [0, 0, 1]], "camera.K"),
+    ("camera.K", [[500, 0, 700], [0, 500, 239.5], [0, 0, 1]], "camera.K"),
     ("sensor.shutter", 1.5, "sensor.shutter"),
     ("look.target", "centre", "look.target"),
 ]
