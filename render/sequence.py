@@ -170,6 +170,8 @@ def render_sequence(scene: Scene | str | os.PathLike, out_dir: str | os.PathLike
         raise RenderError(f"--spp must be >= 1, got {spp}")
     out_dir = Path(out_dir)
     indices = scene.frame_indices(frames)
+    if frames is not None and frames >= len(scene.trajectory):
+        frames = None  # all of them: the same job as leaving --frames out
     job = _job(scene, indices, quality, spp, frames)
     fingerprint = _fingerprint(job)
     _prepare(out_dir, job, fingerprint, overwrite)

@@ -177,11 +177,12 @@ def segment_hits_box(A, B, center, half_extent) -> np.ndarray:
     lo, hi = np.asarray(center) - half_extent, np.asarray(center) + half_extent
     with np.errstate(divide="ignore", invalid="ignore"):
         t1, t2 = (lo - A) / d, (hi - A) / d
-    t1 = np.where(d == 0, np.where((A >= lo) & (A <= hi), -np.inf, np.inf), t1)
-    t2 = np.where(d == 0, np.where((A >= lo) & (A <= hi), np.inf, -np.inf), t2)
-    t_near = np.minimum(t1, t2).max(axis=-1)
-    t_far = np.maximum(t1, t2).min(axis=-1)
-    return (t_near <= t_far) & (t_far > 0) & (t_near < 1)
+    inside = (A >= lo) & (A <= hi)
+    # an axis the segment does not move along: all t or none, as A is inside the slab or not
+    near = np.where(d == 0, np.where(inside, -np.inf, np.inf), np.minimum(t1, t2))
+    far = np.where(d == 0, np.where(inside, np.inf, -np.inf), np.maximum(t1, t2))
+    t_near, t_far = near.max(axis=-1), far.min(axis=-1)
+    return (t_near <= t_far) & (t_far >= 0) & (t_near <= 1)
 
 
 @dataclass(frozen=True)

@@ -241,3 +241,29 @@ def test_points_layout_matches_the_danger_cylinder():
     assert math.isclose(s.radius_m, cyl.radius)
     d_frame = s.cylinder.signed_distance(s.trajectory.C_world) / s.radius_m
     assert math.isclose(d_frame.min(), -0.4, abs_tol=1e-9)
+
+
+def test_segments_through_a_box_are_caught_and_others_are_not():
+    from scenes.model import segment_hits_box
+
+    c, h = np.array([0.0, 0.0, 0.5]), np.array([0.5, 0.5, 0.5])
+    A = np.array([[-2.0, 0, 0.5], [-2.0, 0, 2.0], [-2.0, 0, 0.5], [0.0, 0, 0.5]])
+    B = np.array([[2.0, 0, 0.5], [2.0, 0, 2.0], [-1.0, 0, 0.5], [3.0, 3, 3.0]])
+    assert segment_hits_box(A, B, c, h).tolist() == [True, False, False, True]
+
+
+def test_a_camera_that_sees_a_tag_behind_a_prop_is_refused():
+    d = preset_dict("paper-crossing")
+    s0 = scenes.load(d)
+    center, half = s0.background.props[0]
+    # from beyond the prop, looking at the tags: find a radial line through it
+    theta = math.degrees(math.atan2(center[1], center[0]))
+    d["trajectory"] = [{"kind": "line", "from_R": [0, 0, 0.05], "to_R": [0, 0, 0.05]}]
+    d["camera"]["fov_x_deg"] = 150.0
+    d["look"] = {"min_tag_px": 0.0}
+    rho = np.hypot(center[0], center[1]) / s0.radius_m + 0.6
+    d["trajectory"][0]["from_R"] = [rho * math.cos(math.radians(theta)),
+                                    rho * math.sin(math.radians(theta)), 0.12]
+    d["trajectory"][0]["to_R"] = d["trajectory"][0]["from_R"]
+    with pytest.raises(SceneError, match="prop"):
+        scenes.load(d)
