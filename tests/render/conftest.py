@@ -40,10 +40,20 @@ def closeup_scene_dict(width=320, height=240) -> dict:
 
 @pytest.fixture(scope="session")
 def llvm_variant():
-    """Activate the variant the renderer would choose here (llvm_ad_rgb on this project's machines)."""
-    from render.variant import set_variant
+    """Activate the variant the renderer would choose here (llvm_ad_rgb on this project's
+    machines). Rendering tests are skipped on the scalar_rgb fallback, which is about 100x
+    slower, unless P3P_TEST_SCALAR=1."""
+    import os
+    import warnings
 
-    return set_variant(None).name
+    from render.variant import choose_variant, set_variant
+
+    choice = choose_variant()
+    if choice.name == "scalar_rgb" and os.environ.get("P3P_TEST_SCALAR") != "1":
+        pytest.skip(f"rendering tests skipped: {choice.warning} (or set P3P_TEST_SCALAR=1)")
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        return set_variant(None).name
 
 
 def detect_tags(gray: np.ndarray, family: str = "tag36h11") -> dict:
