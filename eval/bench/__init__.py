@@ -1,1 +1,1 @@
-"""Benchmarks: scripts that print tables (``python -m eval.bench.<name>``); tests never time."""
+"""Benchmarks: scripts that print tables (``python -m eval.bench.<name>``)."""
