@@ -5,6 +5,18 @@ from __future__ import annotations
 import argparse
 import sys
 
+from track import TrackError
+
+
+def _cmd_run(args) -> int:
+    from .demo import format_table, run_demo
+
+    print(f"Simulated crossing of the danger cylinder: {args.frames} frames, paper layout, "
+          f"bearing noise {args.noise:g} rad")
+    dist, results = run_demo(frames=args.frames, noise_rad=args.noise, seed=args.seed)
+    print(format_table(dist, results))
+    return 0
+
 
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
@@ -13,6 +25,16 @@ def build_parser() -> argparse.ArgumentParser:
     )
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     sub.required = True
+    run = sub.add_parser(
+        "run", help="the main job on a built-in default",
+        description="Run the trackers on the built-in default: a camera path that crosses the "
+                    "danger cylinder inwards and outwards and grazes it, over the paper's control "
+                    "points, and print how each tracker did.")
+    run.add_argument("--frames", type=int, default=300, help="frames on the path (default 300)")
+    run.add_argument("--noise", type=float, default=0.0,
+                     help="standard deviation of bearing noise in radians (default 0: exact)")
+    run.add_argument("--seed", type=int, default=0, help="noise seed (default 0)")
+    run.set_defaults(func=_cmd_run)
     add_render_commands(sub)
     return parser
 
@@ -35,7 +57,7 @@ def add_render_commands(sub) -> None:
     p = sub.add_parser("render", parents=[common],
                        help="render one scene into a dataset folder (resumes an interrupted run)")
     p.add_argument("--scene", required=True, metavar="PRESET_OR_FILE",
-                   help="a preset name (see --list) or a scene TOML file")
+                   help="a preset name (see p3p scenes) or a scene TOML file")
     p.add_argument("--out", required=True, metavar="DIR", help="dataset folder")
     p.add_argument("--overwrite", action="store_true",
                    help="replace a different render found in DIR")
@@ -102,7 +124,11 @@ def _cmd_scenes(args) -> int:
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
-    return int(args.func(args) or 0)
+    try:
+        return int(args.func(args) or 0)
+    except TrackError as exc:
+        print(f"p3p: error: {exc}", file=sys.stderr)
+        return 2
 
 
 if __name__ == "__main__":
