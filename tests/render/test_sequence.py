@@ -182,3 +182,22 @@ def test_distorted_images_put_the_tags_at_the_distorted_ground_truth(tmp_path, l
         for k, g in fr["tags"].items():
             # the detector fits straight edges to slightly curved ones: allow a little more
             assert np.linalg.norm(found[int(k)]["center"] - g["center_px"]) < 0.3
+
+
+def test_dataset_jobs_are_self_contained_and_failures_are_named(tmp_path, llvm_variant):
+    import pickle
+
+    from render import RenderJob, render_datasets
+    from render.dataset import plan_jobs
+
+    jobs = plan_jobs(["paper-crossing", "paper-crossing"], tmp_path, frames=1)
+    assert [j.out_dir.rsplit("/", 1)[1] for j in jobs] == ["paper-crossing", "paper-crossing-2"]
+    assert pickle.loads(pickle.dumps(jobs[0])) == jobs[0] and isinstance(jobs[0], RenderJob)
+    with pytest.raises(scenes.SceneError, match="no-such-scene"):
+        plan_jobs(["paper-crossing", "no-such-scene"], tmp_path)
+    (tmp_path / "paper-crossing").mkdir()
+    (tmp_path / "paper-crossing" / "mine.txt").write_text("x")  # not a dataset: refused
+    with pytest.raises(RenderError, match="1 of 2 sequences failed: paper-crossing:"):
+        render_datasets(["paper-crossing", "obtuse-crossing"], tmp_path, frames=1, progress=False)
+    index = json.loads((tmp_path / "datasets.json").read_text())
+    assert len(index["sequences"]) == 1 and len(index["failed"]) == 1

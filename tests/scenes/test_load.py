@@ -267,3 +267,14 @@ def test_a_camera_that_sees_a_tag_behind_a_prop_is_refused():
     d["trajectory"][0]["to_R"] = d["trajectory"][0]["from_R"]
     with pytest.raises(SceneError, match="prop"):
         scenes.load(d)
+
+
+@pytest.mark.parametrize("name", scenes.presets())
+def test_the_scene_as_loaded_reloads_to_the_same_scene(name):
+    # metadata.json stores Scene.config: loading it again must give the same sequence
+    a = scenes.load(name)
+    b = scenes.load(copy.deepcopy(a.config))
+    assert np.array_equal(a.trajectory.C_world, b.trajectory.C_world)
+    assert np.array_equal(a.trajectory.R_world_cam, b.trajectory.R_world_cam)
+    assert np.array_equal(a.control_points_world, b.control_points_world)
+    assert b.config == a.config
