@@ -163,12 +163,18 @@ def _irradiance_factor(height: float, half_size: float, offset_xy) -> float:
 
 @dataclass
 class MitsubaRenderer:
-    """A loaded Mitsuba scene whose camera is moved per frame (no reload)."""
+    """A loaded Mitsuba scene whose camera is moved per frame (no reload).
+
+    With a JIT variant (llvm/cuda) and ``freeze=True`` the render call is wrapped in
+    ``drjit.freeze``: its kernels are recorded on the first frame and replayed afterwards with the
+    new camera, which skips re-tracing the integrator in Python every frame (same images).
+    """
 
     scene: Scene
     quality: str = "clean"
     spp: int | None = None
     shape_index: bool = False
+    freeze: bool = True
 
     def __post_init__(self):
         import mitsuba as mi
@@ -181,6 +187,15 @@ class MitsubaRenderer:
         self._key = f"{SENSOR_ID}.to_world"
         if self._key not in self.params:
             raise RenderError(f"the Mitsuba scene has no parameter {self._key!r}")
+        self._frozen = None
+        if self.freeze and not mi.variant().startswith("scalar"):
+            import drjit as dr
+
+            @dr.freeze
+            def _render(scene, seed, spp):
+                return mi.render(scene, seed=seed, spp=spp)
+
+            self._frozen = _render
 
     def set_camera(self, R_world_cam, C_world) -> None:
         self.params[self._key] = self._mi.Transform4f(mitsuba_to_world(R_world_cam, C_world))
@@ -190,5 +205,9 @@ class MitsubaRenderer:
         """Linear image (H, W, C) float32 from the given camera pose: RGB, plus the shape index
         as a 4th channel when ``shape_index`` is on."""
         self.set_camera(R_world_cam, C_world)
-        img = self._mi.render(self.mi_scene, seed=int(seed), spp=int(spp or self.spp))
+        spp = int(spp or self.spp)
+        if self._frozen is not None:
+            img = self._frozen(self.mi_scene, self._mi.UInt32(int(seed)), spp)
+        else:
+            img = self._mi.render(self.mi_scene, seed=int(seed), spp=spp)
         return np.array(img, dtype=np.float32, copy=True)

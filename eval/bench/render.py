@@ -9,6 +9,9 @@ frame (kernel compilation) is timed separately. "render" is Mitsuba alone, "fram
 dataset frame costs besides (grey conversion, sensor effects, PNG encoding; no disk). The naive
 way beside it reloads the scene for every frame and renders with the ``path`` integrator at 64
 spp. Side by side in one run, on whatever else the machine is doing: compare rows, not runs.
+JIT variants replay the first frame's kernels (``drjit.freeze``); the "not frozen" row re-traces
+every frame. Dr.Jit caches compiled kernels in ~/.drjit: for a cold first frame run with a fresh
+HOME, e.g. ``HOME=$(mktemp -d) python -m eval.bench.render``.
 """
 
 from __future__ import annotations
@@ -20,13 +23,13 @@ import time
 import numpy as np
 
 
-def _time_quality(scene, quality, frames, spp=None):
+def _time_quality(scene, quality, frames, spp=None, freeze=True):
     from render.mitsuba_scene import MitsubaRenderer
     from render.sensor import distortion_maps
     from render.sequence import _encode_png, frame_seed, render_frame
 
     t0 = time.perf_counter()
-    r = MitsubaRenderer(scene, quality, spp=spp)
+    r = MitsubaRenderer(scene, quality, spp=spp, freeze=freeze)
     load_s = time.perf_counter() - t0
     idx = scene.frame_indices(frames + 1)
     tr = scene.trajectory
@@ -92,7 +95,8 @@ def main(argv=None) -> int:
                                     ("llvm_ad_rgb", (V._llvm_version() or (0,)) >= V.MIN_LLVM),
                                     ("scalar_rgb", True)) if ok]
     cam = scene.camera
-    print(f"scene {scene.name}: {cam.width} x {cam.height}, {os.cpu_count()} CPU cores, "
+    print(f"load average {os.getloadavg()[0]:.2f} at start; "
+          f"scene {scene.name}: {cam.width} x {cam.height}, {os.cpu_count()} CPU cores, "
           f"mitsuba {mi.__version__}, drjit {dr.__version__}"
           + (f", LLVM {'.'.join(map(str, V._llvm_version()))}" if V._llvm_version() else ""))
     header = (f"{'variant':12s} {'way':28s} {'spp':>4s} {'frames':>6s} {'load s':>7s} "
@@ -102,9 +106,12 @@ def main(argv=None) -> int:
     for v in variants:
         mi.set_variant(v)
         n = args.scalar_frames if v.startswith("scalar") else args.frames
-        for quality in ("clean", "shaded"):
-            r = _time_quality(scene, quality, n)
-            print(f"{v:12s} {quality + ' (loaded once)':28s} {r['spp']:4d} {r['n']:6d} "
+        rows = [("clean", True, "clean (loaded once)"), ("shaded", True, "shaded (loaded once)")]
+        if not v.startswith("scalar"):
+            rows.insert(1, ("clean", False, "clean (once, not frozen)"))
+        for quality, freeze, label in rows:
+            r = _time_quality(scene, quality, n, freeze=freeze)
+            print(f"{v:12s} {label:28s} {r['spp']:4d} {r['n']:6d} "
                   f"{r['load_s']:7.2f} {r['first_s']:11.2f} {r['render_ms']:10.1f} "
                   f"{r['frame_ms']:9.1f} {1e3 / r['frame_ms']:9.2f}", flush=True)
         if v.startswith("scalar") and not args.naive_scalar:
@@ -114,6 +121,7 @@ def main(argv=None) -> int:
         print(f"{v:12s} {'naive: reload, path 64 spp':28s} {64:4d} {r['n']:6d} {'':>7s} "
               f"{r['first_s']:11.2f} {'':>10s} {r['frame_ms']:9.1f} {1e3 / r['frame_ms']:9.2f}",
               flush=True)
+    print(f"load average {os.getloadavg()[0]:.2f} at the end")
     return 0
 
 

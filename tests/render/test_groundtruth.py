@@ -152,3 +152,17 @@ def test_distortion_moves_the_ground_truth_like_opencv():
     rvec, _ = cv2.Rodrigues(R.T)
     ref, _ = cv2.projectPoints(pts, rvec, -R.T @ C, s.camera.K, s.camera.dist_coeffs)
     assert np.allclose(uv, ref.reshape(-1, 2), atol=1e-6)
+
+
+def test_frozen_and_plain_rendering_give_the_same_images(llvm_variant):
+    from .conftest import small_scene_dict
+
+    s = scenes.load(small_scene_dict())
+    frozen, plain = MitsubaRenderer(s, "clean"), MitsubaRenderer(s, "clean", freeze=False)
+    for f in range(len(s.trajectory)):
+        R, C = s.trajectory.R_world_cam[f], s.trajectory.C_world[f]
+        assert np.array_equal(frozen.render(R, C, seed=f), plain.render(R, C, seed=f))
+    shaded_f, shaded_p = MitsubaRenderer(s, "shaded"), MitsubaRenderer(s, "shaded", freeze=False)
+    for f in (0, 3):
+        R, C = s.trajectory.R_world_cam[f], s.trajectory.C_world[f]
+        assert np.array_equal(shaded_f.render(R, C, seed=f), shaded_p.render(R, C, seed=f))
