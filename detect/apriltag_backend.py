@@ -1,0 +1,86 @@
+"""The default backend: the upstream AprilTag library (AprilRobotics, PyPI ``apriltag-python``).
+
+libapriltag fits each quad's edges to image gradients at full resolution (``refine_edges``) and
+reports the homography centre; both are what makes its centres accurate to a few hundredths of a
+pixel on clean renders. Its pixel centres sit at i + 0.5: :meth:`AprilTagBackend.detect` subtracts
+0.5 so everything it returns is in OpenCV's convention (see :mod:`detect.detection`).
+"""
+
+from __future__ import annotations
+
+import apriltag as _apriltag
+import numpy as np
+
+from .detection import TagDetection
+from .errors import DetectError
+from .families import APRILTAG_FAMILIES, check_family
+from .image import check_gray_image
+
+#: libapriltag's corner order is (left-bottom, right-bottom, right-top, left-top) of the upright
+#: tag; these rows give :data:`detect.detection.CORNER_ORDER` (top-left, top-right, ...).
+_TO_CORNER_ORDER = [3, 2, 1, 0]
+
+#: The upstream library's pixel centres sit at i + 0.5; OpenCV's at i.
+LIBAPRILTAG_PIXEL_OFFSET = 0.5
+
+
+class AprilTagBackend:
+    """Detect tags of one family with libapriltag.
+
+    Parameters
+    ----------
+    family : str
+        libapriltag family name (``"tag36h11"`` ...).
+    decimate : float
+        ``quad_decimate``: quads are searched on an image this many times smaller; edges are
+        then refined and payloads decoded at full resolution. 2.0 is the binding's default.
+    refine_edges : bool
+        Snap quad edges to the full-resolution gradients (needed for sub-pixel centres when
+        ``decimate > 1``).
+    blur : float
+        ``quad_sigma``: Gaussian blur (pixels) of the image used to find quads.
+    threads : int
+        Worker threads inside libapriltag.
+    max_hamming : int
+        Largest number of corrected payload bits accepted (0 to 3).
+    """
+
+    name = "apriltag"
+
+    def __init__(self, family: str = "tag36h11", *, decimate: float = 2.0,
+                 refine_edges: bool = True, blur: float = 0.0, threads: int = 1,
+                 max_hamming: int = 1):
+        check_family(family, APRILTAG_FAMILIES, backend=self.name)
+        if not (isinstance(decimate, (int, float)) and decimate >= 1.0):
+            raise DetectError(f"decimate must be a number >= 1 (1 = full resolution), "
+                              f"got {decimate!r}")
+        if not (isinstance(blur, (int, float)) and blur >= 0.0):
+            raise DetectError(f"blur must be a standard deviation in pixels >= 0, got {blur!r}")
+        if not (isinstance(threads, int) and threads >= 1):
+            raise DetectError(f"threads must be an integer >= 1, got {threads!r}")
+        if max_hamming not in (0, 1, 2, 3):
+            raise DetectError(f"max_hamming must be 0, 1, 2 or 3, got {max_hamming!r}")
+        self.family = family
+        self.options = dict(decimate=float(decimate), refine_edges=bool(refine_edges),
+                            blur=float(blur), threads=int(threads), max_hamming=int(max_hamming))
+        self._detector = _apriltag.apriltag(family, threads=int(threads),
+                                            maxhamming=int(max_hamming),
+                                            decimate=float(decimate), blur=float(blur),
+                                            refine_edges=bool(refine_edges))
+
+    def detect(self, image) -> list[TagDetection]:
+        """(H, W) uint8 image -> the tags found, in the order libapriltag reports them."""
+        image = check_gray_image(image)
+        found = []
+        for d in self._detector.detect(image):
+            corners = np.asarray(d["lb-rb-rt-lt"], float)[_TO_CORNER_ORDER]
+            found.append(TagDetection(
+                tag_id=int(d["id"]), family=self.family,
+                center_px=np.asarray(d["center"], float) - LIBAPRILTAG_PIXEL_OFFSET,
+                corners_px=corners - LIBAPRILTAG_PIXEL_OFFSET,
+                decision_margin=float(d["margin"]), hamming=int(d["hamming"])))
+        return found
+
+    def __repr__(self) -> str:
+        opts = ", ".join(f"{k}={v!r}" for k, v in self.options.items())
+        return f"AprilTagBackend({self.family!r}, {opts})"

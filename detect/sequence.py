@@ -1,0 +1,254 @@
+"""A dataset folder in, ``detections.jsonl`` out.
+
+Reads (see issue 4's formats, written by ``p3p render``):
+
+- ``DIR/camera.json`` (required): :mod:`detect.camera`.
+- ``DIR/tags.json`` (optional): ``{"tags": [{"id", "family", "size", "control_point": 1|2|3,
+  ...}]}``. Tags with ``control_point`` 1, 2, 3 are P1, P2, P3 (without that key, the first
+  three in the list). Without the file, every tag36h11 tag is detected and nothing is expected.
+- ``DIR/frames.jsonl`` (optional): per frame ``index`` and ``image`` (relative path); without
+  it, the images in ``DIR/images/`` (or ``DIR`` itself) in name order, indexed 0, 1, ...
+
+Writes ``DIR/detections.jsonl`` atomically, one line per frame::
+
+    {"index": int, "image": str,
+     "tags": {"<id>": {"center_px": [u, v], "corners_px": [[u, v] x 4],
+                       "decision_margin": float, "hamming": int}},
+     "missing_ids": [...], "unexpected_ids": [...], "duplicate_ids": [...], "usable": bool}
+
+in OpenCV's pixel convention, corners in :data:`detect.detection.CORNER_ORDER`.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from .camera import Camera
+from .detector import make_detector
+from .errors import DetectError
+from .frame import FrameDetections, classify_frame
+from .image import read_gray_image
+
+DETECTIONS_FILE = "detections.jsonl"
+IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".tif", ".tiff", ".bmp", ".pgm")
+
+
+@dataclass(frozen=True)
+class TagSpec:
+    """A tag the scene names: id, family, side of the black square (m), control point or None."""
+
+    tag_id: int
+    family: str
+    size: float | None
+    control_point: int | None
+
+
+@dataclass(frozen=True)
+class Dataset:
+    """What detection needs from a dataset folder."""
+
+    root: Path
+    camera: Camera
+    tags: tuple[TagSpec, ...]
+    frames: tuple[tuple[int, str], ...]  # (index, image path relative to root)
+
+    @property
+    def control_ids(self) -> tuple[int, int, int] | None:
+        """Ids of P1, P2, P3, or None when the folder has no ``tags.json``."""
+        if not self.tags:
+            return None
+        by_cp = {t.control_point: t.tag_id for t in self.tags if t.control_point}
+        return (by_cp[1], by_cp[2], by_cp[3])
+
+    @property
+    def families(self) -> tuple[str, ...]:
+        return tuple(dict.fromkeys(t.family for t in self.tags)) or ("tag36h11",)
+
+
+def read_dataset(dataset_dir) -> Dataset:
+    """Read camera, tags and the frame list of a folder; :class:`DetectError` names what is wrong."""
+    root = Path(dataset_dir)
+    if not root.is_dir():
+        raise DetectError(f"dataset folder {root} does not exist; expected a folder with "
+                          "camera.json and images/ (as written by p3p render)")
+    camera = Camera.from_json(root / "camera.json")
+    tags = _read_tags(root / "tags.json")
+    frames = _read_frames(root)
+    return Dataset(root, camera, tags, frames)
+
+
+def _read_tags(path: Path) -> tuple[TagSpec, ...]:
+    if not path.exists():
+        return ()
+    try:
+        obj = json.loads(path.read_text())
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise DetectError(f"{path} is not readable JSON: {exc}") from None
+    items = obj.get("tags") if isinstance(obj, dict) else obj
+    if not isinstance(items, list) or not items:
+        raise DetectError(f'{path}: expected {{"tags": [{{"id": int, "family": str, '
+                          f'"control_point": 1|2|3, ...}}, ...]}} with at least three tags')
+    specs = []
+    for k, t in enumerate(items):
+        if not isinstance(t, dict) or "id" not in t:
+            raise DetectError(f'{path}: tags[{k}] must be an object with an "id", got {t!r}')
+        cp = t.get("control_point")
+        if cp is not None and cp not in (1, 2, 3):
+            raise DetectError(f"{path}: tags[{k}].control_point must be 1, 2 or 3, got {cp!r}")
+        specs.append(TagSpec(int(t["id"]), str(t.get("family", "tag36h11")),
+                             None if t.get("size") is None else float(t["size"]), cp))
+    if all(s.control_point is None for s in specs):
+        if len(specs) < 3:
+            raise DetectError(f"{path}: names {len(specs)} tag(s); P3P needs three control "
+                              "points")
+        specs = [TagSpec(s.tag_id, s.family, s.size, k + 1 if k < 3 else None)
+                 for k, s in enumerate(specs)]
+    cps = sorted(s.control_point for s in specs if s.control_point)
+    if cps != [1, 2, 3]:
+        raise DetectError(f"{path}: control_point values must be 1, 2 and 3 once each, got {cps}")
+    ids = [s.tag_id for s in specs]
+    if len(set(ids)) != len(ids):
+        raise DetectError(f"{path}: tag ids must be distinct, got {ids}")
+    return tuple(specs)
+
+
+def _read_frames(root: Path) -> tuple[tuple[int, str], ...]:
+    path = root / "frames.jsonl"
+    if path.exists():
+        frames = []
+        try:
+            lines = path.read_text().splitlines()
+        except (OSError, UnicodeDecodeError) as exc:
+            raise DetectError(f"{path} is not readable: {exc}") from None
+        for n, line in enumerate(lines, 1):
+            if not line.strip():
+                continue
+            try:
+                obj = json.loads(line)
+                index = int(obj["index"])
+            except (json.JSONDecodeError, KeyError, TypeError, ValueError):
+                raise DetectError(f'{path} line {n}: expected a JSON object with an integer '
+                                  f'"index" (and "image"), got {line[:80]!r}') from None
+            frames.append((index, str(obj.get("image", f"images/{index:06d}.png"))))
+        if not frames:
+            raise DetectError(f"{path} lists no frames")
+        return tuple(frames)
+    folder = root / "images" if (root / "images").is_dir() else root
+    images = sorted(p for p in folder.iterdir() if p.suffix.lower() in IMAGE_SUFFIXES)
+    if not images:
+        raise DetectError(f"no images in {folder}: expected {root}/images/000000.png ... "
+                          f"(or a frames.jsonl naming them)")
+    return tuple((k, str(p.relative_to(root))) for k, p in enumerate(images))
+
+
+def detect_frames(dataset: Dataset, *, backend: str = "apriltag", options: dict | None = None,
+                  progress: bool = False):
+    """Yield :class:`FrameDetections` for each frame of ``dataset``, in order.
+
+    Per-frame problems with tags (missing, duplicated, foreign) are statuses; an image that
+    cannot be read, or whose size is not the camera's, raises :class:`DetectError`.
+    """
+    detectors = [make_detector(backend, family, **(options or {})) for family in dataset.families]
+    control_ids = dataset.control_ids
+    known = [t.tag_id for t in dataset.tags]
+    frames = dataset.frames
+    if progress:
+        from tqdm import tqdm
+        frames = tqdm(frames, desc="detect", unit="frame", dynamic_ncols=True)
+    cam = dataset.camera
+    for index, rel in frames:
+        image = read_gray_image(dataset.root / rel)
+        if image.shape != (cam.height, cam.width):
+            raise DetectError(f"{dataset.root / rel} is {image.shape[1]}x{image.shape[0]} but "
+                              f"camera.json says {cam.width}x{cam.height}")
+        found = [d for det in detectors for d in det.detect(image)]
+        if len(detectors) > 1:
+            wanted = {(t.family, t.tag_id) for t in dataset.tags}
+            found = [d for d in found if (d.family, d.tag_id) in wanted
+                     or d.family == dataset.families[0]]
+        yield classify_frame(index, rel, found, control_ids, known)
+
+
+def detect_sequence(dataset_dir, *, backend: str = "apriltag", options: dict | None = None,
+                    progress: bool = True, output=None) -> Path:
+    """Detect tags in every frame of a dataset folder and write ``detections.jsonl``.
+
+    Parameters
+    ----------
+    dataset_dir : path
+        A folder from ``p3p render``, or a user's folder of images with a ``camera.json``.
+    backend : str
+        ``"apriltag"`` (default) or ``"aruco"``.
+    options : dict
+        Backend options (e.g. ``{"decimate": 2.0, "refine_edges": True}``).
+    progress : bool
+        Show a progress bar on stderr.
+    output : path, optional
+        Where to write; default ``dataset_dir/detections.jsonl``.
+
+    Returns the path written. The file appears only when every frame is done (written to a
+    temporary file, then renamed).
+    """
+    dataset = read_dataset(dataset_dir)
+    out = Path(output) if output is not None else dataset.root / DETECTIONS_FILE
+    tmp = out.with_name(out.name + ".tmp")
+    try:
+        with open(tmp, "w") as f:
+            for frame in detect_frames(dataset, backend=backend, options=options,
+                                       progress=progress):
+                f.write(json.dumps(frame.to_json(), separators=(",", ":")) + "\n")
+        os.replace(tmp, out)
+    finally:
+        if tmp.exists():
+            tmp.unlink()
+    return out
+
+
+def read_detections(dataset_dir, path=None) -> list[FrameDetections]:
+    """Read ``detections.jsonl`` back, with each frame's control ids from ``tags.json``."""
+    root = Path(dataset_dir)
+    path = Path(path) if path is not None else root / DETECTIONS_FILE
+    if not path.is_file():
+        raise DetectError(f"{path} does not exist; run p3p detect {root} first")
+    tags = _read_tags(root / "tags.json")
+    control = None
+    if tags:
+        by_cp = {t.control_point: t.tag_id for t in tags if t.control_point}
+        control = (by_cp[1], by_cp[2], by_cp[3])
+    family = tags[0].family if tags else "tag36h11"
+    frames = []
+    for n, line in enumerate(path.read_text().splitlines(), 1):
+        if not line.strip():
+            continue
+        try:
+            obj = json.loads(line)
+            frame = FrameDetections.from_json(obj, family=family, control_ids=control)
+        except (json.JSONDecodeError, KeyError, TypeError, ValueError) as exc:
+            raise DetectError(f"{path} line {n} is not a detections record: {exc}") from None
+        if control is None and frame.usable:
+            frame.control_ids = tuple(sorted(frame.tags))
+        frames.append(frame)
+    return frames
+
+
+def sequence_bearings(dataset_dir, frames: Sequence[FrameDetections] | None = None):
+    """Bearings of P1, P2, P3 for every frame: ``(index (N,), bearings_cam (N, 3, 3), usable (N,))``.
+
+    Unusable frames have NaN bearings. Reads ``detections.jsonl`` unless ``frames`` is given.
+    """
+    camera = Camera.from_json(Path(dataset_dir) / "camera.json")
+    frames = read_detections(dataset_dir) if frames is None else frames
+    index = np.array([f.index for f in frames], dtype=int)
+    usable = np.array([f.usable for f in frames], dtype=bool)
+    bearings = np.full((len(frames), 3, 3), np.nan)
+    for k, f in enumerate(frames):
+        b = f.bearings_cam(camera)
+        if b is not None:
+            bearings[k] = b
+    return index, bearings, usable
