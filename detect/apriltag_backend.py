@@ -11,10 +11,11 @@ from __future__ import annotations
 import apriltag as _apriltag
 import numpy as np
 
-from .detection import TagDetection
+from .detection import TagDetection, homography_center
 from .errors import DetectError
-from .families import APRILTAG_FAMILIES, check_family
+from .families import APRILTAG_FAMILIES, CELLS_ACROSS, check_family
 from .image import check_gray_image
+from .refine import refine_quad_edges
 
 #: libapriltag's corner order is (left-bottom, right-bottom, right-top, left-top) of the upright
 #: tag; these rows give :data:`detect.detection.CORNER_ORDER` (top-left, top-right, ...).
@@ -43,13 +44,17 @@ class AprilTagBackend:
         Worker threads inside libapriltag.
     max_hamming : int
         Largest number of corrected payload bits accepted (0 to 3).
+    fit_edges : bool
+        Afterwards, refit the four outer edges with :func:`detect.refine.refine_quad_edges`
+        (area-based edge positions, total-least-squares lines) and take corners and centre from
+        those lines. Classic families only (tag36h11, tag36h10, tag25h9, tag16h5).
     """
 
     name = "apriltag"
 
     def __init__(self, family: str = "tag36h11", *, decimate: float = 2.0,
                  refine_edges: bool = True, blur: float = 0.0, threads: int = 1,
-                 max_hamming: int = 1):
+                 max_hamming: int = 1, fit_edges: bool = False):
         check_family(family, APRILTAG_FAMILIES, backend=self.name)
         if not (isinstance(decimate, (int, float)) and decimate >= 1.0):
             raise DetectError(f"decimate must be a number >= 1 (1 = full resolution), "
@@ -60,9 +65,13 @@ class AprilTagBackend:
             raise DetectError(f"threads must be an integer >= 1, got {threads!r}")
         if max_hamming not in (0, 1, 2, 3):
             raise DetectError(f"max_hamming must be 0, 1, 2 or 3, got {max_hamming!r}")
+        if fit_edges and family not in CELLS_ACROSS:
+            raise DetectError(f"fit_edges needs a family whose black border is outermost "
+                              f"({', '.join(CELLS_ACROSS)}), got {family!r}")
         self.family = family
         self.options = dict(decimate=float(decimate), refine_edges=bool(refine_edges),
-                            blur=float(blur), threads=int(threads), max_hamming=int(max_hamming))
+                            blur=float(blur), threads=int(threads), max_hamming=int(max_hamming),
+                            fit_edges=bool(fit_edges))
         self._detector = _apriltag.apriltag(family, threads=int(threads),
                                             maxhamming=int(max_hamming),
                                             decimate=float(decimate), blur=float(blur),
@@ -73,11 +82,14 @@ class AprilTagBackend:
         image = check_gray_image(image)
         found = []
         for d in self._detector.detect(image):
-            corners = np.asarray(d["lb-rb-rt-lt"], float)[_TO_CORNER_ORDER]
+            corners = (np.asarray(d["lb-rb-rt-lt"], float)[_TO_CORNER_ORDER]
+                       - LIBAPRILTAG_PIXEL_OFFSET)
+            center = np.asarray(d["center"], float) - LIBAPRILTAG_PIXEL_OFFSET
+            if self.options["fit_edges"]:
+                corners = refine_quad_edges(image, corners, CELLS_ACROSS[self.family])
+                center = homography_center(corners)
             found.append(TagDetection(
-                tag_id=int(d["id"]), family=self.family,
-                center_px=np.asarray(d["center"], float) - LIBAPRILTAG_PIXEL_OFFSET,
-                corners_px=corners - LIBAPRILTAG_PIXEL_OFFSET,
+                tag_id=int(d["id"]), family=self.family, center_px=center, corners_px=corners,
                 decision_margin=float(d["margin"]), hamming=int(d["hamming"])))
         return found
 

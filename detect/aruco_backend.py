@@ -13,13 +13,17 @@ import numpy as np
 
 from .detection import TagDetection, homography_center
 from .errors import DetectError
-from .families import ARUCO_DICTIONARIES, check_family
+from .families import ARUCO_DICTIONARIES, CELLS_ACROSS, check_family
 from .image import check_gray_image
+from .refine import refine_quad_edges
 
 #: aruco corner k of its (180-degree rotated) marker -> :data:`detect.detection.CORNER_ORDER`.
 _TO_CORNER_ORDER = [2, 3, 0, 1]
 
+#: Corner refinements: OpenCV's own, or ``"edges"``: aruco's unrefined corners, then the four
+#: outer edges refitted by :func:`detect.refine.refine_quad_edges` (the most accurate).
 REFINEMENTS = {
+    "edges": cv2.aruco.CORNER_REFINE_NONE,
     "none": cv2.aruco.CORNER_REFINE_NONE,
     "subpix": cv2.aruco.CORNER_REFINE_SUBPIX,
     "contour": cv2.aruco.CORNER_REFINE_CONTOUR,
@@ -38,15 +42,15 @@ class ArucoBackend:
     family : str
         libapriltag family name; only those in :data:`detect.families.ARUCO_DICTIONARIES`.
     refinement : str
-        Corner refinement: ``"subpix"`` (cornerSubPix, default), ``"contour"``, ``"apriltag"``
-        or ``"none"``.
+        Corner refinement: ``"edges"`` (default; see :data:`REFINEMENTS`), or OpenCV's
+        ``"subpix"`` (cornerSubPix), ``"contour"``, ``"apriltag"``, ``"none"``.
     win_size : int
         Half window of the sub-pixel corner search, pixels.
     """
 
     name = "aruco"
 
-    def __init__(self, family: str = "tag36h11", *, refinement: str = "subpix",
+    def __init__(self, family: str = "tag36h11", *, refinement: str = "edges",
                  win_size: int = 5):
         check_family(family, tuple(ARUCO_DICTIONARIES), backend=self.name)
         if refinement not in REFINEMENTS:
@@ -75,6 +79,8 @@ class ArucoBackend:
             quad_aruco = np.asarray(quad, float).reshape(4, 2)
             hamming, margin = self._read_payload(image, quad_aruco, int(tag_id))
             c = quad_aruco[_TO_CORNER_ORDER]
+            if self.options["refinement"] == "edges":
+                c = refine_quad_edges(image, c, CELLS_ACROSS[self.family])
             found.append(TagDetection(tag_id=int(tag_id), family=self.family,
                                       center_px=homography_center(c), corners_px=c,
                                       decision_margin=margin, hamming=hamming))

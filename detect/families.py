@@ -27,3 +27,8 @@ def check_family(family: str, known=APRILTAG_FAMILIES, *, backend: str = "aprilt
         raise DetectError(f"tag family {family!r} is not known to the {backend} backend; "
                           f"expected one of {', '.join(known)}")
     return family
+
+
+#: Cells across the black square of the classic families, whose black border is the outermost
+#: dark ring with a white quiet zone around it (what :mod:`detect.refine` fits).
+CELLS_ACROSS = {"tag36h11": 8, "tag36h10": 8, "tag25h9": 7, "tag16h5": 6}

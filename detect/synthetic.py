@@ -1,9 +1,11 @@
 """Exact synthetic images of AprilTags, for testing and benchmarking detection without a renderer.
 
 Each tag is a planar square imaged through a known homography. Every output pixel is the average
-of ``supersample**2`` point samples of the exact tag pattern spread over the pixel's area (a box
-filter), so the image is the area-integral of the ideal projection up to sampling error, and the
-true centre and corners are the homography images of the tag's centre and corners, known exactly.
+of ``supersample**2`` point samples of the exact tag pattern over the pixel's area (a box filter),
+one sample jittered at random inside each of the S x S strata, so each pixel is an unbiased
+estimate of the area-integral of the ideal projection (regular, unjittered samples would quantise
+the coverage of an edge to 1/S and shift axis-aligned edges by up to 1/(2S) pixel), and the true
+centre and corners are the homography images of the tag's centre and corners, known exactly.
 
 Cell coordinates of a tag: x to the right, y down the tag as drawn upright in libapriltag's tag
 images; the black square spans [0, m] x [0, m] with m = bits + 2 (m = 8 for tag36h11), cell (i, j)
@@ -80,7 +82,8 @@ def render_tags(shape, tags, *, supersample: int = 8, background=128.0, black: f
     h, w = shape
     img = np.broadcast_to(np.asarray(background, float), (h, w)).copy()
     S = int(supersample)
-    offsets = (np.arange(S) + 0.5) / S - 0.5
+    rng = np.random.default_rng(seed)
+    offsets = np.arange(S) / S - 0.5  # stratum starts; each sample is jittered inside its stratum
     for cells, H in tags:
         m = cells.shape[0]
         H = np.asarray(H, float)
@@ -93,6 +96,8 @@ def render_tags(shape, tags, *, supersample: int = 8, background=128.0, black: f
         xs = (np.arange(x0, x1)[:, None] + offsets).ravel()
         ys = (np.arange(y0, y1)[:, None] + offsets).ravel()
         X, Y = np.meshgrid(xs, ys)
+        X = X + rng.uniform(0.0, 1.0 / S, X.shape)
+        Y = Y + rng.uniform(0.0, 1.0 / S, Y.shape)
         q = np.linalg.inv(H) @ np.stack([X.ravel(), Y.ravel(), np.ones(X.size)])
         front = q[2] > 0
         qx, qy = q[0] / q[2], q[1] / q[2]
@@ -108,7 +113,7 @@ def render_tags(shape, tags, *, supersample: int = 8, background=128.0, black: f
         patch = img[y0:y1, x0:x1]
         patch[:] = (total + (S * S - cover) * patch) / (S * S)
     if noise_sigma > 0:
-        img += np.random.default_rng(seed).normal(0.0, noise_sigma, img.shape)
+        img += rng.normal(0.0, noise_sigma, img.shape)
     return np.clip(np.round(img), 0, 255).astype(np.uint8)
 
 
