@@ -165,8 +165,9 @@ def write_synthetic_dataset(out_dir, *, n_frames: int = 4, width: int = 640, hei
 
     Three control tags face up on z = 0 on a circle; the camera circles above, looking at their
     centroid. ``extra_tags``: ``(id, center_world)`` pairs of tags drawn but not named in
-    ``tags.json`` (foreign, or a duplicate of a control id). ``edit_image(index, image)`` may
-    alter each image before it is saved (e.g. cover a tag). Returns the folder's Path.
+    ``tags.json`` (foreign, or a duplicate of a control id). ``edit_image(index, image, truth)``
+    may alter each image before it is saved (e.g. cover a tag); ``truth`` is the frame's
+    ``{"<id>": {"center_px", "corners_px", "visible"}}``. Returns the folder's Path.
     """
     import json
     from pathlib import Path
@@ -214,7 +215,7 @@ def write_synthetic_dataset(out_dir, *, n_frames: int = 4, width: int = 640, hei
         image = render_tags((height, width), drawn, supersample=supersample,
                             noise_sigma=noise_sigma, seed=seed + k)
         if edit_image is not None:
-            image = edit_image(k, image)
+            image = edit_image(k, image, truth)
         name = f"images/{k:06d}.png"
         cv2.imwrite(str(out / name), image)
         lines.append(json.dumps({"index": k, "timestamp": k / 30.0,

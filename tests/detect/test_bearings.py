@@ -1,0 +1,109 @@
+"""Pixels become unit bearings in OpenCV's camera frame; control points keep the order P1, P2, P3."""
+
+import json
+
+import cv2
+import numpy as np
+import pytest
+
+from detect import (Camera, DetectError, bearings_from_pixels, control_point_bearings,
+                    cosines_from_bearings, read_detections, sequence_bearings)
+
+K = np.array([[554.0, 0.0, 319.5], [0.0, 550.0, 239.5], [0.0, 0.0, 1.0]])
+
+
+def random_points_cam(rng, n):
+    p = rng.uniform([-1, -0.8, 1.0], [1, 0.8, 4.0], size=(n, 3))
+    return p
+
+
+def test_bearings_are_unit_rays_through_the_pixels():
+    rng = np.random.default_rng(0)
+    X = random_points_cam(rng, 50)
+    uv = (K @ X.T).T
+    uv = uv[:, :2] / uv[:, 2:]
+    b = bearings_from_pixels(uv, Camera(640, 480, K))
+    assert np.allclose(np.linalg.norm(b, axis=1), 1.0)
+    assert np.allclose(b, X / np.linalg.norm(X, axis=1, keepdims=True), atol=1e-12)
+
+
+def test_principal_point_maps_to_the_optical_axis():
+    b = bearings_from_pixels([319.5, 239.5], Camera(640, 480, K))
+    assert np.allclose(b, [0, 0, 1])
+    # x right, y down.
+    right, down = bearings_from_pixels([[400.0, 239.5], [319.5, 300.0]], Camera(640, 480, K))
+    assert right[0] > 0 and abs(right[1]) < 1e-15 and down[1] > 0
+
+
+@pytest.mark.parametrize("model,coeffs", [
+    ("opencv", [-0.28, 0.09, 0.0007, -0.0004, -0.01]),
+    ("opencv", [0.05, -0.02, 0.0, 0.0]),
+    ("fisheye", [0.05, -0.01, 0.002, -0.0005]),
+])
+def test_distorted_pixels_are_undistorted_before_becoming_bearings(model, coeffs):
+    rng = np.random.default_rng(1)
+    X = random_points_cam(rng, 40)
+    cam = Camera(640, 480, K, model, np.array(coeffs))
+    if model == "opencv":
+        uv, _ = cv2.projectPoints(X, np.zeros(3), np.zeros(3), K, np.array(coeffs))
+    else:
+        uv, _ = cv2.fisheye.projectPoints(X.reshape(-1, 1, 3), np.zeros(3), np.zeros(3), K,
+                                          np.array(coeffs))
+    b = bearings_from_pixels(uv.reshape(-1, 2), cam)
+    truth = X / np.linalg.norm(X, axis=1, keepdims=True)
+    angle = np.arccos(np.clip(np.einsum("ij,ij->i", b, truth), -1, 1))
+    assert angle.max() < 1e-7  # rad, about 5e-5 px; a pixel is about 1.8e-3 rad here
+
+
+def test_batches_keep_their_shape():
+    uv = np.full((5, 3, 2), 300.0)
+    assert bearings_from_pixels(uv, Camera(640, 480, K)).shape == (5, 3, 3)
+
+
+def test_control_point_bearings_follow_the_given_order_and_cosines_follow_rieck():
+    cam = Camera(640, 480, K)
+    centers = {7: [100.0, 100.0], 3: [500.0, 120.0], 11: [300.0, 400.0], 42: [10.0, 10.0]}
+    B = control_point_bearings(centers, (3, 11, 7), cam)
+    assert np.allclose(B, bearings_from_pixels(np.array([centers[3], centers[11], centers[7]]),
+                                               cam))
+    c = cosines_from_bearings(B)
+    assert np.allclose(c, [B[1] @ B[2], B[2] @ B[0], B[0] @ B[1]])
+    with pytest.raises(DetectError, match="not usable"):
+        control_point_bearings({3: [1.0, 2.0]}, (3, 11, 7), cam)
+    with pytest.raises(DetectError, match="three distinct"):
+        control_point_bearings(centers, (3, 3, 7), cam)
+
+
+def test_bad_pixels_are_clear_errors():
+    cam = Camera(640, 480, K)
+    with pytest.raises(DetectError, match=r"shape \(..., 2\)"):
+        bearings_from_pixels([1.0, 2.0, 3.0], cam)
+    with pytest.raises(DetectError, match="NaN"):
+        bearings_from_pixels([np.nan, 2.0], cam)
+    with pytest.raises(DetectError, match="detect.Camera"):
+        bearings_from_pixels([1.0, 2.0], K)
+
+
+def test_bearings_of_a_detected_sequence_match_the_ground_truth(dataset_dir):
+    from detect import detect_sequence
+
+    detect_sequence(dataset_dir, progress=False, options={"fit_edges": True})
+    index, B, usable = sequence_bearings(dataset_dir)
+    assert usable.all() and B.shape == (len(index), 3, 3)
+    tags = json.loads((dataset_dir / "tags.json").read_text())["tags"]
+    P = np.array([t["center_world"] for t in sorted(tags, key=lambda t: t["control_point"])])
+    errors = []
+    for k, line in enumerate((dataset_dir / "frames.jsonl").read_text().splitlines()):
+        f = json.loads(line)
+        R_world_cam, C = np.array(f["R_world_cam"]), np.array(f["C_world"])
+        X = (P - C) @ R_world_cam  # rows: R_world_cam.T @ (P_j - C)
+        truth = X / np.linalg.norm(X, axis=1, keepdims=True)
+        errors.append(np.arccos(np.clip(np.einsum("ij,ij->i", B[k], truth), -1, 1)))
+    errors = np.concatenate(errors)
+    print(f"bearing angular error: RMS {np.sqrt(np.mean(errors**2)) * 1e6:.1f} urad, "
+          f"max {errors.max() * 1e6:.1f} urad (1 px = {1e6 / 554:.0f} urad)")
+    assert errors.max() < 0.1 / 554  # a tenth of a pixel
+    frames = read_detections(dataset_dir)
+    assert frames[0].control_ids == (0, 1, 2)
+    assert np.allclose(frames[0].cosines(Camera.from_json(dataset_dir / "camera.json")),
+                       cosines_from_bearings(B[0]))
