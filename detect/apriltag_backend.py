@@ -17,10 +17,6 @@ from .families import APRILTAG_FAMILIES, CELLS_ACROSS, check_family
 from .image import check_gray_image
 from .refine import refine_quad_edges
 
-#: libapriltag's corner order is (left-bottom, right-bottom, right-top, left-top) of the upright
-#: tag; these rows give :data:`detect.detection.CORNER_ORDER` (top-left, top-right, ...).
-_TO_CORNER_ORDER = [3, 2, 1, 0]
-
 #: The upstream library's pixel centres sit at i + 0.5; OpenCV's at i.
 LIBAPRILTAG_PIXEL_OFFSET = 0.5
 
@@ -82,8 +78,8 @@ class AprilTagBackend:
         image = check_gray_image(image)
         found = []
         for d in self._detector.detect(image):
-            corners = (np.asarray(d["lb-rb-rt-lt"], float)[_TO_CORNER_ORDER]
-                       - LIBAPRILTAG_PIXEL_OFFSET)
+            # libapriltag's order is :data:`detect.detection.CORNER_ORDER`.
+            corners = np.asarray(d["lb-rb-rt-lt"], float) - LIBAPRILTAG_PIXEL_OFFSET
             center = np.asarray(d["center"], float) - LIBAPRILTAG_PIXEL_OFFSET
             if self.options["fit_edges"]:
                 corners = refine_quad_edges(image, corners, CELLS_ACROSS[self.family])

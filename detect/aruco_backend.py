@@ -17,8 +17,10 @@ from .families import ARUCO_DICTIONARIES, CELLS_ACROSS, check_family
 from .image import check_gray_image
 from .refine import refine_quad_edges
 
-#: aruco corner k of its (180-degree rotated) marker -> :data:`detect.detection.CORNER_ORDER`.
-_TO_CORNER_ORDER = [2, 3, 0, 1]
+#: aruco's corners are (top-left, top-right, bottom-right, bottom-left) of its own marker image,
+#: which is libapriltag's rotated by 180 degrees, so they are libapriltag's (rb, lb, lt, rt); these
+#: rows give :data:`detect.detection.CORNER_ORDER` (lb, rb, rt, lt).
+_TO_CORNER_ORDER = [1, 0, 3, 2]
 
 #: Corner refinements: OpenCV's own, or ``"edges"``: aruco's unrefined corners, then the four
 #: outer edges refitted by :func:`detect.refine.refine_quad_edges` (the most accurate).

@@ -8,11 +8,12 @@ backend subtracts 0.5 before anything leaves it.)
 
 Corner order
 ------------
-``corners_px`` row k is the image of corner k of the tag as the tag is drawn upright in
-libapriltag's own tag images (apriltag-imgs, ``tag36_11_00000.png`` ...): top-left, top-right,
-bottom-right, bottom-left of the tag's black square. Seen from the front in an image with y down
-this runs clockwise. In libapriltag's tag coordinates, whose homography maps (-1, -1) ... (1, 1)
-to the image with y down, these are (-1, -1), (1, -1), (1, 1), (-1, 1).
+libapriltag's own, which the dataset's ground truth (``tags.json``, ``frames.jsonl``) uses too:
+``corners_px`` row k is the image of corner k of the tag's black square as the tag is drawn
+upright in libapriltag's tag images (apriltag-imgs, ``tag36_11_00000.png`` ...): bottom-left,
+bottom-right, top-right, top-left ("lb-rb-rt-lt"). Seen from the front, with the image's y down,
+this runs counter-clockwise on the tag. In a tag frame with x right and y up on the tag and the
+centre at the origin, the corners are (-1, -1), (1, -1), (1, 1), (-1, 1) times half the size.
 
 Centre
 ------
@@ -28,7 +29,7 @@ from dataclasses import dataclass
 import numpy as np
 
 #: Names of the four corners, in the order of ``TagDetection.corners_px``.
-CORNER_ORDER = ("top-left", "top-right", "bottom-right", "bottom-left")
+CORNER_ORDER = ("bottom-left", "bottom-right", "top-right", "top-left")
 
 
 @dataclass(frozen=True, eq=False)

@@ -117,6 +117,11 @@ def render_tags(shape, tags, *, supersample: int = 8, background=128.0, black: f
     return np.clip(np.round(img), 0, 255).astype(np.uint8)
 
 
+def corner_cells(m):
+    """Cell coordinates of the black square's corners in :data:`detect.detection.CORNER_ORDER`."""
+    return [[0, m], [m, m], [m, 0], [0, 0]]
+
+
 def project_cells(H, points_cells) -> np.ndarray:
     """(N, 2) tag cell coordinates -> (N, 2) pixels through the homography H."""
     pts = np.asarray(points_cells, float).reshape(-1, 2)
@@ -126,11 +131,12 @@ def project_cells(H, points_cells) -> np.ndarray:
 def tag_truth(H, cells_per_side: int):
     """Exact (center_px (2,), corners_px (4, 2)) of a tag rendered through H.
 
-    Corners in :data:`detect.detection.CORNER_ORDER`.
+    Corners in :data:`detect.detection.CORNER_ORDER` (bottom-left, bottom-right, top-right,
+    top-left of the upright tag; cell y runs down the tag).
     """
     m = cells_per_side
     center = project_cells(H, [[m / 2, m / 2]])[0]
-    corners = project_cells(H, [[0, 0], [m, 0], [m, m], [0, m]])
+    corners = project_cells(H, corner_cells(m))
     return center, corners
 
 
@@ -151,7 +157,7 @@ def ground_tag_world(center_world, size_m, family="tag36h11"):
     m = tag_cells(family, 0).shape[0]
     right, down = np.array([1.0, 0, 0]), np.array([0, -1.0, 0])
     origin, ex, ey = tag_cell_frame(center_world, right, down, size_m, m)
-    corners = np.array([origin + a * ex + b * ey for a, b in ((0, 0), (m, 0), (m, m), (0, m))])
+    corners = np.array([origin + a * ex + b * ey for a, b in corner_cells(m)])
     return m, origin, ex, ey, corners
 
 
