@@ -14,7 +14,7 @@ from .aruco_backend import ArucoBackend
 from .bearings import bearings_from_pixels, control_point_bearings, cosines_from_bearings
 from .camera import Camera
 from .detection import CORNER_ORDER, TagDetection, homography_center
-from .detector import BACKENDS, make_detector
+from .detector import BACKENDS, PRESETS, make_detector, preset_options
 from .errors import DetectError
 from .frame import FrameDetections, classify_frame
 from .image import check_gray_image, read_gray_image
@@ -26,5 +26,5 @@ __all__ = [
     "Dataset", "DetectError", "FrameDetections", "TagDetection", "TagSpec", "bearings_from_pixels",
     "check_gray_image", "classify_frame", "control_point_bearings", "cosines_from_bearings",
     "detect_frames", "detect_sequence", "make_detector", "read_dataset", "read_detections",
-    "read_gray_image", "sequence_bearings",
+    "read_gray_image", "sequence_bearings", "PRESETS", "preset_options",
 ]

@@ -15,7 +15,7 @@ from .detection import TagDetection, homography_center
 from .errors import DetectError
 from .families import APRILTAG_FAMILIES, CELLS_ACROSS, check_family
 from .image import check_gray_image
-from .refine import refine_quad_edges
+from .refine import refine_quads
 
 #: The upstream library's pixel centres sit at i + 0.5; OpenCV's at i.
 LIBAPRILTAG_PIXEL_OFFSET = 0.5
@@ -76,18 +76,19 @@ class AprilTagBackend:
     def detect(self, image) -> list[TagDetection]:
         """(H, W) uint8 image -> the tags found, in the order libapriltag reports them."""
         image = check_gray_image(image)
-        found = []
-        for d in self._detector.detect(image):
-            # libapriltag's order is :data:`detect.detection.CORNER_ORDER`.
-            corners = np.asarray(d["lb-rb-rt-lt"], float) - LIBAPRILTAG_PIXEL_OFFSET
-            center = np.asarray(d["center"], float) - LIBAPRILTAG_PIXEL_OFFSET
-            if self.options["fit_edges"]:
-                corners = refine_quad_edges(image, corners, CELLS_ACROSS[self.family])
-                center = homography_center(corners)
-            found.append(TagDetection(
-                tag_id=int(d["id"]), family=self.family, center_px=center, corners_px=corners,
-                decision_margin=float(d["margin"]), hamming=int(d["hamming"])))
-        return found
+        raw = self._detector.detect(image)
+        # libapriltag's order is :data:`detect.detection.CORNER_ORDER`.
+        corners = np.array([d["lb-rb-rt-lt"] for d in raw], float).reshape(-1, 4, 2)
+        corners -= LIBAPRILTAG_PIXEL_OFFSET
+        centers = np.array([d["center"] for d in raw], float).reshape(-1, 2)
+        centers -= LIBAPRILTAG_PIXEL_OFFSET
+        if self.options["fit_edges"] and len(raw):
+            corners = refine_quads(image, corners, CELLS_ACROSS[self.family])
+            centers = np.array([homography_center(c) for c in corners])
+        return [TagDetection(tag_id=int(d["id"]), family=self.family, center_px=centers[k],
+                             corners_px=corners[k], decision_margin=float(d["margin"]),
+                             hamming=int(d["hamming"]))
+                for k, d in enumerate(raw)]
 
     def __repr__(self) -> str:
         opts = ", ".join(f"{k}={v!r}" for k, v in self.options.items())

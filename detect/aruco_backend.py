@@ -15,7 +15,7 @@ from .detection import TagDetection, homography_center
 from .errors import DetectError
 from .families import ARUCO_DICTIONARIES, CELLS_ACROSS, check_family
 from .image import check_gray_image
-from .refine import refine_quad_edges
+from .refine import refine_quads
 
 #: aruco's corners are (top-left, top-right, bottom-right, bottom-left) of its own marker image,
 #: which is libapriltag's rotated by 180 degrees, so they are libapriltag's (rb, lb, lt, rt); these
@@ -76,15 +76,15 @@ class ArucoBackend:
         corners, ids, _ = self._detector.detectMarkers(image)
         if ids is None:
             return []
+        quads_aruco = np.asarray(corners, float).reshape(-1, 4, 2)
+        quads = quads_aruco[:, _TO_CORNER_ORDER]
+        if self.options["refinement"] == "edges":
+            quads = refine_quads(image, quads, CELLS_ACROSS[self.family], passes=2)
         found = []
-        for quad, tag_id in zip(corners, ids.ravel()):
-            quad_aruco = np.asarray(quad, float).reshape(4, 2)
+        for quad_aruco, quad, tag_id in zip(quads_aruco, quads, ids.ravel()):
             hamming, margin = self._read_payload(image, quad_aruco, int(tag_id))
-            c = quad_aruco[_TO_CORNER_ORDER]
-            if self.options["refinement"] == "edges":
-                c = refine_quad_edges(image, c, CELLS_ACROSS[self.family])
             found.append(TagDetection(tag_id=int(tag_id), family=self.family,
-                                      center_px=homography_center(c), corners_px=c,
+                                      center_px=homography_center(quad), corners_px=quad,
                                       decision_margin=margin, hamming=hamming))
         return found
 

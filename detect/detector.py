@@ -8,6 +8,32 @@ from .errors import DetectError
 
 BACKENDS = {"apriltag": AprilTagBackend, "aruco": ArucoBackend}
 
+#: Named option sets per backend. ``"library"``: the library's own defaults (libapriltag through
+#: apriltag-python: quad_decimate 2, refine_edges on, no blur; OpenCV: cornerSubPix).
+#: ``"tuned"`` (the default of :func:`detect.detect_sequence` and ``p3p detect``): what the
+#: detection benchmark (``python -m eval.bench.detect``) found fastest at the best accuracy on
+#: noisy 640x480 frames: quads found on a blurred copy (quad_sigma 0.8, which stops pixel noise
+#: from seeding thousands of tiny segments and cuts libapriltag's time about four-fold), then
+#: the outer edges refitted (:mod:`detect.refine`), which halves the centre error.
+PRESETS = {
+    "apriltag": {"library": {},
+                 "tuned": {"decimate": 2.0, "blur": 0.8, "refine_edges": True,
+                           "fit_edges": True}},
+    "aruco": {"library": {"refinement": "subpix"},
+              "tuned": {"refinement": "edges"}},
+}
+
+
+def preset_options(backend: str, preset: str = "tuned") -> dict:
+    """The options of a named preset (see :data:`PRESETS`)."""
+    if backend not in PRESETS:
+        raise DetectError(f"detection backend {backend!r} is unknown; expected one of "
+                          f"{', '.join(BACKENDS)}")
+    if preset not in PRESETS[backend]:
+        raise DetectError(f"preset {preset!r} is unknown; expected one of "
+                          f"{', '.join(PRESETS[backend])}")
+    return dict(PRESETS[backend][preset])
+
 
 def make_detector(backend: str = "apriltag", family: str = "tag36h11", **options):
     """A detector object with ``.detect(image) -> list[TagDetection]``.

@@ -30,7 +30,7 @@ from pathlib import Path
 import numpy as np
 
 from .camera import Camera
-from .detector import make_detector
+from .detector import make_detector, preset_options
 from .errors import DetectError
 from .frame import FrameDetections, classify_frame
 from .image import read_gray_image
@@ -148,13 +148,14 @@ def _read_frames(root: Path) -> tuple[tuple[int, str], ...]:
 
 
 def detect_frames(dataset: Dataset, *, backend: str = "apriltag", options: dict | None = None,
-                  progress: bool = False):
+                  preset: str = "tuned", progress: bool = False):
     """Yield :class:`FrameDetections` for each frame of ``dataset``, in order.
 
     Per-frame problems with tags (missing, duplicated, foreign) are statuses; an image that
     cannot be read, or whose size is not the camera's, raises :class:`DetectError`.
     """
-    detectors = [make_detector(backend, family, **(options or {})) for family in dataset.families]
+    opts = {**preset_options(backend, preset), **(options or {})}
+    detectors = [make_detector(backend, family, **opts) for family in dataset.families]
     control_ids = dataset.control_ids
     known = [t.tag_id for t in dataset.tags]
     frames = dataset.frames
@@ -176,7 +177,7 @@ def detect_frames(dataset: Dataset, *, backend: str = "apriltag", options: dict 
 
 
 def detect_sequence(dataset_dir, *, backend: str = "apriltag", options: dict | None = None,
-                    progress: bool = True, output=None) -> Path:
+                    preset: str = "tuned", progress: bool = True, output=None) -> Path:
     """Detect tags in every frame of a dataset folder and write ``detections.jsonl``.
 
     Parameters
@@ -186,7 +187,9 @@ def detect_sequence(dataset_dir, *, backend: str = "apriltag", options: dict | N
     backend : str
         ``"apriltag"`` (default) or ``"aruco"``.
     options : dict
-        Backend options (e.g. ``{"decimate": 2.0, "refine_edges": True}``).
+        Backend options over the preset's (e.g. ``{"decimate": 3.0, "fit_edges": False}``).
+    preset : str
+        ``"tuned"`` (default) or ``"library"`` (see :data:`detect.detector.PRESETS`).
     progress : bool
         Show a progress bar on stderr.
     output : path, optional
@@ -201,7 +204,7 @@ def detect_sequence(dataset_dir, *, backend: str = "apriltag", options: dict | N
     try:
         with open(tmp, "w") as f:
             for frame in detect_frames(dataset, backend=backend, options=options,
-                                       progress=progress):
+                                       preset=preset, progress=progress):
                 f.write(json.dumps(frame.to_json(), separators=(",", ":")) + "\n")
         os.replace(tmp, out)
     finally:

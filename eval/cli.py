@@ -29,10 +29,18 @@ def add_detect_command(sub) -> None:
                    "optionally tags.json and frames.jsonl)")
     p.add_argument("--backend", choices=["apriltag", "aruco"], default="apriltag",
                    help="upstream libapriltag (default) or OpenCV's aruco")
+    p.add_argument("--preset", choices=["tuned", "library"], default="tuned",
+                   help="tuned (default: blurred quad search and edge refit, the most accurate) "
+                        "or the library's own defaults")
     p.add_argument("--decimate", type=float, default=None,
-                   help="apriltag: quad_decimate (default 2.0; 1 = full resolution)")
+                   help="apriltag: quad_decimate (1 = full resolution; preset: 2)")
+    p.add_argument("--blur", type=float, default=None,
+                   help="apriltag: quad_sigma, Gaussian blur in pixels of the image quads are "
+                        "searched in (tuned: 0.8)")
     p.add_argument("--no-refine-edges", action="store_true",
                    help="apriltag: do not snap quad edges to image gradients")
+    p.add_argument("--no-fit-edges", action="store_true",
+                   help="apriltag: skip the final edge refit of the tuned preset")
     p.add_argument("--threads", type=int, default=None, help="apriltag: worker threads")
     p.add_argument("--output", default=None, help="where to write (default DIR/detections.jsonl)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
@@ -42,21 +50,18 @@ def add_detect_command(sub) -> None:
 def _run_detect(args) -> int:
     from detect import DetectError, detect_sequence, read_detections
 
-    options = {}
-    if args.backend == "apriltag":
-        if args.decimate is not None:
-            options["decimate"] = args.decimate
-        if args.no_refine_edges:
-            options["refine_edges"] = False
-        if args.threads is not None:
-            options["threads"] = args.threads
-    elif args.decimate is not None or args.no_refine_edges or args.threads is not None:
-        print("p3p detect: --decimate, --no-refine-edges and --threads apply to the apriltag "
-              "backend only", file=sys.stderr)
+    apriltag_only = {"decimate": args.decimate, "blur": args.blur, "threads": args.threads,
+                     "refine_edges": False if args.no_refine_edges else None,
+                     "fit_edges": False if args.no_fit_edges else None}
+    options = {k: v for k, v in apriltag_only.items() if v is not None}
+    if options and args.backend != "apriltag":
+        print("p3p detect: --decimate, --blur, --no-refine-edges, --no-fit-edges and --threads "
+              "apply to the apriltag backend only", file=sys.stderr)
         return 2
     try:
         out = detect_sequence(args.dir, backend=args.backend, options=options,
-                              progress=not args.no_progress, output=args.output)
+                              preset=args.preset, progress=not args.no_progress,
+                              output=args.output)
         frames = read_detections(args.dir, out)
     except DetectError as exc:
         print(f"p3p detect: {exc}", file=sys.stderr)
