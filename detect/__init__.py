@@ -11,7 +11,8 @@ reads images and ``camera.json``/``tags.json``/``frames.jsonl``.
 
 from .apriltag_backend import AprilTagBackend
 from .aruco_backend import ArucoBackend
-from .bearings import bearings_from_pixels, control_point_bearings, cosines_from_bearings
+from .bearings import (bearings_from_pixels, center_from_corners, control_point_bearings,
+                       cosines_from_bearings, distort_normalized, normalized_from_pixels)
 from .camera import Camera
 from .detection import CORNER_ORDER, TagDetection, homography_center
 from .detector import BACKENDS, PRESETS, make_detector, preset_options
@@ -26,5 +27,6 @@ __all__ = [
     "Dataset", "DetectError", "FrameDetections", "TagDetection", "TagSpec", "bearings_from_pixels",
     "check_gray_image", "classify_frame", "control_point_bearings", "cosines_from_bearings",
     "detect_frames", "detect_sequence", "make_detector", "read_dataset", "read_detections",
-    "read_gray_image", "sequence_bearings", "PRESETS", "preset_options",
+    "read_gray_image", "sequence_bearings", "PRESETS", "preset_options", "center_from_corners",
+    "distort_normalized", "normalized_from_pixels",
 ]

@@ -17,17 +17,19 @@ import numpy as np
 from track.conventions import cosines_from_bearings
 
 from .camera import Camera
+from .detection import homography_center
 from .errors import DetectError
 
-__all__ = ["bearings_from_pixels", "control_point_bearings", "cosines_from_bearings"]
+__all__ = ["bearings_from_pixels", "center_from_corners", "control_point_bearings",
+           "cosines_from_bearings", "distort_normalized", "normalized_from_pixels"]
 
 _UNDISTORT_CRITERIA = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 100, 1e-14)
 
 
-def bearings_from_pixels(pixels_px, camera: Camera) -> np.ndarray:
-    """(..., 2) pixels -> (..., 3) unit bearings in the camera frame.
+def normalized_from_pixels(pixels_px, camera: Camera) -> np.ndarray:
+    """(..., 2) pixels -> (..., 2) undistorted normalised coordinates (x/z, y/z).
 
-    Undistorts with the camera's model first when it has one (iterated to 1e-14 in normalised
+    Undistorts with the camera's model when it has one (iterated to 1e-14 in normalised
     coordinates, far below detection noise).
     """
     if not isinstance(camera, Camera):
@@ -40,7 +42,7 @@ def bearings_from_pixels(pixels_px, camera: Camera) -> np.ndarray:
     flat = uv.reshape(-1, 2)
     if camera.distortion_model == "none":
         xy = np.linalg.solve(camera.K, np.column_stack([flat, np.ones(len(flat))]).T).T
-        rays = xy / xy[:, 2:3]
+        xy = xy[:, :2] / xy[:, 2:3]
     else:
         src = flat.reshape(-1, 1, 2)
         if camera.distortion_model == "opencv":
@@ -50,9 +52,46 @@ def bearings_from_pixels(pixels_px, camera: Camera) -> np.ndarray:
             xy = cv2.fisheye.undistortPoints(src, camera.K, camera.distortion_coeffs,
                                              criteria=_UNDISTORT_CRITERIA)
         xy = xy.reshape(-1, 2)
-        rays = np.column_stack([xy, np.ones(len(xy))])
-    rays /= np.linalg.norm(rays, axis=1, keepdims=True)
-    return rays.reshape(uv.shape[:-1] + (3,))
+    return xy.reshape(uv.shape)
+
+
+def distort_normalized(xy, camera: Camera) -> np.ndarray:
+    """(..., 2) undistorted normalised coordinates -> (..., 2) pixels (the camera's projection)."""
+    xy = np.asarray(xy, dtype=float)
+    flat = xy.reshape(-1, 2)
+    if camera.distortion_model == "none":
+        uv = flat @ camera.K[:2, :2].T + camera.K[:2, 2]
+    else:
+        pts = np.column_stack([flat, np.ones(len(flat))]).reshape(-1, 1, 3)
+        zero = np.zeros(3)
+        if camera.distortion_model == "opencv":
+            uv, _ = cv2.projectPoints(pts, zero, zero, camera.K, camera.distortion_coeffs)
+        else:
+            uv, _ = cv2.fisheye.projectPoints(pts, zero, zero, camera.K,
+                                              camera.distortion_coeffs)
+        uv = uv.reshape(-1, 2)
+    return uv.reshape(xy.shape)
+
+
+def bearings_from_pixels(pixels_px, camera: Camera) -> np.ndarray:
+    """(..., 2) pixels -> (..., 3) unit bearings in the camera frame (undistorted first)."""
+    xy = normalized_from_pixels(pixels_px, camera)
+    rays = np.concatenate([xy, np.ones(xy.shape[:-1] + (1,))], axis=-1)
+    return rays / np.linalg.norm(rays, axis=-1, keepdims=True)
+
+
+def center_from_corners(corners_px, camera: Camera) -> np.ndarray:
+    """(4, 2) corners in the (distorted) image -> (2,) pixel of the tag's centre.
+
+    A homography maps the square's centre to the intersection of its diagonals only on the
+    pinhole image plane, so the corners are undistorted first, the diagonals intersected there,
+    and the point distorted back: the exact image of the centre when the corners are exact.
+    Without distortion this is :func:`detect.detection.homography_center`.
+    """
+    if not camera.has_distortion:
+        return homography_center(corners_px)
+    xy = normalized_from_pixels(corners_px, camera)
+    return distort_normalized(homography_center(xy), camera)
 
 
 def control_point_bearings(centers_px: Mapping[int, Sequence[float]], control_ids: Sequence[int],

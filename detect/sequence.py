@@ -24,11 +24,13 @@ from __future__ import annotations
 import json
 import os
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
+import cv2
 import numpy as np
 
+from .bearings import distort_normalized
 from .camera import Camera
 from .detector import make_detector, preset_options
 from .errors import DetectError
@@ -147,12 +149,50 @@ def _read_frames(root: Path) -> tuple[tuple[int, str], ...]:
     return tuple((k, str(p.relative_to(root))) for k, p in enumerate(images))
 
 
+class Rectifier:
+    """Detect in the undistorted (pinhole) image and map the results back into the camera's.
+
+    Under lens distortion a tag's edges are curved, so quad fits bend its corners and its
+    diagonals no longer meet at the image of its centre. Resampling the frame onto the pinhole
+    image plane of the same K (bilinear) restores straight edges and the homography; corners and
+    centre found there are mapped back through the distortion model, so ``center_px`` is the
+    exact distorted image of the centre when the pinhole detection is exact.
+    """
+
+    def __init__(self, camera: Camera):
+        self.camera = camera
+        v, u = np.mgrid[0:camera.height, 0:camera.width].astype(float)
+        uv = np.stack([u, v], axis=-1).reshape(-1, 2)
+        xy = (np.column_stack([uv, np.ones(len(uv))]) @ np.linalg.inv(camera.K).T)[:, :2]
+        src = distort_normalized(xy, camera).reshape(camera.height, camera.width, 2)
+        self.map_x = src[..., 0].astype(np.float32)
+        self.map_y = src[..., 1].astype(np.float32)
+        self._K_inv = np.linalg.inv(camera.K)
+
+    def to_image(self, pinhole_px) -> np.ndarray:
+        """(..., 2) pixels of the pinhole image -> (..., 2) pixels of the camera's image."""
+        p = np.asarray(pinhole_px, float)
+        xy = (np.concatenate([p, np.ones(p.shape[:-1] + (1,))], axis=-1) @ self._K_inv.T)
+        return distort_normalized(xy[..., :2], self.camera)
+
+    def detect(self, image, detectors) -> list:
+        pinhole = cv2.remap(image, self.map_x, self.map_y, cv2.INTER_LINEAR,
+                            borderMode=cv2.BORDER_CONSTANT, borderValue=0)
+        found = []
+        for det in detectors:
+            for d in det.detect(pinhole):
+                found.append(replace(d, center_px=self.to_image(d.center_px),
+                                     corners_px=self.to_image(d.corners_px)))
+        return found
+
+
 def detect_frames(dataset: Dataset, *, backend: str = "apriltag", options: dict | None = None,
                   preset: str = "tuned", progress: bool = False):
     """Yield :class:`FrameDetections` for each frame of ``dataset``, in order.
 
     Per-frame problems with tags (missing, duplicated, foreign) are statuses; an image that
-    cannot be read, or whose size is not the camera's, raises :class:`DetectError`.
+    cannot be read, or whose size is not the camera's, raises :class:`DetectError`. With lens
+    distortion, tags are detected in the undistorted image (see :class:`Rectifier`).
     """
     opts = {**preset_options(backend, preset), **(options or {})}
     detectors = [make_detector(backend, family, **opts) for family in dataset.families]
@@ -163,12 +203,16 @@ def detect_frames(dataset: Dataset, *, backend: str = "apriltag", options: dict 
         from tqdm import tqdm
         frames = tqdm(frames, desc="detect", unit="frame", dynamic_ncols=True)
     cam = dataset.camera
+    rectifier = Rectifier(cam) if cam.has_distortion else None
     for index, rel in frames:
         image = read_gray_image(dataset.root / rel)
         if image.shape != (cam.height, cam.width):
             raise DetectError(f"{dataset.root / rel} is {image.shape[1]}x{image.shape[0]} but "
                               f"camera.json says {cam.width}x{cam.height}")
-        found = [d for det in detectors for d in det.detect(image)]
+        if rectifier is not None:
+            found = rectifier.detect(image, detectors)
+        else:
+            found = [d for det in detectors for d in det.detect(image)]
         if len(detectors) > 1:
             wanted = {(t.family, t.tag_id) for t in dataset.tags}
             found = [d for d in found if (d.family, d.tag_id) in wanted

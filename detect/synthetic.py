@@ -63,7 +63,8 @@ def tag_cell_frame(center_world, right_world, down_world, size_m, cells_per_side
 
 
 def render_tags(shape, tags, *, supersample: int = 8, background=128.0, black: float = 20.0,
-                white: float = 230.0, noise_sigma: float = 0.0, seed=None) -> np.ndarray:
+                white: float = 230.0, noise_sigma: float = 0.0, seed=None,
+                camera=None) -> np.ndarray:
     """Render tags onto a background; returns an (H, W) uint8 image.
 
     Parameters
@@ -78,7 +79,13 @@ def render_tags(shape, tags, *, supersample: int = 8, background=128.0, black: f
         Intensities (0..255) behind the tags.
     noise_sigma : float
         Standard deviation of Gaussian noise added before rounding to 8 bits.
+    camera : detect.Camera, optional
+        With lens distortion: the homographies map to the pinhole image (``camera.K``) and the
+        image is the distorted one (each sample point is undistorted before the lookup).
     """
+    from .bearings import distort_normalized, normalized_from_pixels
+
+    distorted = camera is not None and camera.has_distortion
     h, w = shape
     img = np.broadcast_to(np.asarray(background, float), (h, w)).copy()
     S = int(supersample)
@@ -87,8 +94,16 @@ def render_tags(shape, tags, *, supersample: int = 8, background=128.0, black: f
     for cells, H in tags:
         m = cells.shape[0]
         H = np.asarray(H, float)
-        zone = np.array([[-1, -1], [m + 1, -1], [m + 1, m + 1], [-1, m + 1]], float)
-        p = cv2.perspectiveTransform(zone[None], H)[0]
+        if distorted:  # the zone's outline, bent by the lens
+            a = np.linspace(-1, m + 1, 24)
+            ring = np.concatenate([np.column_stack([a, np.full_like(a, e)]) for e in (-1, m + 1)]
+                                  + [np.column_stack([np.full_like(a, e), a]) for e in (-1, m + 1)])
+            pin = cv2.perspectiveTransform(ring[None], H)[0]
+            p = distort_normalized(np.column_stack([pin, np.ones(len(pin))])
+                                   @ np.linalg.inv(camera.K).T[:, :2], camera)
+        else:
+            zone = np.array([[-1, -1], [m + 1, -1], [m + 1, m + 1], [-1, m + 1]], float)
+            p = cv2.perspectiveTransform(zone[None], H)[0]
         x0, y0 = np.maximum(np.floor(p.min(0)).astype(int) - 1, 0)
         x1, y1 = np.minimum(np.ceil(p.max(0)).astype(int) + 2, [w, h])
         if x1 <= x0 or y1 <= y0:
@@ -98,7 +113,12 @@ def render_tags(shape, tags, *, supersample: int = 8, background=128.0, black: f
         X, Y = np.meshgrid(xs, ys)
         X = X + rng.uniform(0.0, 1.0 / S, X.shape)
         Y = Y + rng.uniform(0.0, 1.0 / S, Y.shape)
-        q = np.linalg.inv(H) @ np.stack([X.ravel(), Y.ravel(), np.ones(X.size)])
+        if distorted:
+            xy = normalized_from_pixels(np.column_stack([X.ravel(), Y.ravel()]), camera)
+            pin = np.column_stack([xy, np.ones(len(xy))]) @ camera.K.T
+            q = np.linalg.inv(H) @ pin.T
+        else:
+            q = np.linalg.inv(H) @ np.stack([X.ravel(), Y.ravel(), np.ones(X.size)])
         front = q[2] > 0
         qx, qy = q[0] / q[2], q[1] / q[2]
         in_zone = front & (qx >= -1) & (qx < m + 1) & (qy >= -1) & (qy < m + 1)
@@ -166,7 +186,8 @@ def write_synthetic_dataset(out_dir, *, n_frames: int = 4, width: int = 640, hei
                             tag_ids=(0, 1, 2), tag_size_m: float = 0.15,
                             layout_radius_m: float = 0.4, camera_radius_m: float = 0.6,
                             camera_height_m: float = 1.3, noise_sigma: float = 1.0,
-                            extra_tags=(), edit_image=None, supersample: int = 8, seed: int = 0):
+                            extra_tags=(), edit_image=None, supersample: int = 8, seed: int = 0,
+                            distortion=None):
     """Write ``camera.json``, ``tags.json``, ``frames.jsonl`` and ``images/`` to ``out_dir``.
 
     Three control tags face up on z = 0 on a circle; the camera circles above, looking at their
@@ -180,10 +201,21 @@ def write_synthetic_dataset(out_dir, *, n_frames: int = 4, width: int = 640, hei
 
     out = Path(out_dir)
     (out / "images").mkdir(parents=True, exist_ok=True)
+    from .bearings import distort_normalized
+    from .camera import Camera
+
     K = np.array([[focal_px, 0, (width - 1) / 2], [0, focal_px, (height - 1) / 2], [0, 0, 1]])
+    dist = None if distortion is None else {"model": "opencv",
+                                            "coefficients": [float(x) for x in distortion]}
+    camera = Camera.from_dict({"width": width, "height": height, "K": K.tolist(),
+                               "distortion": dist})
     (out / "camera.json").write_text(json.dumps({
-        "width": width, "height": height, "K": K.tolist(), "distortion": None,
+        "width": width, "height": height, "K": K.tolist(), "distortion": dist,
         "pixel_center": "integer"}, indent=2))
+
+    def to_image(pin_px):  # pinhole pixels -> the camera's (distorted) pixels
+        xy = (np.column_stack([pin_px, np.ones(len(pin_px))]) @ np.linalg.inv(K).T)[:, :2]
+        return distort_normalized(xy, camera)
     angles = np.deg2rad([90.0, 210.0, 330.0]) + 0.3
     centers = np.column_stack([layout_radius_m * np.cos(angles),
                                layout_radius_m * np.sin(angles), np.zeros(3)])
@@ -215,11 +247,12 @@ def write_synthetic_dataset(out_dir, *, n_frames: int = 4, width: int = 640, hei
             drawn.append((tag_cells(family, tag_id), H))
             if named:
                 center, corners = tag_truth(H, m)
+                center, corners = to_image(center[None])[0], to_image(corners)
                 inside = bool(np.all((corners >= -0.5) & (corners <= [width - 0.5, height - 0.5])))
                 truth[str(tag_id)] = {"center_px": center.tolist(), "corners_px": corners.tolist(),
                                       "visible": inside}
         image = render_tags((height, width), drawn, supersample=supersample,
-                            noise_sigma=noise_sigma, seed=seed + k)
+                            noise_sigma=noise_sigma, seed=seed + k, camera=camera)
         if edit_image is not None:
             image = edit_image(k, image, truth)
         name = f"images/{k:06d}.png"

@@ -107,3 +107,22 @@ def test_bearings_of_a_detected_sequence_match_the_ground_truth(dataset_dir):
     assert frames[0].control_ids == (0, 1, 2)
     assert np.allclose(frames[0].cosines(Camera.from_json(dataset_dir / "camera.json")),
                        cosines_from_bearings(B[0]))
+
+
+def test_under_lens_distortion_centres_are_the_distorted_images_of_the_tag_centres(tmp_path):
+    from detect import detect_sequence
+    from detect.synthetic import write_synthetic_dataset
+
+    d = write_synthetic_dataset(tmp_path, n_frames=2, supersample=4,
+                                distortion=[-0.25, 0.08, 0.0005, -0.0003, -0.01])
+    detect_sequence(d, progress=False)
+    truth = [json.loads(s) for s in (d / "frames.jsonl").read_text().splitlines()]
+    errors = []
+    for f, gt in zip(read_detections(d), truth):
+        assert f.usable
+        for i, tag in f.tags.items():
+            errors.append(tag.center_px - gt["tags"][str(i)]["center_px"])
+            assert np.abs(tag.corners_px - gt["tags"][str(i)]["corners_px"]).max() < 0.1
+    rms = np.sqrt(np.mean(np.sum(np.square(errors), axis=1)))
+    print(f"centre RMS under distortion: {rms:.4f} px")
+    assert rms <= 0.04  # six tags; 16 samples per pixel make these frames noisier than others
