@@ -92,8 +92,9 @@ class ArucoBackend:
         """Sample the cells through the quad: (corrected bits, decision margin).
 
         The threshold is midway between the black border ring and the white ring outside it;
-        the margin is min(mean(white - threshold), mean(threshold - black)) over the payload,
-        libapriltag's definition with OpenCV's samples (same units, intensity levels).
+        the margin is min(mean(white - threshold), mean(threshold - black)) over the payload, in
+        intensity levels: libapriltag's idea, not its scale (it reports about twice these values
+        for the same tag).
         """
         n, s = self._n, _SAMPLES_PER_CELL
         cells = n + 4  # payload, black border, white ring

@@ -48,7 +48,8 @@ class TagDetection:
         Corners in :data:`CORNER_ORDER`, OpenCV's pixel convention.
     decision_margin : float
         How far the payload bits sat from the decision threshold (libapriltag's measure; the
-        aruco backend computes the analogous quantity from its own bit samples). Higher is better.
+        aruco backend computes the analogous quantity from its own bit samples, about half
+        libapriltag's value for the same tag). Higher is better.
     hamming : int
         Number of payload bits that had to be corrected.
     """

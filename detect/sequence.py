@@ -214,6 +214,8 @@ def detect_frames(dataset: Dataset, *, backend: str = "apriltag", options: dict 
         else:
             found = [d for det in detectors for d in det.detect(image)]
         if len(detectors) > 1:
+            # Weak families (tag16h5 above all) decode false tags inside other families' tags:
+            # of the scene's other families, keep only the tags the scene names.
             wanted = {(t.family, t.tag_id) for t in dataset.tags}
             found = [d for d in found if (d.family, d.tag_id) in wanted
                      or d.family == dataset.families[0]]

@@ -1,0 +1,75 @@
+"""On frames rendered by Mitsuba (``render/``), centres match the exact projections.
+
+Slow (renders), and skipped where ``render`` or Mitsuba cannot render: run with ``-m slow``.
+Presets and settings as the issue asks: 640x480, ``shaded`` quality, 16 samples per pixel.
+"""
+
+import json
+
+import numpy as np
+import pytest
+
+from detect import (Camera, bearings_from_pixels, detect_sequence, make_detector,
+                    read_detections, read_gray_image)
+
+pytestmark = pytest.mark.slow
+
+PRESETS = ["default", "equilateral-crossing", "obtuse-crossing", "tilted-crossing"]
+FRAMES = 4
+SPP = 16
+
+
+def render_or_skip(preset, out):
+    try:
+        from render import render_sequence
+    except Exception as exc:  # render/ not merged, or Mitsuba missing
+        pytest.skip(f"render.render_sequence is not available: {exc}")
+    try:
+        render_sequence(preset, out, frames=FRAMES, quality="shaded", spp=SPP, progress=False)
+    except Exception as exc:
+        pytest.skip(f"rendering {preset} failed: {exc}")
+    return out
+
+
+@pytest.fixture(scope="module", params=PRESETS)
+def rendered(request, tmp_path_factory):
+    return render_or_skip(request.param, tmp_path_factory.mktemp(request.param))
+
+
+def truth_of(d):
+    return [json.loads(s) for s in (d / "frames.jsonl").read_text().splitlines() if s.strip()]
+
+
+def test_rendered_centres_are_within_three_hundredths_of_a_pixel(rendered):
+    detect_sequence(rendered, progress=False)
+    camera = Camera.from_json(rendered / "camera.json")
+    assert (camera.width, camera.height) == (640, 480)
+    tags = json.loads((rendered / "tags.json").read_text())["tags"]
+    center_world = {t["id"]: np.array(t["center_world"]) for t in tags}
+    errors, angles = [], []
+    for f, gt in zip(read_detections(rendered), truth_of(rendered)):
+        visible = {int(k) for k, v in gt["tags"].items() if v["visible"]}
+        assert visible <= set(f.tags), f"frame {f.index}: missing {visible - set(f.tags)}"
+        for i in visible:
+            e = f.tags[i].center_px - gt["tags"][str(i)]["center_px"]
+            errors.append(e)
+            # The bearing of the same centre against the true direction to the tag's centre.
+            X = np.array(gt["R_world_cam"]).T @ (center_world[i] - np.array(gt["C_world"]))
+            b = bearings_from_pixels(f.tags[i].center_px, camera)
+            angles.append(np.arccos(np.clip(b @ (X / np.linalg.norm(X)), -1, 1)))
+    rms = float(np.sqrt(np.mean(np.sum(np.square(errors), axis=1))))
+    print(f"{rendered.name}: {len(errors)} centres, RMS {rms:.4f} px, max "
+          f"{np.linalg.norm(errors, axis=1).max():.3f} px; bearing error RMS "
+          f"{np.sqrt(np.mean(np.square(angles))) * 1e6:.1f} urad")
+    assert rms <= 0.03
+
+
+def test_backends_agree_on_rendered_frames(rendered):
+    a, b = make_detector("apriltag"), make_detector("aruco")
+    for gt in truth_of(rendered):
+        image = read_gray_image(rendered / gt["image"])
+        da = {d.tag_id: d for d in a.detect(image)}
+        db = {d.tag_id: d for d in b.detect(image)}
+        assert sorted(da) == sorted(db)
+        for i in da:
+            assert np.linalg.norm(da[i].center_px - db[i].center_px) <= 0.2
