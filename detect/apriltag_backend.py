@@ -15,10 +15,22 @@ from .detection import TagDetection, homography_center
 from .errors import DetectError
 from .families import APRILTAG_FAMILIES, CELLS_ACROSS, check_family
 from .image import check_gray_image
+from .align import align_tag
 from .refine import refine_quads
 
 #: The upstream library's pixel centres sit at i + 0.5; OpenCV's at i.
 LIBAPRILTAG_PIXEL_OFFSET = 0.5
+
+
+SUBPIXEL = ("none", "edges", "template")
+
+
+def check_subpixel(subpixel: str, family: str) -> None:
+    if subpixel not in SUBPIXEL:
+        raise DetectError(f"subpixel must be one of {', '.join(SUBPIXEL)}, got {subpixel!r}")
+    if subpixel != "none" and family not in CELLS_ACROSS:
+        raise DetectError(f"subpixel={subpixel!r} needs a family whose black border is "
+                          f"outermost ({', '.join(CELLS_ACROSS)}), got {family!r}")
 
 
 class AprilTagBackend:
@@ -40,17 +52,18 @@ class AprilTagBackend:
         Worker threads inside libapriltag.
     max_hamming : int
         Largest number of corrected payload bits accepted (0 to 3).
-    fit_edges : bool
-        Afterwards, refit the four outer edges with :func:`detect.refine.refine_quad_edges`
-        (area-based edge positions, total-least-squares lines) and take corners and centre from
-        those lines. Classic families only (tag36h11, tag36h10, tag25h9, tag16h5).
+    subpixel : str
+        What to do after libapriltag: ``"none"`` (its own result), ``"edges"`` (refit the four
+        outer edges, :mod:`detect.refine`) or ``"template"`` (align the decoded tag's whole
+        pattern, :mod:`detect.align`, the most accurate). The last two need a classic family
+        (tag36h11, tag36h10, tag25h9, tag16h5).
     """
 
     name = "apriltag"
 
     def __init__(self, family: str = "tag36h11", *, decimate: float = 2.0,
                  refine_edges: bool = True, blur: float = 0.0, threads: int = 1,
-                 max_hamming: int = 1, fit_edges: bool = False):
+                 max_hamming: int = 1, subpixel: str = "none"):
         check_family(family, APRILTAG_FAMILIES, backend=self.name)
         if not (isinstance(decimate, (int, float)) and decimate >= 1.0):
             raise DetectError(f"decimate must be a number >= 1 (1 = full resolution), "
@@ -61,13 +74,11 @@ class AprilTagBackend:
             raise DetectError(f"threads must be an integer >= 1, got {threads!r}")
         if max_hamming not in (0, 1, 2, 3):
             raise DetectError(f"max_hamming must be 0, 1, 2 or 3, got {max_hamming!r}")
-        if fit_edges and family not in CELLS_ACROSS:
-            raise DetectError(f"fit_edges needs a family whose black border is outermost "
-                              f"({', '.join(CELLS_ACROSS)}), got {family!r}")
+        check_subpixel(subpixel, family)
         self.family = family
         self.options = dict(decimate=float(decimate), refine_edges=bool(refine_edges),
                             blur=float(blur), threads=int(threads), max_hamming=int(max_hamming),
-                            fit_edges=bool(fit_edges))
+                            subpixel=subpixel)
         self._detector = _apriltag.apriltag(family, threads=int(threads),
                                             maxhamming=int(max_hamming),
                                             decimate=float(decimate), blur=float(blur),
@@ -82,9 +93,15 @@ class AprilTagBackend:
         corners -= LIBAPRILTAG_PIXEL_OFFSET
         centers = np.array([d["center"] for d in raw], float).reshape(-1, 2)
         centers -= LIBAPRILTAG_PIXEL_OFFSET
-        if self.options["fit_edges"] and len(raw):
+        if self.options["subpixel"] == "edges" and len(raw):
             corners = refine_quads(image, corners, CELLS_ACROSS[self.family])
             centers = np.array([homography_center(c) for c in corners])
+        elif self.options["subpixel"] == "template" and len(raw):
+            image_f32 = image.astype(np.float32)
+            for k, d in enumerate(raw):
+                fit = align_tag(image_f32, self.family, int(d["id"]), corners[k])
+                if fit is not None:
+                    corners[k], centers[k] = fit
         return [TagDetection(tag_id=int(d["id"]), family=self.family, center_px=centers[k],
                              corners_px=corners[k], decision_margin=float(d["margin"]),
                              hamming=int(d["hamming"]))

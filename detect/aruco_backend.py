@@ -15,6 +15,7 @@ from .detection import TagDetection, homography_center
 from .errors import DetectError
 from .families import ARUCO_DICTIONARIES, CELLS_ACROSS, check_family
 from .image import check_gray_image
+from .align import align_tag
 from .refine import refine_quads
 
 #: aruco's corners are (top-left, top-right, bottom-right, bottom-left) of its own marker image,
@@ -24,7 +25,9 @@ _TO_CORNER_ORDER = [1, 0, 3, 2]
 
 #: Corner refinements: OpenCV's own, or ``"edges"``: aruco's unrefined corners, then the four
 #: outer edges refitted by :func:`detect.refine.refine_quad_edges` (the most accurate).
+#: ``"template"``: aruco's unrefined corners, then the whole pattern aligned (:mod:`detect.align`).
 REFINEMENTS = {
+    "template": cv2.aruco.CORNER_REFINE_NONE,
     "edges": cv2.aruco.CORNER_REFINE_NONE,
     "none": cv2.aruco.CORNER_REFINE_NONE,
     "subpix": cv2.aruco.CORNER_REFINE_SUBPIX,
@@ -44,8 +47,8 @@ class ArucoBackend:
     family : str
         libapriltag family name; only those in :data:`detect.families.ARUCO_DICTIONARIES`.
     refinement : str
-        Corner refinement: ``"edges"`` (default; see :data:`REFINEMENTS`), or OpenCV's
-        ``"subpix"`` (cornerSubPix), ``"contour"``, ``"apriltag"``, ``"none"``.
+        Corner refinement: ``"edges"`` (default) or ``"template"`` (see :data:`REFINEMENTS`), or
+        OpenCV's ``"subpix"`` (cornerSubPix), ``"contour"``, ``"apriltag"``, ``"none"``.
     win_size : int
         Half window of the sub-pixel corner search, pixels.
     """
@@ -78,13 +81,20 @@ class ArucoBackend:
             return []
         quads_aruco = np.asarray(corners, float).reshape(-1, 4, 2)
         quads = quads_aruco[:, _TO_CORNER_ORDER]
-        if self.options["refinement"] == "edges":
+        if self.options["refinement"] in ("edges", "template"):
             quads = refine_quads(image, quads, CELLS_ACROSS[self.family], passes=2)
+        centers = [homography_center(q) for q in quads]
+        if self.options["refinement"] == "template":
+            image_f32 = image.astype(np.float32)
+            for k, tag_id in enumerate(ids.ravel()):
+                fit = align_tag(image_f32, self.family, int(tag_id), quads[k])
+                if fit is not None:
+                    quads[k], centers[k] = fit
         found = []
-        for quad_aruco, quad, tag_id in zip(quads_aruco, quads, ids.ravel()):
+        for quad_aruco, quad, center, tag_id in zip(quads_aruco, quads, centers, ids.ravel()):
             hamming, margin = self._read_payload(image, quad_aruco, int(tag_id))
             found.append(TagDetection(tag_id=int(tag_id), family=self.family,
-                                      center_px=homography_center(quad), corners_px=quad,
+                                      center_px=center, corners_px=quad,
                                       decision_margin=margin, hamming=hamming))
         return found
 

@@ -11,16 +11,18 @@ BACKENDS = {"apriltag": AprilTagBackend, "aruco": ArucoBackend}
 #: Named option sets per backend. ``"library"``: the library's own defaults (libapriltag through
 #: apriltag-python: quad_decimate 2, refine_edges on, no blur; OpenCV: cornerSubPix).
 #: ``"tuned"`` (the default of :func:`detect.detect_sequence` and ``p3p detect``): what the
-#: detection benchmark (``python -m eval.bench.detect``) found fastest at the best accuracy on
-#: noisy 640x480 frames: quads found on a blurred copy (quad_sigma 0.8, which stops pixel noise
-#: from seeding thousands of tiny segments and cuts libapriltag's time about four-fold), then
-#: the outer edges refitted (:mod:`detect.refine`), which halves the centre error.
+#: detection benchmark (``python -m eval.bench.detect``) and the tests found fastest at the best
+#: accuracy on noisy 640x480 frames: quads searched at 1/1.5 resolution on a slightly blurred copy
+#: (quad_sigma 0.6 stops pixel noise from seeding thousands of tiny segments: about four times
+#: faster than the library's default on noisy frames, and it finds small tags more often), then
+#: the decoded tag's whole pattern aligned (:mod:`detect.align`), which cuts the centre error
+#: three- to five-fold.
 PRESETS = {
     "apriltag": {"library": {},
-                 "tuned": {"decimate": 2.0, "blur": 0.8, "refine_edges": True,
-                           "fit_edges": True}},
+                 "tuned": {"decimate": 1.5, "blur": 0.6, "refine_edges": True,
+                           "subpixel": "template"}},
     "aruco": {"library": {"refinement": "subpix"},
-              "tuned": {"refinement": "edges"}},
+              "tuned": {"refinement": "template"}},
 }
 
 

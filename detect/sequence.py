@@ -233,7 +233,7 @@ def detect_sequence(dataset_dir, *, backend: str = "apriltag", options: dict | N
     backend : str
         ``"apriltag"`` (default) or ``"aruco"``.
     options : dict
-        Backend options over the preset's (e.g. ``{"decimate": 3.0, "fit_edges": False}``).
+        Backend options over the preset's (e.g. ``{"decimate": 3.0, "subpixel": "edges"}``).
     preset : str
         ``"tuned"`` (default) or ``"library"`` (see :data:`detect.detector.PRESETS`).
     progress : bool

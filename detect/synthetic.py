@@ -64,7 +64,7 @@ def tag_cell_frame(center_world, right_world, down_world, size_m, cells_per_side
 
 def render_tags(shape, tags, *, supersample: int = 8, background=128.0, black: float = 20.0,
                 white: float = 230.0, noise_sigma: float = 0.0, seed=None,
-                camera=None) -> np.ndarray:
+                camera=None, psf_sigma: float = 0.0) -> np.ndarray:
     """Render tags onto a background; returns an (H, W) uint8 image.
 
     Parameters
@@ -79,6 +79,9 @@ def render_tags(shape, tags, *, supersample: int = 8, background=128.0, black: f
         Intensities (0..255) behind the tags.
     noise_sigma : float
         Standard deviation of Gaussian noise added before rounding to 8 bits.
+    psf_sigma : float
+        Standard deviation (pixels) of a Gaussian blur after the box filter, like a renderer's
+        reconstruction filter (Mitsuba's default is a Gaussian of 0.5 pixel).
     camera : detect.Camera, optional
         With lens distortion: the homographies map to the pinhole image (``camera.K``) and the
         image is the distorted one (each sample point is undistorted before the lookup).
@@ -132,6 +135,8 @@ def render_tags(shape, tags, *, supersample: int = 8, background=128.0, black: f
         total = np.where(in_zone, value, 0.0).reshape(shape4).sum(axis=(1, 3))
         patch = img[y0:y1, x0:x1]
         patch[:] = (total + (S * S - cover) * patch) / (S * S)
+    if psf_sigma > 0:
+        img = cv2.GaussianBlur(img, (0, 0), psf_sigma, borderType=cv2.BORDER_REPLICATE)
     if noise_sigma > 0:
         img += rng.normal(0.0, noise_sigma, img.shape)
     return np.clip(np.round(img), 0, 255).astype(np.uint8)

@@ -30,17 +30,18 @@ def add_detect_command(sub) -> None:
     p.add_argument("--backend", choices=["apriltag", "aruco"], default="apriltag",
                    help="upstream libapriltag (default) or OpenCV's aruco")
     p.add_argument("--preset", choices=["tuned", "library"], default="tuned",
-                   help="tuned (default: blurred quad search and edge refit, the most accurate) "
-                        "or the library's own defaults")
+                   help="tuned (default: faster quad search, then the tag's pattern aligned; "
+                        "the most accurate) or the library's own defaults")
     p.add_argument("--decimate", type=float, default=None,
-                   help="apriltag: quad_decimate (1 = full resolution; preset: 2)")
+                   help="apriltag: quad_decimate (1 = full resolution; tuned: 1.5)")
     p.add_argument("--blur", type=float, default=None,
                    help="apriltag: quad_sigma, Gaussian blur in pixels of the image quads are "
-                        "searched in (tuned: 0.8)")
+                        "searched in (tuned: 0.6)")
+    p.add_argument("--subpixel", choices=["none", "edges", "template"], default=None,
+                   help="apriltag: after libapriltag, refit the outer edges or align the whole "
+                        "tag pattern (tuned: template)")
     p.add_argument("--no-refine-edges", action="store_true",
                    help="apriltag: do not snap quad edges to image gradients")
-    p.add_argument("--no-fit-edges", action="store_true",
-                   help="apriltag: skip the final edge refit of the tuned preset")
     p.add_argument("--threads", type=int, default=None, help="apriltag: worker threads")
     p.add_argument("--output", default=None, help="where to write (default DIR/detections.jsonl)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
@@ -52,10 +53,10 @@ def _run_detect(args) -> int:
 
     apriltag_only = {"decimate": args.decimate, "blur": args.blur, "threads": args.threads,
                      "refine_edges": False if args.no_refine_edges else None,
-                     "fit_edges": False if args.no_fit_edges else None}
+                     "subpixel": args.subpixel}
     options = {k: v for k, v in apriltag_only.items() if v is not None}
     if options and args.backend != "apriltag":
-        print("p3p detect: --decimate, --blur, --no-refine-edges, --no-fit-edges and --threads "
+        print("p3p detect: --decimate, --blur, --no-refine-edges, --subpixel and --threads "
               "apply to the apriltag backend only", file=sys.stderr)
         return 2
     try:

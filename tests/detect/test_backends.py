@@ -3,7 +3,8 @@
 import numpy as np
 import pytest
 
-from detect import AprilTagBackend, ArucoBackend, CORNER_ORDER, DetectError, make_detector
+from detect import (AprilTagBackend, ArucoBackend, CORNER_ORDER, DetectError, make_detector,
+                    preset_options)
 from detect.synthetic import render_tags, tag_cells, tag_truth, plane_homography, tag_cell_frame
 
 from .conftest import K_640, tags_in_view
@@ -28,9 +29,13 @@ def centre_errors(backend, frames):
 
 @pytest.mark.parametrize("backend", [
     AprilTagBackend("tag36h11"),
-    AprilTagBackend("tag36h11", fit_edges=True),
+    AprilTagBackend("tag36h11", subpixel="edges"),
+    AprilTagBackend("tag36h11", subpixel="template"),
+    AprilTagBackend("tag36h11", **preset_options("apriltag")),
     ArucoBackend("tag36h11"),
-], ids=["apriltag", "apriltag+fit_edges", "aruco"])
+    ArucoBackend("tag36h11", refinement="template"),
+], ids=["apriltag", "apriltag+edges", "apriltag+template", "apriltag-tuned", "aruco+edges",
+        "aruco+template"])
 def test_centres_are_within_hundredths_of_a_pixel_on_exact_images(backend, tilted_frames):
     errs, corner_errs, ids = centre_errors(backend, tilted_frames)
     assert all(i == [0, 1, 2] for i in ids)
@@ -40,10 +45,24 @@ def test_centres_are_within_hundredths_of_a_pixel_on_exact_images(backend, tilte
     assert rms(corner_errs) <= 0.05
 
 
-def test_edge_fit_is_more_accurate_than_the_library_alone(tilted_frames):
+@pytest.mark.parametrize("subpixel", ["edges", "template"])
+def test_subpixel_refinement_is_more_accurate_than_the_library_alone(subpixel, tilted_frames):
     plain, _, _ = centre_errors(AprilTagBackend("tag36h11"), tilted_frames)
-    fitted, _, _ = centre_errors(AprilTagBackend("tag36h11", fit_edges=True), tilted_frames)
+    fitted, _, _ = centre_errors(AprilTagBackend("tag36h11", subpixel=subpixel), tilted_frames)
     assert rms(fitted) < rms(plain)
+
+
+def test_template_alignment_stays_accurate_for_small_blurred_tags(rng):
+    # Tags about 28 px across, blurred like a renderer's reconstruction filter, noisy.
+    library, aligned = [], []
+    for k in range(4):
+        drawn, truth = tags_in_view("tag36h11", [0, 1, 2], rng, size_m=0.1)
+        image = render_tags((480, 640), drawn, noise_sigma=2.0, seed=k, psf_sigma=0.7)
+        library.append((image, truth))
+    plain, _, _ = centre_errors(AprilTagBackend("tag36h11"), library)
+    fitted, _, ids = centre_errors(AprilTagBackend("tag36h11", subpixel="template"), library)
+    print(f"28 px tags: library {rms(plain):.4f} px, template {rms(fitted):.4f} px")
+    assert rms(fitted) <= 0.03 and rms(fitted) < rms(plain)
 
 
 def test_both_backends_agree_on_ids_and_centres(tilted_frames):
@@ -113,5 +132,7 @@ def test_unknown_backend_family_or_option_is_a_clear_error():
         make_detector("apriltag", decimate=0.5)
     with pytest.raises(DetectError, match="bad option"):
         make_detector("aruco", decimate=2.0)
-    with pytest.raises(DetectError, match="fit_edges"):
-        make_detector("apriltag", "tagStandard41h12", fit_edges=True)
+    with pytest.raises(DetectError, match="subpixel='template' needs a family"):
+        make_detector("apriltag", "tagStandard41h12", subpixel="template")
+    with pytest.raises(DetectError, match="subpixel must be one of"):
+        make_detector("apriltag", subpixel="magic")

@@ -87,7 +87,7 @@ def test_bad_pixels_are_clear_errors():
 def test_bearings_of_a_detected_sequence_match_the_ground_truth(dataset_dir):
     from detect import detect_sequence
 
-    detect_sequence(dataset_dir, progress=False, options={"fit_edges": True})
+    detect_sequence(dataset_dir, progress=False, options={"subpixel": "template"})
     index, B, usable = sequence_bearings(dataset_dir)
     assert usable.all() and B.shape == (len(index), 3, 3)
     tags = json.loads((dataset_dir / "tags.json").read_text())["tags"]

@@ -37,7 +37,7 @@ def test_p3p_detect_with_the_aruco_backend_and_options(dataset_dir, tmp_path, ca
                  "--output", str(tmp_path / "aruco.jsonl")]) == 0
     assert (tmp_path / "aruco.jsonl").exists()
     assert main(["detect", str(d), "--decimate", "1", "--no-refine-edges", "--no-progress"]) == 0
-    assert main(["detect", str(d), "--preset", "library", "--blur", "0.8", "--no-fit-edges",
+    assert main(["detect", str(d), "--preset", "library", "--blur", "0.8", "--subpixel", "edges",
                  "--no-progress"]) == 0
     assert main(["detect", str(d), "--backend", "aruco", "--decimate", "2"]) == 2
     assert "apply to the apriltag backend only" in capsys.readouterr().err

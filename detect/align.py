@@ -1,0 +1,81 @@
+"""Sub-pixel tag pose in the image by aligning the tag's own pattern (ECC, full homography).
+
+Once a tag is decoded its whole pattern is known, not only its outer edges: every edge between
+black and white cells constrains where the tag lies. An ideal, area-sampled image of the tag
+(the template, in cell coordinates scaled to about the tag's size in the image) is aligned to the
+image by OpenCV's enhanced-correlation-coefficient maximisation (``cv2.findTransformECC``, Evangelidis
+and Psarakis 2008) over the 8 parameters of a homography, starting from the detector's quad. ECC
+is invariant to gain and offset of the intensities, so shading and exposure do not matter. The
+tag's centre and corners are then the images of the cell-space centre and corners through the
+aligned homography: exact projections for a planar tag under a pinhole camera.
+
+The template covers the black square and half of the white quiet zone, so what lies beyond the
+tag never enters the fit.
+"""
+
+from __future__ import annotations
+
+import functools
+
+import cv2
+import numpy as np
+
+from .families import CELLS_ACROSS
+
+#: Template pixels per cell: about the tag's own scale in the image, within these bounds.
+MIN_PX_PER_CELL, MAX_PX_PER_CELL = 3, 8
+#: Part of the quiet zone (in cells) the template reaches into.
+QUIET_CELLS = 0.5
+#: ECC settings: Gaussian pre-filter size (1 = none), iterations and convergence threshold.
+GAUSS_SIZE, ITERATIONS, EPSILON = 1, 30, 1e-5
+#: A fit that moves a corner further than this (pixels) from the detector's is rejected.
+MAX_MOVE_PX = 2.0
+
+
+@functools.lru_cache(maxsize=256)
+def _template(family: str, tag_id: int, px_per_cell: int):
+    """(template image float32, A: template pixels -> cell coordinates)."""
+    from .synthetic import render_tags, tag_cells
+
+    cells = tag_cells(family, tag_id)
+    m = cells.shape[0]
+    lo, s = -QUIET_CELLS, float(px_per_cell)
+    n = int(round((m + 2 * QUIET_CELLS) * s))
+    # Template pixel (x, y) is centred on cell coordinates (lo + (x + 0.5) / s, ...).
+    A = np.array([[1 / s, 0, lo + 0.5 / s], [0, 1 / s, lo + 0.5 / s], [0, 0, 1.0]])
+    image = render_tags((n, n), [(cells, np.linalg.inv(A))], supersample=8, background=255.0,
+                        black=0.0, white=255.0, seed=tag_id)
+    image = image.astype(np.float32)
+    image.setflags(write=False)
+    return image, A
+
+
+def align_tag(image_f32: np.ndarray, family: str, tag_id: int, corners_px):
+    """Align one decoded tag; ``(corners_px (4, 2), center_px (2,))``, or None when ECC fails.
+
+    ``image_f32``: the frame as float32 (convert once per frame). ``corners_px``: the detector's
+    quad in :data:`detect.detection.CORNER_ORDER`.
+    """
+    m = CELLS_ACROSS[family]
+    corners = np.asarray(corners_px, float)
+    cells = np.array([[0, m], [m, m], [m, 0], [0, 0]], np.float32)  # CORNER_ORDER in cells
+    H = cv2.getPerspectiveTransform(cells, corners.astype(np.float32))
+    side = float(np.linalg.norm(np.roll(corners, -1, axis=0) - corners, axis=1).mean())
+    s = int(np.clip(round(side / m), MIN_PX_PER_CELL, MAX_PX_PER_CELL))
+    template, A = _template(family, int(tag_id), s)
+    W = (H @ A).astype(np.float32)
+    W /= W[2, 2]
+    try:
+        _, W = cv2.findTransformECC(template, image_f32, W, cv2.MOTION_HOMOGRAPHY,
+                                    (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS,
+                                     ITERATIONS, EPSILON), None, GAUSS_SIZE)
+    except cv2.error:
+        return None
+    H_fit = W.astype(float) @ np.linalg.inv(A)
+    pts = np.column_stack([np.vstack([cells, [[m / 2, m / 2]]]), np.ones(5)]) @ H_fit.T
+    if np.any(pts[:, 2] <= 0):
+        return None
+    pts = pts[:, :2] / pts[:, 2:]
+    if not np.all(np.isfinite(pts)) or np.abs(pts[:4] - corners).max() > MAX_MOVE_PX:
+        return None
+    return pts[:4], pts[4]
