@@ -27,7 +27,7 @@ MIN_PX_PER_CELL, MAX_PX_PER_CELL = 3, 8
 #: Part of the quiet zone (in cells) the template reaches into.
 QUIET_CELLS = 0.5
 #: ECC settings: Gaussian pre-filter size (1 = none), iterations and convergence threshold.
-GAUSS_SIZE, ITERATIONS, EPSILON = 1, 30, 1e-5
+GAUSS_SIZE, ITERATIONS, EPSILON = 1, 15, 1e-4
 #: A fit that moves a corner further than this (pixels) from the detector's is rejected.
 MAX_MOVE_PX = 2.0
 
@@ -63,14 +63,26 @@ def align_tag(image_f32: np.ndarray, family: str, tag_id: int, corners_px):
     side = float(np.linalg.norm(np.roll(corners, -1, axis=0) - corners, axis=1).mean())
     s = int(np.clip(round(side / m), MIN_PX_PER_CELL, MAX_PX_PER_CELL))
     template, A = _template(family, int(tag_id), s)
-    W = (H @ A).astype(np.float32)
+    # Work on a crop around the tag: ECC filters and differentiates its whole input image.
+    h, w = image_f32.shape
+    reach = np.column_stack([cells.astype(float), np.ones(4)]) @ H.T
+    reach = reach[:, :2] / reach[:, 2:]
+    x0, y0 = np.maximum(np.floor(reach.min(axis=0)).astype(int) - 2 * side / m - 4, 0).astype(int)
+    x1, y1 = np.minimum(np.ceil(reach.max(axis=0)).astype(int) + 2 * side / m + 5,
+                        [w, h]).astype(int)
+    if x1 - x0 < 8 or y1 - y0 < 8:
+        return None
+    crop = image_f32[y0:y1, x0:x1]
+    shift = np.array([[1.0, 0, -x0], [0, 1.0, -y0], [0, 0, 1.0]])
+    W = (shift @ H @ A).astype(np.float32)
     W /= W[2, 2]
     try:
-        _, W = cv2.findTransformECC(template, image_f32, W, cv2.MOTION_HOMOGRAPHY,
+        _, W = cv2.findTransformECC(template, crop, W, cv2.MOTION_HOMOGRAPHY,
                                     (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS,
                                      ITERATIONS, EPSILON), None, GAUSS_SIZE)
     except cv2.error:
         return None
+    W = np.linalg.inv(shift) @ W.astype(float)
     H_fit = W.astype(float) @ np.linalg.inv(A)
     pts = np.column_stack([np.vstack([cells, [[m / 2, m / 2]]]), np.ones(5)]) @ H_fit.T
     if np.any(pts[:, 2] <= 0):

@@ -136,3 +136,14 @@ def test_unknown_backend_family_or_option_is_a_clear_error():
         make_detector("apriltag", "tagStandard41h12", subpixel="template")
     with pytest.raises(DetectError, match="subpixel must be one of"):
         make_detector("apriltag", subpixel="magic")
+
+
+def test_template_alignment_that_fails_keeps_the_detectors_quad(tilted_frames):
+    from detect.align import align_tag
+
+    image, truth = tilted_frames[0]
+    corners = truth[0][1]
+    blank = np.full(image.shape, 128, np.float32)
+    assert align_tag(blank, "tag36h11", 0, corners) is None
+    fit = align_tag(image.astype(np.float32), "tag36h11", 0, corners + 0.4)
+    assert fit is not None and np.linalg.norm(fit[1] - truth[0][0]) < 0.02
