@@ -36,6 +36,7 @@ from .detector import make_detector, preset_options
 from .errors import DetectError
 from .frame import FrameDetections, classify_frame
 from .image import read_gray_image
+from .roi import RoiDetector
 
 DETECTIONS_FILE = "detections.jsonl"
 IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".tif", ".tiff", ".bmp", ".pgm")
@@ -187,15 +188,20 @@ class Rectifier:
 
 
 def detect_frames(dataset: Dataset, *, backend: str = "apriltag", options: dict | None = None,
-                  preset: str = "tuned", progress: bool = False):
+                  preset: str = "tuned", regions: bool = False, full_every: int = 30,
+                  progress: bool = False):
     """Yield :class:`FrameDetections` for each frame of ``dataset``, in order.
 
     Per-frame problems with tags (missing, duplicated, foreign) are statuses; an image that
     cannot be read, or whose size is not the camera's, raises :class:`DetectError`. With lens
-    distortion, tags are detected in the undistorted image (see :class:`Rectifier`).
+    distortion, tags are detected in the undistorted image (see :class:`Rectifier`). With
+    ``regions``, frames after the first are searched around the previous frame's tags only
+    (see :class:`detect.roi.RoiDetector`; the whole frame at least every ``full_every``).
     """
     opts = {**preset_options(backend, preset), **(options or {})}
     detectors = [make_detector(backend, family, **opts) for family in dataset.families]
+    if regions:
+        detectors = [RoiDetector(detectors, dataset.control_ids, full_every=full_every)]
     control_ids = dataset.control_ids
     known = [t.tag_id for t in dataset.tags]
     frames = dataset.frames
@@ -213,7 +219,7 @@ def detect_frames(dataset: Dataset, *, backend: str = "apriltag", options: dict 
             found = rectifier.detect(image, detectors)
         else:
             found = [d for det in detectors for d in det.detect(image)]
-        if len(detectors) > 1:
+        if len(dataset.families) > 1:
             # Weak families (tag16h5 above all) decode false tags inside other families' tags:
             # of the scene's other families, keep only the tags the scene names.
             wanted = {(t.family, t.tag_id) for t in dataset.tags}
@@ -223,7 +229,8 @@ def detect_frames(dataset: Dataset, *, backend: str = "apriltag", options: dict 
 
 
 def detect_sequence(dataset_dir, *, backend: str = "apriltag", options: dict | None = None,
-                    preset: str = "tuned", progress: bool = True, output=None) -> Path:
+                    preset: str = "tuned", regions: bool = False, full_every: int = 30,
+                    progress: bool = True, output=None) -> Path:
     """Detect tags in every frame of a dataset folder and write ``detections.jsonl``.
 
     Parameters
@@ -236,6 +243,10 @@ def detect_sequence(dataset_dir, *, backend: str = "apriltag", options: dict | N
         Backend options over the preset's (e.g. ``{"decimate": 3.0, "subpixel": "edges"}``).
     preset : str
         ``"tuned"`` (default) or ``"library"`` (see :data:`detect.detector.PRESETS`).
+    regions : bool
+        Search each frame only around the previous frame's tags (faster; foreign or duplicated
+        tags away from the control tags are then seen on whole-frame scans only, at least every
+        ``full_every`` frames and whenever a control tag is lost).
     progress : bool
         Show a progress bar on stderr.
     output : path, optional
@@ -250,7 +261,8 @@ def detect_sequence(dataset_dir, *, backend: str = "apriltag", options: dict | N
     try:
         with open(tmp, "w") as f:
             for frame in detect_frames(dataset, backend=backend, options=options,
-                                       preset=preset, progress=progress):
+                                       preset=preset, regions=regions, full_every=full_every,
+                                       progress=progress):
                 f.write(json.dumps(frame.to_json(), separators=(",", ":")) + "\n")
         os.replace(tmp, out)
     finally:

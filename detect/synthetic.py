@@ -192,14 +192,16 @@ def write_synthetic_dataset(out_dir, *, n_frames: int = 4, width: int = 640, hei
                             layout_radius_m: float = 0.4, camera_radius_m: float = 0.6,
                             camera_height_m: float = 1.3, noise_sigma: float = 1.0,
                             extra_tags=(), edit_image=None, supersample: int = 8, seed: int = 0,
-                            distortion=None):
+                            distortion=None, orbit_deg: float = 360.0):
     """Write ``camera.json``, ``tags.json``, ``frames.jsonl`` and ``images/`` to ``out_dir``.
 
     Three control tags face up on z = 0 on a circle; the camera circles above, looking at their
     centroid. ``extra_tags``: ``(id, center_world)`` pairs of tags drawn but not named in
     ``tags.json`` (foreign, or a duplicate of a control id). ``edit_image(index, image, truth)``
     may alter each image before it is saved (e.g. cover a tag); ``truth`` is the frame's
-    ``{"<id>": {"center_px", "corners_px", "visible"}}``. Returns the folder's Path.
+    ``{"<id>": {"center_px", "corners_px", "visible"}}``. ``distortion``: OpenCV coefficients
+    (k1, k2, p1, p2[, k3]) of a lens to image through. ``orbit_deg``: how far round the camera
+    goes over the sequence. Returns the folder's Path.
     """
     import json
     from pathlib import Path
@@ -239,7 +241,7 @@ def write_synthetic_dataset(out_dir, *, n_frames: int = 4, width: int = 640, hei
     target = centers.mean(axis=0)
     lines = []
     for k in range(n_frames):
-        a = 2 * np.pi * k / max(n_frames, 1) + 0.2
+        a = np.deg2rad(orbit_deg) * k / max(n_frames, 1) + 0.2
         C = target + np.array([camera_radius_m * np.cos(a), camera_radius_m * np.sin(a),
                                camera_height_m])
         R_world_cam = look_at(C, target, up_world=(0.0, 1.0, 0.0)

@@ -43,6 +43,11 @@ def add_detect_command(sub) -> None:
     p.add_argument("--no-refine-edges", action="store_true",
                    help="apriltag: do not snap quad edges to image gradients")
     p.add_argument("--threads", type=int, default=None, help="apriltag: worker threads")
+    p.add_argument("--regions", action="store_true",
+                   help="search each frame only around the previous frame's tags (faster; the "
+                        "whole frame is scanned when a tag is lost and every --full-every frames)")
+    p.add_argument("--full-every", type=int, default=30, metavar="N",
+                   help="with --regions, scan the whole frame at least every N frames (30)")
     p.add_argument("--output", default=None, help="where to write (default DIR/detections.jsonl)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=_run_detect)
@@ -61,7 +66,8 @@ def _run_detect(args) -> int:
         return 2
     try:
         out = detect_sequence(args.dir, backend=args.backend, options=options,
-                              preset=args.preset, progress=not args.no_progress,
+                              preset=args.preset, regions=args.regions,
+                              full_every=args.full_every, progress=not args.no_progress,
                               output=args.output)
         frames = read_detections(args.dir, out)
     except DetectError as exc:

@@ -26,8 +26,9 @@ import cv2
 import numpy as np
 
 from detect import make_detector, read_dataset, read_gray_image
+from detect.roi import RoiDetector
 
-#: (label, backend, options)
+#: (label, backend, options); "regions": search around the previous frame's tags.
 CONFIGS = [
     ("apriltag default (decimate 2, refine_edges)", "apriltag", {}),
     ("apriltag decimate 1", "apriltag", {"decimate": 1.0}),
@@ -46,6 +47,8 @@ CONFIGS = [
     ("aruco apriltag refinement", "aruco", {"refinement": "apriltag"}),
     ("aruco + edge refit", "aruco", {"refinement": "edges"}),
     ("aruco + template (tuned)", "aruco", {"refinement": "template"}),
+    ("apriltag tuned, regions of interest", "apriltag",
+     {"decimate": 1.5, "blur": 0.6, "subpixel": "template", "regions": True}),
 ]
 
 
@@ -61,8 +64,12 @@ def load_frames(dataset_dir: Path, limit: int | None):
     return dataset, frames
 
 
-def run_config(backend, options, family, frames, repeats):
+def run_config(backend, options, family, frames, repeats, control_ids):
+    options = dict(options)
+    regions = options.pop("regions", False)
     det = make_detector(backend, family, **options)
+    if regions:
+        det = RoiDetector([det], control_ids)
     cpu, wall, centre_err, corner_err = [], [], [], []
     found = visible = false = 0
     for image, gt in frames:
@@ -85,7 +92,8 @@ def run_config(backend, options, family, frames, repeats):
     ce = np.array(centre_err).reshape(-1, 2)
     ke = np.array(corner_err).reshape(-1, 2)
     rms = lambda e: float(np.sqrt((e ** 2).sum(axis=1).mean())) if len(e) else float("nan")
-    return {"found": found, "visible": visible, "other": false,
+    scans = f" ({det.full_scans} whole-frame scans)" if regions else ""
+    return {"found": found, "visible": visible, "other": false, "note": scans,
             "centre_rms": rms(ce), "centre_max": float(np.linalg.norm(ce, axis=1).max())
             if len(ce) else float("nan"), "corner_rms": rms(ke),
             "cpu_ms": 1e3 * float(np.mean(cpu)), "wall_ms": 1e3 * float(np.mean(wall))}
@@ -94,7 +102,7 @@ def run_config(backend, options, family, frames, repeats):
 def print_table(rows, title):
     head = ("configuration", "tags found", "centre RMS px", "centre max px", "corner RMS px",
             "CPU ms/frame", "wall ms/frame")
-    lines = [head] + [(label, f"{r['found']}/{r['visible']}" + (f" +{r['other']}" if r["other"]
+    lines = [head] + [(label + r["note"], f"{r['found']}/{r['visible']}" + (f" +{r['other']}" if r["other"]
                                                                  else ""),
                        f"{r['centre_rms']:.4f}", f"{r['centre_max']:.3f}",
                        f"{r['corner_rms']:.4f}", f"{r['cpu_ms']:.2f}", f"{r['wall_ms']:.2f}")
@@ -145,7 +153,8 @@ def main(argv=None) -> int:
     h, w = frames[0][0].shape
     rows = []
     for label, backend, options in CONFIGS:
-        rows.append((label, run_config(backend, options, family, frames, args.repeats)))
+        rows.append((label, run_config(backend, options, family, frames, args.repeats,
+                                       dataset.control_ids)))
     print_table(rows, f"Detection on {len(frames)} frames {w}x{h} of {source}; {family}; "
                       f"one core, median of {args.repeats} runs per frame")
     if tmp is not None:

@@ -39,6 +39,7 @@ def test_p3p_detect_with_the_aruco_backend_and_options(dataset_dir, tmp_path, ca
     assert main(["detect", str(d), "--decimate", "1", "--no-refine-edges", "--no-progress"]) == 0
     assert main(["detect", str(d), "--preset", "library", "--blur", "0.8", "--subpixel", "edges",
                  "--no-progress"]) == 0
+    assert main(["detect", str(d), "--regions", "--full-every", "2", "--no-progress"]) == 0
     assert main(["detect", str(d), "--backend", "aruco", "--decimate", "2"]) == 2
     assert "apply to the apriltag backend only" in capsys.readouterr().err
 
