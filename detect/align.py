@@ -26,8 +26,9 @@ from .families import CELLS_ACROSS
 MIN_PX_PER_CELL, MAX_PX_PER_CELL = 3, 8
 #: Part of the quiet zone (in cells) the template reaches into.
 QUIET_CELLS = 0.5
-#: ECC settings: Gaussian pre-filter size (1 = none), iterations and convergence threshold.
-GAUSS_SIZE, ITERATIONS, EPSILON = 1, 15, 1e-4
+#: ECC settings: Gaussian pre-filter size (1 = none; 3 helps on Monte Carlo noise), iterations
+#: and convergence threshold.
+GAUSS_SIZE, ITERATIONS, EPSILON = 3, 15, 1e-4
 #: A fit that moves a corner further than this (pixels) from the detector's is rejected.
 MAX_MOVE_PX = 2.0
 
