@@ -51,11 +51,11 @@ def _template(family: str, tag_id: int, px_per_cell: int):
     return image, A
 
 
-def align_tag(image_f32: np.ndarray, family: str, tag_id: int, corners_px):
+def align_tag(image: np.ndarray, family: str, tag_id: int, corners_px):
     """Align one decoded tag; ``(corners_px (4, 2), center_px (2,))``, or None when ECC fails.
 
-    ``image_f32``: the frame as float32 (convert once per frame). ``corners_px``: the detector's
-    quad in :data:`detect.detection.CORNER_ORDER`.
+    ``image``: the (H, W) frame, uint8 or float32. ``corners_px``: the detector's quad in
+    :data:`detect.detection.CORNER_ORDER`.
     """
     m = CELLS_ACROSS[family]
     corners = np.asarray(corners_px, float)
@@ -65,7 +65,7 @@ def align_tag(image_f32: np.ndarray, family: str, tag_id: int, corners_px):
     s = int(np.clip(round(side / m), MIN_PX_PER_CELL, MAX_PX_PER_CELL))
     template, A = _template(family, int(tag_id), s)
     # Work on a crop around the tag: ECC filters and differentiates its whole input image.
-    h, w = image_f32.shape
+    h, w = image.shape
     reach = np.column_stack([cells.astype(float), np.ones(4)]) @ H.T
     reach = reach[:, :2] / reach[:, 2:]
     x0, y0 = np.maximum(np.floor(reach.min(axis=0)).astype(int) - 2 * side / m - 4, 0).astype(int)
@@ -73,7 +73,7 @@ def align_tag(image_f32: np.ndarray, family: str, tag_id: int, corners_px):
                         [w, h]).astype(int)
     if x1 - x0 < 8 or y1 - y0 < 8:
         return None
-    crop = image_f32[y0:y1, x0:x1]
+    crop = image[y0:y1, x0:x1].astype(np.float32)
     shift = np.array([[1.0, 0, -x0], [0, 1.0, -y0], [0, 0, 1.0]])
     W = (shift @ H @ A).astype(np.float32)
     W /= W[2, 2]

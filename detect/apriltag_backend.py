@@ -1,9 +1,10 @@
 """The default backend: the upstream AprilTag library (AprilRobotics, PyPI ``apriltag-python``).
 
 libapriltag fits each quad's edges to image gradients at full resolution (``refine_edges``) and
-reports the homography centre; both are what makes its centres accurate to a few hundredths of a
-pixel on clean renders. Its pixel centres sit at i + 0.5: :meth:`AprilTagBackend.detect` subtracts
-0.5 so everything it returns is in OpenCV's convention (see :mod:`detect.detection`).
+reports the homography centre, a few hundredths of a pixel from the truth on clean frames; the
+``subpixel`` option goes further by aligning the decoded tag's whole pattern
+(:mod:`detect.align`). libapriltag's pixel centres sit at i + 0.5: :meth:`AprilTagBackend.detect`
+subtracts 0.5 so everything it returns is in OpenCV's convention (see :mod:`detect.detection`).
 """
 
 from __future__ import annotations
@@ -11,21 +12,22 @@ from __future__ import annotations
 import apriltag as _apriltag
 import numpy as np
 
+from .align import align_tag
 from .detection import TagDetection, homography_center
 from .errors import DetectError
 from .families import APRILTAG_FAMILIES, CELLS_ACROSS, check_family
 from .image import check_gray_image
-from .align import align_tag
 from .refine import refine_quads
 
 #: The upstream library's pixel centres sit at i + 0.5; OpenCV's at i.
 LIBAPRILTAG_PIXEL_OFFSET = 0.5
 
-
+#: What may follow libapriltag (see :class:`AprilTagBackend`).
 SUBPIXEL = ("none", "edges", "template")
 
 
 def check_subpixel(subpixel: str, family: str) -> None:
+    """Raise :class:`DetectError` unless ``subpixel`` is known and ``family`` supports it."""
     if subpixel not in SUBPIXEL:
         raise DetectError(f"subpixel must be one of {', '.join(SUBPIXEL)}, got {subpixel!r}")
     if subpixel != "none" and family not in CELLS_ACROSS:
@@ -97,9 +99,8 @@ class AprilTagBackend:
             corners = refine_quads(image, corners, CELLS_ACROSS[self.family])
             centers = np.array([homography_center(c) for c in corners])
         elif self.options["subpixel"] == "template" and len(raw):
-            image_f32 = image.astype(np.float32)
             for k, d in enumerate(raw):
-                fit = align_tag(image_f32, self.family, int(d["id"]), corners[k])
+                fit = align_tag(image, self.family, int(d["id"]), corners[k])
                 if fit is not None:
                     corners[k], centers[k] = fit
         return [TagDetection(tag_id=int(d["id"]), family=self.family, center_px=centers[k],

@@ -85,9 +85,8 @@ class ArucoBackend:
             quads = refine_quads(image, quads, CELLS_ACROSS[self.family], passes=2)
         centers = [homography_center(q) for q in quads]
         if self.options["refinement"] == "template":
-            image_f32 = image.astype(np.float32)
             for k, tag_id in enumerate(ids.ravel()):
-                fit = align_tag(image_f32, self.family, int(tag_id), quads[k])
+                fit = align_tag(image, self.family, int(tag_id), quads[k])
                 if fit is not None:
                     quads[k], centers[k] = fit
         found = []

@@ -145,5 +145,5 @@ def test_template_alignment_that_fails_keeps_the_detectors_quad(tilted_frames):
     corners = truth[0][1]
     blank = np.full(image.shape, 128, np.float32)
     assert align_tag(blank, "tag36h11", 0, corners) is None
-    fit = align_tag(image.astype(np.float32), "tag36h11", 0, corners + 0.4)
+    fit = align_tag(image, "tag36h11", 0, corners + 0.4)
     assert fit is not None and np.linalg.norm(fit[1] - truth[0][0]) < 0.02
