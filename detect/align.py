@@ -29,8 +29,11 @@ QUIET_CELLS = 0.5
 #: ECC settings: Gaussian pre-filter size (1 = none; 3 helps on Monte Carlo noise), iterations
 #: and convergence threshold.
 GAUSS_SIZE, ITERATIONS, EPSILON = 3, 15, 1e-4
-#: A fit that moves a corner further than this (pixels) from the detector's is rejected.
+#: A fit that moves a corner further than this (pixels) from the detector's is rejected, and so
+#: is one whose correlation with the template stays below MIN_CORRELATION (0.99 is typical on
+#: 16-spp renders).
 MAX_MOVE_PX = 2.0
+MIN_CORRELATION = 0.8
 
 
 @functools.lru_cache(maxsize=256)
@@ -78,10 +81,12 @@ def align_tag(image: np.ndarray, family: str, tag_id: int, corners_px):
     W = (shift @ H @ A).astype(np.float32)
     W /= W[2, 2]
     try:
-        _, W = cv2.findTransformECC(template, crop, W, cv2.MOTION_HOMOGRAPHY,
+        cc, W = cv2.findTransformECC(template, crop, W, cv2.MOTION_HOMOGRAPHY,
                                     (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS,
                                      ITERATIONS, EPSILON), None, GAUSS_SIZE)
     except cv2.error:
+        return None
+    if cc < MIN_CORRELATION:  # not the tag we think (covered in part, or a poor start)
         return None
     W = np.linalg.inv(shift) @ W.astype(float)
     H_fit = W.astype(float) @ np.linalg.inv(A)
