@@ -47,15 +47,17 @@ class ArucoBackend:
     family : str
         libapriltag family name; only those in :data:`detect.families.ARUCO_DICTIONARIES`.
     refinement : str
-        Corner refinement: ``"edges"`` (default) or ``"template"`` (see :data:`REFINEMENTS`), or
-        OpenCV's ``"subpix"`` (cornerSubPix), ``"contour"``, ``"apriltag"``, ``"none"``.
+        Corner refinement: ``"template"`` (default) or ``"edges"`` (see :data:`REFINEMENTS`), or
+        OpenCV's ``"subpix"`` (cornerSubPix), ``"contour"``, ``"apriltag"``, ``"none"``. OpenCV's
+        own are 0.1 to 1.4 px off on 640x480 renders; ``"edges"`` is sharp on noise-free frames
+        but worse than libapriltag on Monte Carlo noise; ``"template"`` is the most accurate.
     win_size : int
         Half window of the sub-pixel corner search, pixels.
     """
 
     name = "aruco"
 
-    def __init__(self, family: str = "tag36h11", *, refinement: str = "edges",
+    def __init__(self, family: str = "tag36h11", *, refinement: str = "template",
                  win_size: int = 5):
         check_family(family, tuple(ARUCO_DICTIONARIES), backend=self.name)
         if refinement not in REFINEMENTS:

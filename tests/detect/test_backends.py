@@ -32,8 +32,8 @@ def centre_errors(backend, frames):
     AprilTagBackend("tag36h11", subpixel="edges"),
     AprilTagBackend("tag36h11", subpixel="template"),
     AprilTagBackend("tag36h11", **preset_options("apriltag")),
+    ArucoBackend("tag36h11", refinement="edges"),
     ArucoBackend("tag36h11"),
-    ArucoBackend("tag36h11", refinement="template"),
 ], ids=["apriltag", "apriltag+edges", "apriltag+template", "apriltag-tuned", "aruco+edges",
         "aruco+template"])
 def test_centres_are_within_hundredths_of_a_pixel_on_exact_images(backend, tilted_frames):
