@@ -1,1 +1,1 @@
-"""Benchmarks: scripts that print tables (``python -m eval.bench.<name>``)."""
+"""Benchmarks that print tables: ``python -m eval.bench.<name>``."""
