@@ -1,0 +1,104 @@
+"""Tracking methods by name: the built-in trackers, the solver-based ones, and plugins.
+
+A method name is one of :func:`builtin_methods`, or ``module:Class`` for a class importable from
+the user's environment that follows :class:`track.protocol.Tracker` (constructed with the
+control points, then ``reset``/``step``).
+"""
+
+from __future__ import annotations
+
+import importlib
+import inspect
+from typing import Callable
+
+from track import RieckTracker, TrackerConfig
+
+from .errors import EvalError
+
+#: The default methods of ``p3p run`` / ``p3p track``.
+DEFAULT_METHODS = ("rieck", "rieck-basic")
+
+
+def _rieck(config):
+    return lambda points: RieckTracker(points, config)
+
+
+def _registry() -> dict[str, Callable]:
+    reg = {
+        "rieck": _rieck(TrackerConfig()),
+        "rieck-basic": _rieck(TrackerConfig(lock=False)),
+        "rieck-paper": _rieck(TrackerConfig(predict=False, exit_distance=None,
+                                            max_newton_step=None)),
+        "rieck-oracle": _rieck(TrackerConfig(exit_selection="oracle")),
+    }
+    try:
+        from track import select
+    except ImportError:
+        return reg
+    reg.update(select.tracker_factories())
+    return reg
+
+
+def builtin_methods() -> list[str]:
+    return sorted(_registry())
+
+
+def uses_truth(tracker) -> bool:
+    """Whether a tracker wants ``C_true_world`` (oracle studies)."""
+    cfg = getattr(tracker, "config", None)
+    return bool(getattr(tracker, "uses_truth", False)
+                or getattr(cfg, "exit_selection", None) == "oracle")
+
+
+def make_tracker(name: str, points_world):
+    """A fresh tracker for method ``name`` over the (3, 3) control points."""
+    reg = _registry()
+    if name in reg:
+        return reg[name](points_world)
+    if ":" in name:
+        return _plugin(name, points_world)
+    raise EvalError(f"unknown method {name!r}: use one of {', '.join(sorted(reg))}, or "
+                    "module:Class for your own tracker")
+
+
+def check_methods(names) -> list[str]:
+    """Validate method names (and plugins) before any frame is processed."""
+    import numpy as np
+
+    probe = np.array([[1.0, 0, 0], [-0.5, 0.8660254, 0], [-0.5, -0.8660254, 0]])
+    out = []
+    for name in names:
+        make_tracker(name, probe)
+        if name in out:
+            raise EvalError(f"method {name!r} is named twice")
+        out.append(name)
+    if not out:
+        raise EvalError("no methods given")
+    return out
+
+
+def _plugin(name: str, points_world):
+    module_name, _, cls_name = name.partition(":")
+    try:
+        module = importlib.import_module(module_name)
+    except Exception as exc:  # noqa: BLE001 - any import failure is the user's to see
+        raise EvalError(f"method {name!r}: cannot import module {module_name!r} "
+                        f"({type(exc).__name__}: {exc})") from None
+    cls = getattr(module, cls_name, None)
+    if cls is None or not inspect.isclass(cls):
+        raise EvalError(f"method {name!r}: {module_name} has no class {cls_name!r}")
+    for meth in ("reset", "step"):
+        if not callable(getattr(cls, meth, None)):
+            raise EvalError(f"method {name!r}: {cls_name} has no {meth}() method; a tracker "
+                            "needs reset(C_world) and step(bearings_cam, C_true_world=None)")
+    try:
+        inspect.signature(cls.step).bind(None, None)
+        inspect.signature(cls.reset).bind(None, None)
+    except TypeError:
+        raise EvalError(f"method {name!r}: {cls_name}.step must take (bearings_cam) and reset "
+                        "must take (C_world)") from None
+    try:
+        return cls(points_world)
+    except Exception as exc:  # noqa: BLE001
+        raise EvalError(f"method {name!r}: {cls_name}(points_world) failed "
+                        f"({type(exc).__name__}: {exc})") from None

@@ -1,0 +1,168 @@
+"""``p3p eval DIR``: per-frame errors, ghost events and summary metrics per method.
+
+Per frame and method: position error (world units), rotation error (degrees), the camera's signed
+distance to the danger cylinder, and which of the frame's mathematical solutions the estimate is
+nearest to. The solutions come from the algebraic solver (Gao & Chen) on the exact bearings of the
+ground-truth pose; the true one is the one nearest the ground truth. A ghost event is a run of
+3 frames or more in which the estimate is nearer another solution than the true one.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from .errors import EvalError
+from .sequence import read_control_tags, read_groundtruth
+from .tracking import ESTIMATES, read_estimates
+
+BANDS = (("within_0.01R", 0.0, 0.01), ("0.01R_to_0.05R", 0.01, 0.05),
+         ("beyond_0.05R", 0.05, np.inf))
+GHOST_MIN_FRAMES = 3
+
+
+@dataclass
+class MethodErrors:
+    """Per-frame arrays of one method (NaN where the frame was lost)."""
+
+    name: str
+    position: np.ndarray
+    rotation_deg: np.ndarray
+    locked: np.ndarray
+    lost: np.ndarray
+    solution: np.ndarray        # index of the nearest mathematical solution, -1 if none/lost
+    on_ghost: np.ndarray        # nearer another solution than the true one
+    C_world: np.ndarray         # (F, 3), NaN where lost
+
+
+def rotation_error_deg(R_a, R_b) -> np.ndarray:
+    """Angle of R_a^T R_b in degrees, over a leading axis."""
+    M = np.einsum("...ji,...jk->...ik", R_a, R_b)
+    tr = np.clip((np.trace(M, axis1=-2, axis2=-1) - 1.0) / 2.0, -1.0, 1.0)
+    return np.degrees(np.arccos(tr))
+
+
+def frame_solutions(gt, points_world) -> tuple[list[np.ndarray], np.ndarray]:
+    """Per frame: the (S, 3) centres of all solutions from exact bearings, and the true index."""
+    from track import solve_p3p
+    from track.synthetic import bearings
+
+    B = bearings(points_world, gt.C_world, gt.R_world_cam)
+    sols, true_idx = [], np.zeros(len(gt), int)
+    for k in range(len(gt)):
+        C = np.array([p.C_world for p in solve_p3p(B[k], points_world, method="gao-chen")])
+        if C.size == 0:
+            C = gt.C_world[k][None]
+        sols.append(C)
+        true_idx[k] = int(np.argmin(np.linalg.norm(C - gt.C_world[k], axis=1)))
+    return sols, true_idx
+
+
+def ghost_events(on_ghost: np.ndarray, min_frames: int = GHOST_MIN_FRAMES) -> list[tuple[int, int]]:
+    """Runs (start, end exclusive) of at least ``min_frames`` consecutive ghost frames."""
+    runs, start = [], None
+    for k, g in enumerate(list(on_ghost) + [False]):
+        if g and start is None:
+            start = k
+        elif not g and start is not None:
+            if k - start >= min_frames:
+                runs.append((start, k))
+            start = None
+    return runs
+
+
+def method_errors(name, records, gt, sols, true_idx) -> MethodErrors:
+    F = len(gt)
+    if len(records) != F:
+        raise EvalError(f"estimates of {name} have {len(records)} frames, the ground truth {F}: "
+                        "rerun p3p track")
+    C = np.full((F, 3), np.nan)
+    R = np.full((F, 3, 3), np.nan)
+    locked = np.zeros(F, bool)
+    for k, r in enumerate(records):
+        if r["C_world"] is not None:
+            C[k] = r["C_world"]
+            R[k] = r["R_world_cam"]
+        locked[k] = r["state"] == "locked"
+    lost = np.isnan(C[:, 0])
+    pos = np.linalg.norm(C - gt.C_world, axis=1)
+    rot = np.where(lost, np.nan, rotation_error_deg(np.nan_to_num(R), gt.R_world_cam))
+    sol = np.full(F, -1)
+    for k in np.nonzero(~lost)[0]:
+        sol[k] = int(np.argmin(np.linalg.norm(sols[k] - C[k], axis=1)))
+    on_ghost = (~lost) & (sol != true_idx)
+    return MethodErrors(name, pos, rot, locked, lost, sol, on_ghost, C)
+
+
+def summarise(e: MethodErrors, distance_R: np.ndarray) -> dict:
+    def med(a):
+        a = a[~np.isnan(a)]
+        return float(np.median(a)) if a.size else None
+
+    def p95(a):
+        a = a[~np.isnan(a)]
+        return float(np.percentile(a, 95)) if a.size else None
+
+    bands = {}
+    for key, lo, hi in BANDS:
+        m = (np.abs(distance_R) >= lo) & (np.abs(distance_R) < hi)
+        bands[key] = {"frames": int(m.sum()), "position_error_median": med(e.position[m]),
+                      "frames_lost": int(e.lost[m].sum())}
+    return {
+        "position_error_median": med(e.position),
+        "position_error_p95": p95(e.position),
+        "rotation_error_median_deg": med(e.rotation_deg),
+        "rotation_error_p95_deg": p95(e.rotation_deg),
+        "ghost_events": len(ghost_events(e.on_ghost)),
+        "frames_on_ghost": int(e.on_ghost.sum()),
+        "frames_locked": int(e.locked.sum()),
+        "frames_lost": int(e.lost.sum()),
+        "by_cylinder_distance": bands,
+    }
+
+
+def methods_in(dataset_dir) -> list[str]:
+    d = Path(dataset_dir) / ESTIMATES
+    if not d.is_dir():
+        raise EvalError(f"{d} is missing; run p3p track {dataset_dir} first")
+    names = sorted(p.stem.replace("__", ":") for p in d.glob("*.jsonl"))
+    if not names:
+        raise EvalError(f"{d} holds no estimates; run p3p track {dataset_dir} first")
+    return names
+
+
+@dataclass
+class Evaluation:
+    gt: object
+    radius: float
+    distance_R: np.ndarray
+    errors: dict
+    metrics: dict
+
+
+def evaluate(dataset_dir, methods=None) -> Evaluation:
+    """Errors and metrics of every method with estimates in ``dataset_dir``."""
+    root = Path(dataset_dir)
+    gt = read_groundtruth(root)
+    tags = read_control_tags(root)
+    from track import DangerCylinder
+
+    cyl = DangerCylinder(tags.points_world)
+    distance_R = cyl.signed_distance(gt.C_world) / cyl.radius
+    sols, true_idx = frame_solutions(gt, tags.points_world)
+    methods = methods or methods_in(root)
+    errors = {m: method_errors(m, read_estimates(root, m), gt, sols, true_idx) for m in methods}
+    metrics = {"radius": cyl.radius, "frames": len(gt), "units": "world units (metres)",
+               "methods": {m: summarise(e, distance_R) for m, e in errors.items()}}
+    return Evaluation(gt, cyl.radius, distance_R, errors, metrics)
+
+
+def write_metrics(dataset_dir, ev: Evaluation) -> Path:
+    from render.files import atomic_write_text
+
+    path = Path(dataset_dir) / "metrics.json"
+    atomic_write_text(path, json.dumps(ev.metrics, indent=2) + "\n", fsync=False)
+    return path

@@ -1,0 +1,198 @@
+"""``p3p track DIR``: run tracking methods side by side on a sequence's detections.
+
+Reads ``detections.jsonl`` (bearings of P1, P2, P3 per frame), ``tags.json`` and, for
+``--init gt``, ``frames.jsonl``; writes per method ``estimates/<method>.txt`` (TUM, camera to
+world, readable by evo) and ``estimates/<method>.jsonl`` (one line per frame).
+
+Initialisation, at the first frame and after every frame that could not be used (a tag missing,
+or a method that failed on a frame):
+
+- ``gt``: the ground-truth optical centre (for studies).
+- ``tag``: the pose of one control tag from its four corners (OpenCV's IPPE solver for planar
+  squares), used only to choose, among the algebraic solutions of the frame's bearings, the one
+  nearest it. One tag alone is too small for a precise pose, but it tells the solutions apart.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from scenes.geometry import quaternion_xyzw_from_matrix
+
+from .errors import EvalError
+from .methods import check_methods, make_tracker, uses_truth
+from .sequence import read_control_tags, read_groundtruth
+
+INITS = ("tag", "gt")
+ESTIMATES = "estimates"
+
+
+@dataclass
+class FrameInput:
+    index: int
+    usable: bool
+    bearings: np.ndarray | None          # (3, 3)
+    detections: object | None            # detect.FrameDetections
+
+
+def load_inputs(dataset_dir):
+    """(frames, camera) from detections.jsonl and camera.json."""
+    from detect import Camera, DetectError, read_detections
+
+    root = Path(dataset_dir)
+    try:
+        camera = Camera.from_json(root / "camera.json")
+        dets = read_detections(root)
+    except DetectError as exc:
+        raise EvalError(str(exc)) from None
+    frames = []
+    for d in dets:
+        b = d.bearings_cam(camera)
+        frames.append(FrameInput(d.index, b is not None, b, d))
+    return frames, camera
+
+
+def tag_pose(frame: FrameInput, camera, tags) -> np.ndarray | None:
+    """Optical centre (3,) from the largest detected control tag's corners (IPPE), or None."""
+    import cv2
+
+    from detect import normalized_from_pixels
+
+    best, area = None, 0.0
+    for j, tid in enumerate(tags.ids):
+        det = frame.detections.tags.get(tid) if frame.detections is not None else None
+        if det is None:
+            continue
+        c = np.asarray(det.corners_px, float)
+        a = 0.5 * abs(np.cross(c[2] - c[0], c[3] - c[1]))
+        if a > area:
+            best, area = (j, c), a
+    if best is None:
+        return None
+    j, corners_px = best
+    xy = normalized_from_pixels(corners_px, camera)
+    ok, rvec, tvec = cv2.solvePnP(tags.corners_world[j], xy.astype(np.float64), np.eye(3), None,
+                                  flags=cv2.SOLVEPNP_IPPE)
+    if not ok:
+        return None
+    R_cw, _ = cv2.Rodrigues(rvec)
+    return (-R_cw.T @ tvec).ravel()
+
+
+def initial_centre(frame: FrameInput, k: int, init: str, camera, tags, gt) -> np.ndarray | None:
+    if init == "gt":
+        return gt.C_world[k]
+    guess = tag_pose(frame, camera, tags)
+    if guess is None:
+        return None
+    try:
+        from track import solve_p3p
+    except ImportError:  # without the algebraic solvers, the tag pose itself
+        return guess
+    poses = solve_p3p(frame.bearings, tags.points_world, method="gao-chen")
+    if not poses:
+        return guess
+    return min((p.C_world for p in poses), key=lambda c: np.linalg.norm(c - guess))
+
+
+def _estimate_record(index, timestamp, est=None, error=None, lost_reason=None) -> dict:
+    if est is None:
+        return {"index": int(index), "timestamp": float(timestamp), "state": "lost",
+                "C_world": None, "R_world_cam": None, "event": None, "candidates": None,
+                "flags": [], "reason": lost_reason, **({"error": error} if error else {})}
+    from track.estimate import describe_flags
+
+    cand = est.candidates
+    return {
+        "index": int(index), "timestamp": float(timestamp), "state": str(est.state),
+        "C_world": np.asarray(est.C_world, float).tolist(),
+        "R_world_cam": np.asarray(est.R_world_cam, float).tolist(),
+        "event": str(est.event),
+        "candidates": None if cand is None else np.asarray(cand, float).tolist(),
+        "flags": list(describe_flags(est.flags)) if isinstance(est.flags, (int, np.integer))
+        else list(est.flags or ()),
+    }
+
+
+def tum_line(timestamp, R_world_cam, C_world) -> str:
+    q = quaternion_xyzw_from_matrix(np.asarray(R_world_cam, float))
+    return " ".join(f"{v:.9f}" for v in (timestamp, *np.asarray(C_world, float), *q))
+
+
+def run_method(name, frames, timestamps, camera, tags, gt, init="tag") -> list[dict]:
+    """One method over every frame; a frame it cannot use, or fails on, is recorded as lost."""
+    tracker = make_tracker(name, tags.points_world)
+    truth = uses_truth(tracker)
+    records, need_init = [], True
+    for k, f in enumerate(frames):
+        ts = timestamps[k]
+        if not f.usable:
+            records.append(_estimate_record(f.index, ts, lost_reason="detections unusable"))
+            need_init = True
+            continue
+        try:
+            if need_init:
+                C0 = initial_centre(f, k, init, camera, tags, gt)
+                if C0 is None:
+                    records.append(_estimate_record(f.index, ts, lost_reason="no initial pose"))
+                    continue
+                tracker.reset(C0)
+                need_init = False
+            est = tracker.step(f.bearings, C_true_world=gt.C_world[k] if truth else None)
+            records.append(_estimate_record(f.index, ts, est))
+        except Exception as exc:  # noqa: BLE001 - a method failing on a frame loses the frame
+            records.append(_estimate_record(f.index, ts, error=f"{type(exc).__name__}: {exc}",
+                                            lost_reason="method raised"))
+            need_init = True
+    return records
+
+
+def write_estimates(out_dir: Path, name: str, records: list[dict]) -> None:
+    from render.files import atomic_write_text
+
+    out_dir.mkdir(parents=True, exist_ok=True)
+    safe = name.replace(":", "__").replace("/", "_")
+    atomic_write_text(out_dir / f"{safe}.jsonl",
+                      "".join(json.dumps(r) + "\n" for r in records), fsync=False)
+    atomic_write_text(out_dir / f"{safe}.txt",
+                      "".join(tum_line(r["timestamp"], r["R_world_cam"], r["C_world"]) + "\n"
+                              for r in records if r["C_world"] is not None), fsync=False)
+
+
+def estimate_file(dataset_dir, name: str) -> Path:
+    return Path(dataset_dir) / ESTIMATES / (name.replace(":", "__").replace("/", "_") + ".jsonl")
+
+
+def track_sequence(dataset_dir, methods, init: str = "tag", progress: bool = True) -> list[str]:
+    """Run ``methods`` on the sequence in ``dataset_dir``; returns the methods written."""
+    if init not in INITS:
+        raise EvalError(f"--init must be one of {INITS}, got {init!r}")
+    methods = check_methods(methods)
+    root = Path(dataset_dir)
+    if not root.is_dir():
+        raise EvalError(f"dataset folder {root} does not exist")
+    frames, camera = load_inputs(root)
+    tags = read_control_tags(root)
+    gt = read_groundtruth(root)
+    if len(gt) != len(frames) or np.any(gt.index != np.array([f.index for f in frames])):
+        raise EvalError(f"{root}: detections.jsonl and frames.jsonl list different frames; "
+                        "rerun p3p detect")
+    from tqdm import tqdm
+
+    for name in tqdm(methods, desc="track", unit="method", disable=not progress):
+        records = run_method(name, frames, gt.timestamp, camera, tags, gt, init)
+        write_estimates(root / ESTIMATES, name, records)
+    return methods
+
+
+def read_estimates(dataset_dir, name: str) -> list[dict]:
+    from .sequence import read_jsonl
+
+    path = estimate_file(dataset_dir, name)
+    if not path.is_file():
+        raise EvalError(f"{path} is missing; run p3p track {dataset_dir} --methods {name}")
+    return read_jsonl(path)
