@@ -1,0 +1,461 @@
+"""Algebraic P3P: one entry point, ``solve_p3p``, and the numerics the solvers share.
+
+Every solver here works on system (1) of both papers, the three laws of cosines
+
+    y^2 + z^2 - 2 y z p = a^2,   z^2 + x^2 - 2 z x q = b^2,   x^2 + y^2 - 2 x y r = c^2,
+
+in Gao & Chen's symbols: x, y, z are the distances from the optical centre to P1, P2, P3;
+p = c1 = b2.b3, q = c2 = b3.b1, r = c3 = b1.b2 the cosines of the angles at the camera (Rieck's
+naming, :mod:`track.conventions`); a = d1 = |P2 P3|, b = d2 = |P3 P1|, c = d3 = |P1 P2|.
+A solver returns distances; :func:`poses_from_distances` turns them into camera-to-world poses.
+
+Batched results are padded to ``MAX_SOLUTIONS = 4`` per problem: arrays with a leading (N, 4)
+and a boolean ``valid`` mask; the scalar call is the batch of one, unpadded into a list.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .conventions import check_bearings, check_control_points, cosines_from_bearings
+from .errors import TrackError
+from .pose import Pose
+
+MAX_SOLUTIONS = 4
+#: Two solutions whose distances agree to this (relative to the triangle's size) are one
+#: (a repeated root: the camera is on the danger cylinder); the survivor is flagged.
+DEDUP_TOL = 1e-7
+#: Candidates whose largest bearing error (radians) exceeds this after refinement are dropped.
+ACCEPT_TOL = 1e-6
+#: A quadratic factor whose discriminant is above -QUAD_TOL * scale counts as a (double) real root.
+QUAD_TOL = 1e-9
+
+METHODS = ("gao-chen", "grunert", "opencv-p3p", "opencv-ap3p", "poselib")
+
+
+# ---------------------------------------------------------------------------------------------
+# Polynomials
+# ---------------------------------------------------------------------------------------------
+def _cubic_largest_real_root(a, b, c):
+    """Largest real root of s^3 + a s^2 + b s + c (arrays), polished by Newton steps."""
+    p = b - a * a / 3.0
+    q = 2.0 * a**3 / 27.0 - a * b / 3.0 + c
+    D = (q / 2.0) ** 2 + (p / 3.0) ** 3
+    with np.errstate(invalid="ignore", divide="ignore"):
+        # one real root (D > 0): Cardano with the non-cancelling cube root
+        sq = np.sqrt(np.maximum(D, 0.0))
+        u = np.cbrt(-q / 2.0 - np.where(q >= 0, sq, -sq))
+        s1 = np.where(u != 0.0, u - p / (3.0 * np.where(u != 0, u, 1.0)), 0.0)
+        # three real roots (D <= 0, p <= 0): the trigonometric form; k = 0 is the largest
+        pm = np.minimum(p, 0.0)
+        rad = np.sqrt(-pm / 3.0)
+        arg = np.clip(np.where(rad > 0, -q / (2.0 * np.where(rad > 0, rad, 1.0) ** 3), 0.0),
+                      -1.0, 1.0)
+        s3 = 2.0 * rad * np.cos(np.arccos(arg) / 3.0)
+    s = np.where(D > 0, s1, s3) - a / 3.0
+    for _ in range(2):  # Newton polish (the largest root is simple unless the cubic is a cube)
+        f = ((s + a) * s + b) * s + c
+        df = (3.0 * s + 2.0 * a) * s + b
+        with np.errstate(invalid="ignore", divide="ignore"):
+            step = np.where(np.abs(df) > 0, f / np.where(df != 0, df, 1.0), 0.0)
+        s = s - np.where(np.isfinite(step), step, 0.0)
+    return s
+
+
+def _quadratic_roots(beta, gamma):
+    """Roots of t^2 + beta t + gamma: (t1, t2, real) with near-zero negative discriminants
+    clamped (a double root is real)."""
+    disc = beta * beta - 4.0 * gamma
+    scale = beta * beta + 4.0 * np.abs(gamma)
+    real = disc >= -QUAD_TOL * scale
+    sq = np.sqrt(np.maximum(disc, 0.0))
+    qq = -0.5 * (beta + np.where(beta >= 0, sq, -sq))  # no cancellation
+    with np.errstate(invalid="ignore", divide="ignore"):
+        t1 = qq
+        t2 = np.where(qq != 0, gamma / np.where(qq != 0, qq, 1.0), 0.0)
+    return t1, t2, real
+
+
+def real_quartic_roots(coeffs):
+    """Real roots of quartics a0 w^4 + a1 w^3 + a2 w^2 + a3 w + a4 (Ferrari, vectorised).
+
+    Parameters
+    ----------
+    coeffs : (..., 5) array, highest power first; not all zero (a vanishing leading
+        coefficient sends roots to infinity: they come back as huge or non-finite values).
+
+    Returns
+    -------
+    roots : (..., 4) real parts of the roots, polished by Newton steps on the quartic.
+    real : (..., 4) bool, which roots are real (a repeated real root appears twice).
+    """
+    a = np.asarray(coeffs, dtype=float)
+    # Solve in u = 1/w where the leading coefficient is the smaller end (roots near infinity,
+    # e.g. f1 when the camera is nearly in the control points' plane and I1 -> 0).
+    rev = np.abs(a[..., 0]) < np.abs(a[..., 4])
+    c_ = np.where(rev[..., None], a[..., ::-1], a)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        b, c, d, e = (c_[..., k] / c_[..., 0] for k in range(1, 5))
+    # depressed quartic t^4 + P t^2 + Q t + R, w = t - b / 4
+    b2 = b * b
+    P = c - 3.0 * b2 / 8.0
+    Q = d - b * c / 2.0 + b2 * b / 8.0
+    R = e - b * d / 4.0 + b2 * c / 16.0 - 3.0 * b2 * b2 / 256.0
+    # Ferrari's resolvent: t^4 + P t^2 + Q t + R = (t^2 + m)^2 - (sigma t - kappa)^2 with
+    # sigma^2 = 2m - P, kappa^2 = m^2 - R, 2 sigma kappa = Q; m the largest root of
+    # m^3 - (P/2) m^2 - R m + (P R / 2 - Q^2 / 8) = 0 (then 2m - P >= 0).
+    m = _cubic_largest_real_root(-P / 2.0, -R, P * R / 2.0 - Q * Q / 8.0)
+    s2 = np.maximum(2.0 * m - P, 0.0)
+    k2 = np.maximum(m * m - R, 0.0)
+    use_sigma = s2 >= k2
+    with np.errstate(invalid="ignore", divide="ignore"):
+        sigma_a = np.sqrt(s2)
+        kappa_a = np.where(sigma_a > 0, Q / (2.0 * np.where(sigma_a > 0, sigma_a, 1.0)), 0.0)
+        kappa_b = np.where(Q >= 0, 1.0, -1.0) * np.sqrt(k2)
+        sigma_b = np.where(kappa_b != 0, Q / (2.0 * np.where(kappa_b != 0, kappa_b, 1.0)), 0.0)
+    sigma = np.where(use_sigma, sigma_a, sigma_b)
+    kappa = np.where(use_sigma, kappa_a, kappa_b)
+    # (t^2 + m - sigma t + kappa)(t^2 + m + sigma t - kappa)
+    t1, t2, r1 = _quadratic_roots(-sigma, m + kappa)
+    t3, t4, r2 = _quadratic_roots(sigma, m - kappa)
+    roots = np.stack([t1, t2, t3, t4], axis=-1) - (b / 4.0)[..., None]
+    real = np.stack([r1, r1, r2, r2], axis=-1)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        roots = np.where(rev[..., None], 1.0 / roots, roots)
+    # Newton polish on the quartic as given, kept only where it lowers |f|
+    k = a[..., None, :]
+    for _ in range(2):
+        with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
+            f = (((k[..., 0] * roots + k[..., 1]) * roots + k[..., 2]) * roots + k[..., 3]) * roots \
+                + k[..., 4]
+            df = ((4.0 * k[..., 0] * roots + 3.0 * k[..., 1]) * roots + 2.0 * k[..., 2]) * roots \
+                + k[..., 3]
+            new = roots - f / df
+            fn = (((k[..., 0] * new + k[..., 1]) * new + k[..., 2]) * new + k[..., 3]) * new \
+                + k[..., 4]
+        better = np.isfinite(fn) & (np.abs(fn) < np.abs(f))
+        roots = np.where(better, new, roots)
+    real = real & np.isfinite(roots)
+    return roots, real
+
+
+# ---------------------------------------------------------------------------------------------
+# Problem set-up and the shared back end: distances -> refined, deduplicated poses
+# ---------------------------------------------------------------------------------------------
+@dataclass
+class Problem:
+    """Gao & Chen's parameters of N problems, normalised so that the longest side is 1.
+
+    p, q, r : (N,) cosines; a2, b2, c2 : (N,) squared sides; A, B, C : (N,) Gao & Chen's
+    (b^2 + c^2 - a^2)/2, (c^2 + a^2 - b^2)/2, (a^2 + b^2 - c^2)/2; scale : (N,) the longest side
+    in world units (distances are returned multiplied by it).
+    """
+
+    p: np.ndarray
+    q: np.ndarray
+    r: np.ndarray
+    a2: np.ndarray
+    b2: np.ndarray
+    c2: np.ndarray
+    scale: np.ndarray
+
+    @property
+    def A(self):
+        return (self.b2 + self.c2 - self.a2) / 2.0
+
+    @property
+    def B(self):
+        return (self.c2 + self.a2 - self.b2) / 2.0
+
+    @property
+    def C(self):
+        return (self.a2 + self.b2 - self.c2) / 2.0
+
+    @classmethod
+    def from_cosines_and_sides(cls, cosines, sides):
+        """cosines (N, 3) = (p, q, r); sides (N, 3) = (a, b, c) in world units."""
+        cos = np.asarray(cosines, dtype=float).reshape(-1, 3)
+        s = np.asarray(sides, dtype=float).reshape(-1, 3)
+        scale = s.max(axis=1)
+        sn = s / scale[:, None]
+        sq = sn * sn
+        return cls(cos[:, 0], cos[:, 1], cos[:, 2], sq[:, 0], sq[:, 1], sq[:, 2], scale)
+
+
+def sides_of(points_world: np.ndarray) -> np.ndarray:
+    """(..., 3, 3) control points -> (..., 3) sides (a, b, c) = (|P2P3|, |P3P1|, |P1P2|)."""
+    P = np.asarray(points_world, dtype=float)
+    return np.linalg.norm(P[..., [1, 2, 0], :] - P[..., [2, 0, 1], :], axis=-1)
+
+
+def law_of_cosines_residual(dist, prob: Problem):
+    """System (1)'s residuals (N, k, 3) for distances (N, k, 3) (normalised units)."""
+    x, y, z = dist[..., 0], dist[..., 1], dist[..., 2]
+    p, q, r = (v[:, None] for v in (prob.p, prob.q, prob.r))
+    a2, b2, c2 = (v[:, None] for v in (prob.a2, prob.b2, prob.c2))
+    return np.stack([y * y + z * z - 2 * y * z * p - a2,
+                     z * z + x * x - 2 * z * x * q - b2,
+                     x * x + y * y - 2 * x * y * r - c2], axis=-1)
+
+
+def _absmax3(u, v, w):
+    return np.maximum(np.maximum(np.abs(u), np.abs(v)), np.abs(w))
+
+
+def refine_distances(dist, prob: Problem, iterations: int = 3):
+    """Newton steps on system (1) for candidate distances (N, k, 3).
+
+    The Jacobian has a zero diagonal (each law of cosines misses one distance), so the step is
+    Cramer's rule written out. Near a repeated root (the danger cylinder) the Jacobian is
+    singular; a step is kept only where it lowers the residual, so refinement never makes a
+    candidate worse.
+    """
+    p, q, r = (v[:, None] for v in (prob.p, prob.q, prob.r))
+    a2, b2, c2 = (v[:, None] for v in (prob.a2, prob.b2, prob.c2))
+    x, y, z = dist[..., 0], dist[..., 1], dist[..., 2]
+
+    def residual(x, y, z):
+        return (y * y + z * z - 2 * y * z * p - a2, z * z + x * x - 2 * z * x * q - b2,
+                x * x + y * y - 2 * x * y * r - c2)
+
+    F = residual(x, y, z)
+    with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
+        for _ in range(iterations):
+            # J = [[0, j01, j02], [j10, 0, j12], [j20, j21, 0]] (halved)
+            j01, j02 = y - z * p, z - y * p
+            j10, j12 = x - z * q, z - x * q
+            j20, j21 = x - y * r, y - x * r
+            det = j01 * j12 * j20 + j02 * j10 * j21
+            f0, f1, f2 = (0.5 * f for f in F)
+            # Cramer: columns replaced by f
+            dx = (f0 * (-j12 * j21) - j01 * (f1 * 0 - j12 * f2) + j02 * (f1 * j21)) / det
+            dy = (0 * (f1 * 0 - j12 * f2) - f0 * (j10 * 0 - j12 * j20) + j02 * (j10 * f2 - f1 * j20)) / det
+            dz = (0 * (0 * f2 - f1 * j21) - j01 * (j10 * f2 - f1 * j20) + f0 * (j10 * j21)) / det
+            nx, ny, nz = x - dx, y - dy, z - dz
+            Fn = residual(nx, ny, nz)
+            better = _absmax3(*Fn) < _absmax3(*F)
+            x, y, z = (np.where(better, u, v) for u, v in ((nx, x), (ny, y), (nz, z)))
+            F = tuple(np.where(better, u, v) for u, v in zip(Fn, F))
+    return np.stack([x, y, z], axis=-1)
+
+
+def _cross(u, v):
+    return np.stack([u[..., 1] * v[..., 2] - u[..., 2] * v[..., 1],
+                     u[..., 2] * v[..., 0] - u[..., 0] * v[..., 2],
+                     u[..., 0] * v[..., 1] - u[..., 1] * v[..., 0]], axis=-1)
+
+
+def _unit(u):
+    return u / np.sqrt(np.einsum("...i,...i->...", u, u))[..., None]
+
+
+def poses_from_distances(dist, bearings, points):
+    """Camera-to-world poses from distances along the bearings.
+
+    Parameters
+    ----------
+    dist : (N, k, 3) distances x, y, z to P1, P2, P3 (world units).
+    bearings : (N, 3, 3) unit bearings (rows), camera frame.
+    points : (N, 3, 3) control points (rows), world frame.
+
+    Returns
+    -------
+    R_world_cam : (N, k, 3, 3), C_world : (N, k, 3). The rotation maps the triangle built by
+    the distances along the bearings onto the control points (orthonormal frames of the two
+    triangles, exact when the distances solve system (1)).
+    """
+    Xc = dist[..., :, None] * bearings[:, None, :, :]  # (N, k, 3, 3) camera-frame points
+
+    def frame(X):
+        e1 = _unit(X[..., 1, :] - X[..., 0, :])
+        e3 = _unit(_cross(e1, X[..., 2, :] - X[..., 0, :]))
+        return np.stack([e1, _cross(e3, e1), e3], axis=-1)  # columns
+
+    with np.errstate(invalid="ignore", divide="ignore"):
+        Fc = frame(Xc)
+        Fw = frame(points)[:, None]
+    R = Fw @ np.swapaxes(Fc, -1, -2)
+    C = points[:, None, 0, :] - np.einsum("...ij,...j->...i", R, Xc[..., 0, :])
+    return R, C
+
+
+def bearing_errors(R, C, bearings, points):
+    """Largest angle (radians) between measured bearings and those of poses (N, k, ...)."""
+    v = np.einsum("nkji,nkmj->nkmi", R, points[:, None] - C[..., None, :])
+    v = _unit(v)
+    b = np.broadcast_to(bearings[:, None], v.shape)
+    cross = np.sqrt(np.einsum("...i,...i->...", *(2 * [_cross(v, b)])))
+    cosang = np.einsum("...i,...i->...", v, b)
+    return np.arctan2(cross, cosang).max(axis=-1)
+
+
+@dataclass
+class BatchSolutions:
+    """Solutions of N problems, padded to 4: what ``solve_p3p`` returns for (N, 3, 3) input.
+
+    Attributes
+    ----------
+    R_world_cam : (N, 4, 3, 3); C_world : (N, 4, 3); distances : (N, 4, 3) to P1, P2, P3.
+    valid : (N, 4) bool, which slots hold a solution (valid ones come first).
+    double_root : (N, 4) bool, a solution found twice (repeated root, on the danger cylinder).
+    error : (N, 4) largest bearing error (radians) of each solution; NaN in empty slots.
+    """
+
+    R_world_cam: np.ndarray
+    C_world: np.ndarray
+    distances: np.ndarray
+    valid: np.ndarray
+    double_root: np.ndarray
+    error: np.ndarray
+
+    @property
+    def count(self) -> np.ndarray:
+        """(N,) number of distinct solutions."""
+        return self.valid.sum(axis=1)
+
+    def poses(self, i: int) -> list[Pose]:
+        """Problem i's solutions as a list of :class:`Pose`."""
+        out = []
+        for k in np.nonzero(self.valid[i])[0]:
+            flags = ("double_root",) if self.double_root[i, k] else ()
+            out.append(Pose(self.R_world_cam[i, k].copy(), self.C_world[i, k].copy(), flags))
+        return out
+
+
+def finish(dist, ok, prob: Problem, bearings, points, refine: bool = True,
+           extra=None) -> BatchSolutions:
+    """Shared back end: candidate distances (N, k, 3) in normalised units with mask (N, k) ->
+    reality conditions (2), refinement, poses, acceptance, deduplication, padding to 4.
+
+    ``extra = (rows, dist_e, ok_e)`` adds candidates (len(rows), k_e, 3) for a few rows only
+    (degenerate components, ill-conditioned roots): those rows are finished again with all
+    their candidates, so the common rows pay nothing for the rare ones.
+    """
+    if extra is not None and len(extra[0]):
+        rows, de, oe = extra
+        out = finish(dist, ok, prob, bearings, points, refine)
+        sub = Problem(*(getattr(prob, f)[rows] for f in
+                        ("p", "q", "r", "a2", "b2", "c2", "scale")))
+        more = finish(np.concatenate([dist[rows], de], axis=1),
+                      np.concatenate([ok[rows], oe], axis=1), sub, bearings[rows],
+                      points[rows], refine)
+        for f in ("R_world_cam", "C_world", "distances", "valid", "double_root", "error"):
+            getattr(out, f)[rows] = getattr(more, f)
+        return out
+    dist = np.where(ok[..., None], dist, np.nan)
+    if refine:
+        with np.errstate(invalid="ignore"):
+            dist = refine_distances(dist, prob)
+    ok = ok & np.all(np.isfinite(dist), -1) & np.all(dist > 0, -1)  # reality conditions (2)
+    dist = np.where(ok[..., None], dist, 1.0)
+    world = dist * prob.scale[:, None, None]
+    R, C = poses_from_distances(world, bearings, points)
+    err = bearing_errors(R, C, bearings, points)
+    ok = ok & np.isfinite(err) & (err <= ACCEPT_TOL)
+    err = np.where(ok, err, np.inf)
+    # deduplicate: sort candidates by error, drop one that repeats a better one
+    order = np.argsort(err, axis=1, kind="stable")
+    take = lambda a: np.take_along_axis(a, order.reshape(order.shape + (1,) * (a.ndim - 2)), 1)
+    dist, ok, err, R, C = take(dist), take(ok), take(err), take(R), take(C)
+    k = dist.shape[1]
+    dup = np.zeros_like(ok)
+    double = np.zeros_like(ok)
+    for j in range(1, k):
+        for i in range(j):
+            same = ok[:, i] & ok[:, j] & ~dup[:, i] & \
+                (np.abs(dist[:, i] - dist[:, j]).max(-1) <= DEDUP_TOL)
+            dup[:, j] |= same
+            double[:, i] |= same
+    ok = ok & ~dup
+    # compact valid ones to the front, keep at most 4
+    order = np.argsort(~ok, axis=1, kind="stable")[:, :MAX_SOLUTIONS]
+    if order.shape[1] < MAX_SOLUTIONS:
+        pad = MAX_SOLUTIONS - order.shape[1]
+        order = np.concatenate([order, np.repeat(order[:, :1], pad, axis=1)], axis=1)
+        extra = np.zeros((len(ok), pad), bool)
+    else:
+        extra = None
+    take = lambda a: np.take_along_axis(a, order.reshape(order.shape + (1,) * (a.ndim - 2)), 1)
+    dist, ok, err, R, C, double = (take(a) for a in (dist, ok, err, R, C, double))
+    if extra is not None:
+        ok[:, -extra.shape[1]:] = False
+    nan = np.where(ok, 0.0, np.nan)
+    return BatchSolutions(R + nan[..., None, None], C + nan[..., None],
+                          dist * prob.scale[:, None, None] + nan[..., None], ok, double & ok,
+                          np.where(ok, err, np.nan))
+
+
+# ---------------------------------------------------------------------------------------------
+# The entry point
+# ---------------------------------------------------------------------------------------------
+def check_problem(bearings_cam, points_world):
+    """Validate inputs; return (bearings (N, 3, 3), points (N, 3, 3), batched)."""
+    B = check_bearings(bearings_cam)
+    batched = B.ndim == 3
+    P = np.asarray(points_world, dtype=float)
+    if batched:
+        if P.shape == (3, 3):
+            P = np.broadcast_to(P, B.shape)
+        if P.shape != B.shape:
+            raise TrackError(f"points_world must have shape (3, 3) or {B.shape} to match "
+                             f"bearings_cam {B.shape}, got {P.shape}")
+        if not np.all(np.isfinite(P)):
+            i = int(np.argwhere(~np.isfinite(P))[0, 0])
+            raise TrackError(f"points_world[{i}] contains NaN or infinite values")
+        sides = sides_of(P)
+        scale = sides.max(axis=1)
+        area2 = np.linalg.norm(np.cross(P[:, 1] - P[:, 0], P[:, 2] - P[:, 0]), axis=1)
+        bad = (scale == 0) | (sides.min(axis=1) <= 1e-12 * scale) | (area2 <= 1e-9 * scale**2)
+        if np.any(bad):
+            i = int(np.argmax(bad))
+            check_control_points(P[i], name=f"points_world[{i}]")  # raises with the reason
+    # bearings of distinct points must be distinct and not all in one plane through the camera
+    # is allowed (that is the coplanar case I1 = 0, which has no solution): only reject repeats
+    cos = cosines_from_bearings(B)
+    if np.any(cos >= 1.0 - 1e-15):
+        i = int(np.argwhere(cos >= 1.0 - 1e-15)[0, 0])
+        raise TrackError(f"bearings_cam{'[%d]' % i if batched else ''}: two bearings are "
+                         "identical; each control point needs its own direction")
+    return np.ascontiguousarray(B), np.ascontiguousarray(P), batched
+
+
+def solve_p3p(bearings_cam, points_world, method: str = "gao-chen", *, refine: bool = True):
+    """All distinct real P3P solutions with positive depths.
+
+    Parameters
+    ----------
+    bearings_cam : (3, 3) or (N, 3, 3) unit bearings, rows towards P1, P2, P3, camera frame.
+    points_world : (3, 3) or (N, 3, 3) control points, rows P1, P2, P3, world frame (a (3, 3)
+        array is shared by all N problems).
+    method : ``"gao-chen"`` (default), ``"grunert"``, ``"opencv-p3p"``, ``"opencv-ap3p"`` or
+        ``"poselib"`` (the last three are the peers of :mod:`track.peers`).
+    refine : Newton-polish the algebraic solutions on system (1) (algebraic methods only).
+
+    Returns
+    -------
+    For (3, 3) input: ``list[Pose]`` (flag ``"double_root"`` on a repeated solution).
+    For (N, 3, 3) input: :class:`BatchSolutions` with (N, 4, ...) arrays and a ``valid`` mask.
+    """
+    if method not in METHODS:
+        raise TrackError(f"method must be one of {', '.join(METHODS)}; got {method!r}")
+    B, P, batched = check_problem(bearings_cam, points_world)
+    with np.errstate(all="ignore"):  # NaN marks a component that yields nothing
+        out = _solve(method, B, P, refine)
+    return out if batched else out.poses(0)
+
+
+def _solve(method, B, P, refine):
+    if method in ("gao-chen", "grunert"):
+        prob = Problem.from_cosines_and_sides(cosines_from_bearings(B), sides_of(P))
+        if method == "gao-chen":
+            from .gao_chen import gao_chen_distances as solve
+        else:
+            from .grunert import grunert_distances as solve
+        dist, ok, extra = solve(prob)
+        out = finish(dist, ok, prob, B, P, refine=refine, extra=extra)
+    else:
+        from .peers import solve_peer
+        out = solve_peer(method, B, P)
+    return out
