@@ -33,6 +33,9 @@ DEGENERATE_TOL = 1e-7
 #: TS1 roots whose linear initial m(x^2) is below this fraction of its terms also get y and z
 #: from system (1)'s quadratics (the linear equations lose precision there).
 ILL_CONDITIONED = 1e-2
+#: A complex root pair whose imaginary part is below this fraction of its real part counts as
+#: a cluster of real roots that round-off split, when its linear initials are ill-conditioned.
+NEAR_REAL = 1e-2
 #: A special case's defining conditions (r p - q = 0, B = 0, ...) hold when below this.
 CONDITION_TOL = 1e-7
 
@@ -69,8 +72,10 @@ def ts1(p, q, r, A, B, C):
     """Main component TS1: (k, 4, 3) candidate distances (x, y, z) and a (k, 4) mask, plus
     ``(rows, candidates, mask)`` from the quadratics for ill-conditioned roots."""
     coeffs = np.stack(np.broadcast_arrays(*ts1_f1(p, q, r, A, B, C)), axis=-1)  # f1 in w = x^2
-    w, real = real_quartic_roots(coeffs)
+    w, real, imag = real_quartic_roots(coeffs)
     x = np.sqrt(np.where(real & (w > 0), w, np.nan))
+    # a nearly real complex pair: roots that cluster where solutions share x (near I2 I3 I4 = 0)
+    x_near = np.sqrt(np.where(~real & (imag < NEAR_REAL * np.abs(w)) & (w > 0), w, np.nan))
     pq = [v[:, None] for v in (p, q, r, A, B, C)]
     m1y, m0y, n2, n1, n0 = ts1_y_linear(*pq)  # f2: 2 x m_y(w) y + n_y(w) = 0
     y = _div(-((n2 * w + n1) * w + n0), 2 * x * (m1y * w + m0y))
@@ -83,9 +88,9 @@ def ts1(p, q, r, A, B, C):
     # roots; finish() keeps the combinations that satisfy p1.
     cond = np.minimum(np.abs(m1y * w + m0y) / (np.abs(m1y * w) + np.abs(m0y)),
                       np.abs(m1 * w + m0) / (np.abs(m1 * w) + np.abs(m0)))
-    weak = np.isfinite(x) & ~(cond > ILL_CONDITIONED)
+    weak = ~(cond > ILL_CONDITIONED) & (np.isfinite(x) | np.isfinite(x_near))
     rows = np.nonzero(weak.any(axis=1))[0]
-    xs, rr, qq = x[rows], r[rows, None], q[rows, None]
+    xs, rr, qq = np.where(np.isfinite(x), x, x_near)[rows], r[rows, None], q[rows, None]
     sy = _sqrt((A + B)[rows, None] - xs * xs * (1 - rr * rr))  # p3: y = r x +- sqrt(..)
     sz = _sqrt((A + C)[rows, None] - xs * xs * (1 - qq * qq))  # p2: z = q x +- sqrt(..)
     extra = np.concatenate([np.stack([xs, ys, zs], axis=-1)

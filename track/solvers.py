@@ -28,7 +28,7 @@ MAX_SOLUTIONS = 4
 #: (a repeated root: the camera is on the danger cylinder); the survivor is flagged.
 DEDUP_TOL = 1e-7
 #: Candidates whose largest bearing error (radians) exceeds this after refinement are dropped.
-ACCEPT_TOL = 1e-6
+ACCEPT_TOL = 1e-9
 #: A quadratic factor whose discriminant is above -QUAD_TOL * scale counts as a (double) real root.
 QUAD_TOL = 1e-9
 
@@ -65,17 +65,22 @@ def _cubic_largest_real_root(a, b, c):
 
 
 def _quadratic_roots(beta, gamma):
-    """Roots of t^2 + beta t + gamma: (t1, t2, real) with near-zero negative discriminants
-    clamped (a double root is real)."""
+    """Roots of t^2 + beta t + gamma: (t1, t2, real, imag) with near-zero negative
+    discriminants clamped (a double root is real); a complex pair gives its real part twice
+    and ``imag`` its imaginary part."""
     disc = beta * beta - 4.0 * gamma
     scale = beta * beta + 4.0 * np.abs(gamma)
     real = disc >= -QUAD_TOL * scale
+    imag = 0.5 * np.sqrt(np.maximum(-disc, 0.0))
     sq = np.sqrt(np.maximum(disc, 0.0))
     qq = -0.5 * (beta + np.where(beta >= 0, sq, -sq))  # no cancellation
     with np.errstate(invalid="ignore", divide="ignore"):
         t1 = qq
         t2 = np.where(qq != 0, gamma / np.where(qq != 0, qq, 1.0), 0.0)
-    return t1, t2, real
+        # a complex pair: both slots hold the real part -beta / 2
+        t1 = np.where(real, t1, -0.5 * beta)
+        t2 = np.where(real, t2, -0.5 * beta)
+    return t1, t2, real, imag
 
 
 def real_quartic_roots(coeffs):
@@ -88,8 +93,9 @@ def real_quartic_roots(coeffs):
 
     Returns
     -------
-    roots : (..., 4) real parts of the roots, polished by Newton steps on the quartic.
+    roots : (..., 4) real parts of the roots; real ones polished by Newton steps.
     real : (..., 4) bool, which roots are real (a repeated real root appears twice).
+    imag : (..., 4) absolute imaginary parts (0 for real roots).
     """
     a = np.asarray(coeffs, dtype=float)
     # Solve in u = 1/w where the leading coefficient is the smaller end (roots near infinity,
@@ -118,12 +124,16 @@ def real_quartic_roots(coeffs):
     sigma = np.where(use_sigma, sigma_a, sigma_b)
     kappa = np.where(use_sigma, kappa_a, kappa_b)
     # (t^2 + m - sigma t + kappa)(t^2 + m + sigma t - kappa)
-    t1, t2, r1 = _quadratic_roots(-sigma, m + kappa)
-    t3, t4, r2 = _quadratic_roots(sigma, m - kappa)
+    t1, t2, r1, i1 = _quadratic_roots(-sigma, m + kappa)
+    t3, t4, r2, i2 = _quadratic_roots(sigma, m - kappa)
+    imag = np.stack([i1, i1, i2, i2], axis=-1)
     roots = np.stack([t1, t2, t3, t4], axis=-1) - (b / 4.0)[..., None]
     real = np.stack([r1, r1, r2, r2], axis=-1)
     with np.errstate(divide="ignore", invalid="ignore"):
-        roots = np.where(rev[..., None], 1.0 / roots, roots)
+        # 1/(u + iv) = (u - iv) / (u^2 + v^2)
+        mod2 = roots * roots + imag * imag
+        imag = np.where(rev[..., None], imag / mod2, imag)
+        roots = np.where(rev[..., None], roots / mod2, roots)
     # Newton polish on the quartic as given, kept only where it lowers |f|
     k = a[..., None, :]
     for _ in range(2):
@@ -135,10 +145,10 @@ def real_quartic_roots(coeffs):
             new = roots - f / df
             fn = (((k[..., 0] * new + k[..., 1]) * new + k[..., 2]) * new + k[..., 3]) * new \
                 + k[..., 4]
-        better = np.isfinite(fn) & (np.abs(fn) < np.abs(f))
+        better = real & np.isfinite(fn) & (np.abs(fn) < np.abs(f))
         roots = np.where(better, new, roots)
     real = real & np.isfinite(roots)
-    return roots, real
+    return roots, real, imag
 
 
 # ---------------------------------------------------------------------------------------------
