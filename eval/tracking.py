@@ -90,7 +90,7 @@ def initial_centre(frame: FrameInput, k: int, init: str, camera, tags, gt) -> np
     if guess is None:
         return None
     try:
-        from track import solve_p3p
+        from track.solvers import solve_p3p
     except ImportError:  # without the algebraic solvers, the tag pose itself
         return guess
     poses = solve_p3p(frame.bearings, tags.points_world, method="gao-chen")
