@@ -140,7 +140,8 @@ def sample_near(rng: np.random.Generator, centre_can, move: float, distance=(0.0
 
         |p - centre| <= move,  distance[0] <= |d(p)| <= distance[1],  height in ``heights``,
 
-    by rejection from a box in (rho^2, phi, h) around the centre (uniform in volume there too).
+    by rejection from a box in (rho^2, phi, h) around the centre, less the radii nearer the
+    cylinder than distance[0] (uniform in volume there too).
     """
     C = np.asarray(centre_can, dtype=float)
     d_lo, d_hi = distance
@@ -148,8 +149,13 @@ def sample_near(rng: np.random.Generator, centre_can, move: float, distance=(0.0
     rho_min = 1.0 - d_hi
     # Two points at radii >= rho_min, an angle a apart, are >= 2 rho_min sin(a/2) apart.
     half = math.pi if move >= 2.0 * rho_min else 2.0 * math.asin(move / (2.0 * rho_min))
+    # rho^2 uniform on [lo2, in2] + [out2, hi2]: the radii within reach, less the inner band.
     lo2 = np.maximum(1.0 - d_hi, rho0 - move) ** 2
     hi2 = np.minimum(1.0 + d_hi, rho0 + move) ** 2
+    in2 = np.minimum((1.0 - d_lo) ** 2, hi2)
+    out2 = np.maximum((1.0 + d_lo) ** 2, lo2)
+    len_in = np.maximum(in2 - lo2, 0.0)
+    len_all = len_in + np.maximum(hi2 - out2, 0.0)
     h_lo = np.maximum(heights[0], h0 - move)
     h_hi = np.minimum(heights[1], h0 + move)
     out = np.empty_like(C)
@@ -158,13 +164,15 @@ def sample_near(rng: np.random.Generator, centre_can, move: float, distance=(0.0
         if not todo.size:
             return out
         n = todo.size
-        rho = np.sqrt(rng.uniform(lo2[todo], hi2[todo], n))
+        u = rng.uniform(0.0, 1.0, n) * len_all[todo]
+        rho2 = np.where(u < len_in[todo], lo2[todo] + u, out2[todo] + (u - len_in[todo]))
+        rho = np.sqrt(rho2)
         phi = phi0[todo] + rng.uniform(-half, half, n)
         h = rng.uniform(h_lo[todo], h_hi[todo], n)
-        p = _from_cylindrical(rho, phi, h)
-        ad = np.abs(rho - 1.0)
-        ok = (np.sum((p - C[todo]) ** 2, axis=1) <= move * move) & (ad >= d_lo) & (ad <= d_hi)
-        out[todo[ok]] = p[ok]
+        x, y = rho * np.cos(phi), rho * np.sin(phi)
+        c = C[todo]
+        ok = (x - c[:, 0]) ** 2 + (y - c[:, 1]) ** 2 + (h - c[:, 2]) ** 2 <= move * move
+        out[todo[ok]] = np.stack([x[ok], y[ok], h[ok]], axis=1)
         todo = todo[~ok]
     raise EvalError(f"could not place {todo.size} cameras within {move} of their previous "
                     f"positions and {d_lo}-{d_hi} from the cylinder; the region is too small")
@@ -197,8 +205,15 @@ def two_iterations(points_world, config: TrackerConfig, P0_w, C1_w, C2_w, B1, B2
 def exact_bearings(points_world, C_world) -> np.ndarray:
     """(N, 3, 3) unit bearings of the control points from cameras at C_world (N, 3), with the
     identity orientation (camera axes = world axes: the cosines do not depend on it)."""
-    v = np.asarray(points_world, dtype=float)[None, :, :] - np.asarray(C_world, float)[:, None, :]
-    return v / np.sqrt(np.sum(v * v, axis=-1))[..., None]
+    P = np.asarray(points_world, dtype=float)
+    C = np.asarray(C_world, dtype=float)
+    cx, cy, cz = C[:, 0], C[:, 1], C[:, 2]
+    out = np.empty((len(C), 3, 3))
+    for j in range(3):  # per component: much faster than reducing a length-3 axis
+        vx, vy, vz = P[j, 0] - cx, P[j, 1] - cy, P[j, 2] - cz
+        inv = 1.0 / np.sqrt(vx * vx + vy * vy + vz * vz)
+        out[:, j, 0], out[:, j, 1], out[:, j, 2] = vx * inv, vy * inv, vz * inv
+    return out
 
 
 def lock_points(cosines, side, k, refine_steps=0):
@@ -377,8 +392,15 @@ def simulate(trials: int = 500_000, seed: int = 0, out_dir=None, progress: bool 
     bar = tqdm(total=len(STAGES), desc="p3p simulate", unit="stage", disable=not progress,
                leave=False)
 
+    stage_s = {}
+    clock = [time.perf_counter()]
+
     def stage(i):
         bar.set_postfix_str(STAGES[i])
+        if i:
+            now = time.perf_counter()
+            stage_s[STAGES[i - 1]] = now - clock[0]
+            clock[0] = now
 
     points = points_on_circle(PAPER_T)
     cyl = DangerCylinder(points)
@@ -434,6 +456,7 @@ def simulate(trials: int = 500_000, seed: int = 0, out_dir=None, progress: bool 
     bar.update()
     bar.close()
     t_sim = time.perf_counter() - t_start
+    stage_s[STAGES[-1]] = time.perf_counter() - clock[0]
 
     # -- figures' data and the table ------------------------------------------------------------
     curves = _curves(paper, ours, sweep, may_lock, d_prev, d_cam, d_away,
@@ -454,7 +477,7 @@ def simulate(trials: int = 500_000, seed: int = 0, out_dir=None, progress: bool 
         setup=dict(t=list(PAPER_T), band=BAND, move=MOVE, grunert_move=GRUNERT_MOVE,
                    heights=list(HEIGHTS), away=list(AWAY), close=CLOSE, costol=COSTOL,
                    costol_loose=COSTOL_LOOSE, jclip=JCLIP),
-        timing=dict(simulation=t_sim, plots=0.0),
+        timing=dict(simulation=t_sim, plots=0.0, stages=stage_s),
     )
     if out_dir is not None:
         t0 = time.perf_counter()
