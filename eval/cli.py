@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import sys
+from pathlib import Path
 
 from track import TrackError
 
@@ -37,6 +38,7 @@ def build_parser() -> argparse.ArgumentParser:
     run.set_defaults(func=_cmd_run)
     add_render_commands(sub)
     add_detect_command(sub)
+    add_simulate_command(sub)
     return parser
 
 
@@ -179,6 +181,51 @@ def _run_detect(args) -> int:
         return 2
     usable = sum(f.usable for f in frames)
     print(f"wrote {out}: {len(frames)} frames, {usable} usable, {len(frames) - usable} not")
+    return 0
+
+
+def add_simulate_command(sub) -> None:
+    """``p3p simulate``: the paper's simulations (Rieck, sections 5.3-5.4) beside its numbers."""
+    p = sub.add_parser(
+        "simulate", help="reproduce the paper's simulations (Figures 5-9, section 5.4's numbers)",
+        description="Reproduce the simulations of Rieck's sections 5.3 and 5.4 without rendering: "
+                    "random previous estimates and cameras within 0.04 R of the danger cylinder "
+                    "(moves within 0.1 R, heights 1-4 R, exact bearings), one or two tracker "
+                    "iterations with the paper's parameters (CLOSE = 0.03, COSTOL = 1e-6, "
+                    "JCLIP = 1e-50), and Grunert's method with and without locking (moves within "
+                    "0.5 R). Prints a table of our numbers beside the paper's (the paper gives "
+                    "some only as figures) and the wall time; with --out, writes "
+                    "DIR/simulate.json and PNG plots of Figures 5-9 and the Grunert comparison, "
+                    "for the paper's algorithm and our default tracker.",
+        epilog="The paper used 500,000 trials (the default); distances and errors are in units "
+               "of the control points' circumradius R.")
+    p.add_argument("--trials", type=int, default=500_000, metavar="N",
+                   help="random trials of each experiment (default 500000, as in the paper)")
+    p.add_argument("--seed", type=int, default=0, metavar="S",
+                   help="random seed; the same seed gives the same numbers (default 0)")
+    p.add_argument("--out", default=None, metavar="DIR",
+                   help="write DIR/simulate.json and the figures (PNG) here")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.set_defaults(func=_run_simulate)
+
+
+def _run_simulate(args) -> int:
+    from .errors import EvalError
+    from .simulate import format_table, simulate
+
+    try:
+        res = simulate(trials=args.trials, seed=args.seed, out_dir=args.out,
+                       progress=not args.no_progress)
+    except EvalError as exc:
+        print(f"p3p simulate: error: {exc}", file=sys.stderr)
+        return 2
+    print(format_table(res["rows"]))
+    t = res["timing"]
+    print(f"\n{res['trials']} trials (seed {res['seed']}): simulation {t['simulation']:.2f} s"
+          + (f", plots {t['plots']:.2f} s" if args.out else ""))
+    if args.out:
+        print(f"wrote {len(res['files'])} files to {args.out}: "
+              + ", ".join(Path(f).name for f in res["files"]))
     return 0
 
 

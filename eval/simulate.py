@@ -667,7 +667,7 @@ def plot_figures(curves: dict, out_dir) -> list[str]:
     files = []
 
     def save(fig, name, caption):
-        fig.text(0.5, 0.01, caption, ha="center", va="bottom", fontsize=10)
+        fig.text(0.5, 0.01, caption, ha="center", va="bottom", fontsize=9)
         fig.tight_layout(rect=(0, 0.06, 1, 1))
         p = out / name
         fig.savefig(p, dpi=110)
@@ -677,7 +677,7 @@ def plot_figures(curves: dict, out_dir) -> list[str]:
     # Figure 5
     f5 = curves["fig5"]
     x = _centres(f5["x_edges"])
-    fig, ax = plt.subplots(figsize=(5.2, 3.6))
+    fig, ax = plt.subplots(figsize=(6.8, 3.9))
     for (name, s), col in zip(f5["series"].items(), _COLOURS):
         ax.plot(x, s["percent"], "o-", color=col, ms=4, lw=1.4, label=name)
     ax.plot([x[0], x[-1]], [PAPER_LOOSE_LOCK_NEAR_PCT, PAPER_LOOSE_LOCK_FAR_PCT], "s",
@@ -726,7 +726,7 @@ def plot_figures(curves: dict, out_dir) -> list[str]:
     # Grunert with and without locking
     g = curves["grunert"]
     x = _centres(g["x_edges"])
-    fig, ax = plt.subplots(figsize=(5.2, 3.6))
+    fig, ax = plt.subplots(figsize=(6.8, 3.9))
     for (name, col) in zip(("Grunert", "Grunert with locking"), _COLOURS):
         ax.plot(x, g[name]["mean"], "o-", color=col, ms=4, lw=1.4, label=name)
     ax.set_xlim(0, BAND)

@@ -1,0 +1,192 @@
+"""``p3p simulate``: the paper's simulations (Rieck, sections 5.3-5.4) on a small number of trials."""
+
+import json
+import math
+
+import numpy as np
+import pytest
+
+from eval.cli import build_parser, main
+from eval.errors import EvalError
+from eval.simulate import (COSTOL, cylinder_distance, exact_bearings, grunert_nearest,
+                           grunert_positions, grunert_with_lock, lock_points, sample_band,
+                           sample_near, simulate)
+from track import DangerCylinder
+from track.conventions import cosines_from_bearings
+from track.solvers import solve_p3p
+from track.synthetic import points_on_circle
+
+TRIALS = 20_000
+
+
+@pytest.fixture(scope="module")
+def run(tmp_path_factory):
+    out = tmp_path_factory.mktemp("simulate")
+    return simulate(trials=TRIALS, seed=3, out_dir=out, progress=False), out
+
+
+def row(result, start):
+    hits = [r for r in result["rows"] if r["quantity"].startswith(start)]
+    assert hits, f"no row starting with {start!r}"
+    return hits[0]
+
+
+def test_json_has_rows_of_quantity_ours_and_paper(run):
+    result, out = run
+    doc = json.loads((out / "simulate.json").read_text())
+    assert doc["rows"] and len(doc["rows"]) == len(result["rows"])
+    for r in doc["rows"]:
+        assert set(r) == {"quantity", "ours", "paper"}
+        assert isinstance(r["quantity"], str) and r["quantity"]
+        assert r["ours"] is None or isinstance(r["ours"], float)
+        assert r["paper"] is None or isinstance(r["paper"], float)
+        if r["paper"] is None:
+            assert "paper:" in r["quantity"]  # says that the paper gives no number
+    reported = sorted(r["paper"] for r in doc["rows"] if r["paper"] is not None)
+    for value in (88.0, 57.0, 0.014, 0.075, 0.04, 0.01):
+        assert value in reported
+
+
+def test_lock_rate_falls_with_the_cameras_distance_to_the_cylinder(run):
+    result, _ = run
+    for series in result["curves"]["fig5"]["series"].values():
+        pct = series["percent"]
+        assert pct[0] > pct[-1] + 3.0
+        assert all(0.0 <= p <= 100.0 for p in pct)
+    rates = [row(result, f"Fig 5: lockings %, cam {b}")["ours"]
+             for b in ("0.00-0.01", "0.01-0.02", "0.02-0.03", "0.03-0.04")]
+    assert rates == sorted(rates, reverse=True)
+
+
+def test_a_looser_costol_locks_more_often(run):
+    result, _ = run
+    near = row(result, "COSTOL 5e-4: lockings %, cam 0.00-0.01, prev")["ours"]
+    assert near > row(result, "Fig 5: lockings %, cam 0.00-0.01")["ours"]
+
+
+def test_the_costol_sweep_repeats_the_trackers_own_lock_decision(run):
+    assert run[0]["counts"]["lock_decision_differences"] == 0
+
+
+def test_locked_estimates_are_no_nearer_than_the_cameras_distance(run):
+    result, _ = run
+    for start, lo in (("Fig 8: mean error of lockings, cam 0.00-0.01", 0.0),
+                      ("Fig 8: mean error of lockings, cam 0.03-0.04", 0.03)):
+        assert row(result, start)["ours"] >= lo
+
+
+def test_the_plots_exist_and_are_png(run):
+    result, out = run
+    names = {"fig5_lockings.png", "fig6_unlocked.png", "fig7_two_iterations.png",
+             "fig8_locked.png", "fig9_exit.png", "grunert_locking.png"}
+    assert names <= {p.name for p in out.iterdir()}
+    for name in names:
+        data = (out / name).read_bytes()
+        assert data[:8] == b"\x89PNG\r\n\x1a\n" and len(data) > 5000
+    assert len(result["files"]) == len(names) + 1
+
+
+def test_grunert_with_locking_beats_grunert_near_the_cylinder(run):
+    result, _ = run
+    plain = row(result, "Grunert (nearest prev): mean error")["ours"]
+    locked = row(result, "Grunert with locking: mean error")["ours"]
+    assert locked < plain
+    g = result["curves"]["grunert"]
+    assert g["Grunert with locking"]["mean"][0] < g["Grunert"]["mean"][0]
+
+
+def test_the_same_seed_gives_the_same_numbers_and_another_seed_others():
+    a = simulate(trials=3000, seed=7, progress=False)
+    b = simulate(trials=3000, seed=7, progress=False)
+    c = simulate(trials=3000, seed=8, progress=False)
+    ours = [[r["ours"] for r in x["rows"]] for x in (a, b, c)]
+    np.testing.assert_array_equal(ours[0], ours[1])
+    assert not np.array_equal(np.nan_to_num(ours[0]), np.nan_to_num(ours[2]))
+    assert "files" not in a  # nothing written without out_dir
+
+
+def test_samples_lie_where_the_paper_puts_them():
+    rng = np.random.default_rng(0)
+    P0 = sample_band(rng, 5000)
+    C1 = sample_near(rng, P0, 0.1)
+    C2 = sample_near(rng, C1, 0.1, distance=(0.04, 0.1))
+    assert np.abs(cylinder_distance(P0)).max() <= 0.04
+    assert np.abs(cylinder_distance(C1)).max() <= 0.04
+    assert np.linalg.norm(C1 - P0, axis=1).max() <= 0.1
+    d2 = np.abs(cylinder_distance(C2))
+    assert d2.min() >= 0.04 and d2.max() <= 0.1
+    for P in (P0, C1, C2):
+        assert P[:, 2].min() >= 1.0 and P[:, 2].max() <= 4.0
+
+
+def test_fast_grunert_positions_are_solve_p3ps_solutions():
+    points = points_on_circle()
+    cyl = DangerCylinder(points)
+    rng = np.random.default_rng(1)
+    C = sample_band(rng, 300, band=0.3)
+    B = exact_bearings(points, cyl.to_world(C))
+    pos, ok = grunert_positions(cosines_from_bearings(B), cyl.canonical)
+    ref = solve_p3p(B, points, method="grunert")
+    for i in range(len(C)):
+        ours = pos[i][ok[i]]
+        theirs = cyl.to_canonical(ref.C_world[i][ref.valid[i]])
+        theirs = theirs[theirs[:, 2] > 0]
+        assert len(ours) >= len(theirs)
+        for p in theirs:  # every solution of solve_p3p is one of ours (unrefined: looser)
+            assert np.linalg.norm(ours - p, axis=1).min() < 1e-4
+    # and the true camera is always among ours
+    est, found = grunert_nearest(cosines_from_bearings(B), C, cyl.canonical)
+    assert found.all() and np.abs(est - C).max() < 1e-6
+
+
+def test_grunert_with_lock_locks_exactly_on_the_cylinder():
+    points = points_on_circle()
+    cyl = DangerCylinder(points)
+    phi = np.linspace(-3.0, 3.0, 50)
+    C = np.stack([np.cos(phi), np.sin(phi), np.linspace(1.0, 4.0, 50)], axis=1)
+    prev = C * np.array([1.01, 1.01, 1.0])
+    cos = cosines_from_bearings(exact_bearings(points, cyl.to_world(C)))
+    est, locked = grunert_with_lock(cos, prev, cyl.canonical)
+    assert locked.all() and np.abs(est - C).max() < 1e-6
+    _, mismatch = lock_points(cos, 1.0, cyl.canonical)
+    assert mismatch.max() <= COSTOL
+    far = C * np.array([1.2, 1.2, 1.0])  # previous estimate beyond CLOSE: no locking
+    _, locked = grunert_with_lock(cos, far, cyl.canonical)
+    assert not locked.any()
+
+
+def test_cli_prints_the_table_and_writes_the_outputs(tmp_path, capsys):
+    out = tmp_path / "sim"
+    assert main(["simulate", "--trials", "2000", "--seed", "1", "--out", str(out),
+                 "--no-progress"]) == 0
+    text = capsys.readouterr().out
+    assert "ours" in text and "paper" in text and "2000 trials" in text and "simulation" in text
+    doc = json.loads((out / "simulate.json").read_text())
+    assert doc["trials"] == 2000 and doc["seed"] == 1
+    assert (out / "fig5_lockings.png").exists()
+
+
+def test_cli_rejects_a_bad_trial_count_in_one_line(capsys):
+    assert main(["simulate", "--trials", "0", "--no-progress"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("p3p simulate: error:") and "\n" not in err
+
+
+def test_bad_arguments_raise_the_eval_error():
+    with pytest.raises(EvalError, match="positive integer"):
+        simulate(trials=-5, progress=False)
+    with pytest.raises(EvalError, match="seed"):
+        simulate(trials=10, seed=-1, progress=False)
+
+
+def test_help_explains_the_command():
+    sub = next(a for a in build_parser()._actions if a.dest == "command")
+    text = sub.choices["simulate"].format_help()
+    for word in ("Rieck", "--trials", "--seed", "--out", "500,000", "simulate.json", "COSTOL"):
+        assert word in text
+
+
+def test_tiny_runs_leave_empty_bins_as_nan_not_errors():
+    result = simulate(trials=5, seed=0, progress=False)
+    assert all(isinstance(r["ours"], float) for r in result["rows"])
+    assert any(math.isnan(r["ours"]) for r in result["rows"])
