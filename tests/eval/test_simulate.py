@@ -134,9 +134,9 @@ def test_fast_grunert_positions_are_solve_p3ps_solutions():
         assert len(ours) >= len(theirs)
         for p in theirs:  # every solution of solve_p3p is one of ours (unrefined: looser)
             assert np.linalg.norm(ours - p, axis=1).min() < 1e-4
-    # and the true camera is always among ours
+    # and the true camera is always among ours (to the accuracy of an unrefined quartic)
     est, found = grunert_nearest(cosines_from_bearings(B), C, cyl.canonical)
-    assert found.all() and np.abs(est - C).max() < 1e-6
+    assert found.all() and np.abs(est - C).max() < 1e-4
 
 
 def test_grunert_with_lock_locks_exactly_on_the_cylinder():
