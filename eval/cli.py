@@ -7,8 +7,10 @@ import sys
 
 from track import TrackError
 
+from .errors import EvalError
 
-def _cmd_run(args) -> int:
+
+def _cmd_demo(args) -> int:
     from .demo import format_table, run_demo
 
     print(f"Simulated crossing of the danger cylinder: {args.frames} frames, paper layout, "
@@ -18,6 +20,99 @@ def _cmd_run(args) -> int:
     return 0
 
 
+def _cmd_run(args) -> int:
+    from .pipeline import run, summary_table
+
+    res = run(args.scene, args.out, args.methods, frames=args.frames, quality=args.quality,
+              init=args.init, progress=not args.no_progress)
+    print(summary_table(res.evaluation))
+    print()
+    print("time per stage: " + ", ".join(f"{k} {v:.1f} s" for k, v in res.seconds.items())
+          + f"; total {sum(res.seconds.values()):.1f} s")
+    print(f"report:    {res.report}")
+    print(f"metrics:   {res.metrics}")
+    if res.recording:
+        print(f"recording: {res.recording}  (open it with: p3p view {res.out_dir})")
+    return 0
+
+
+def _cmd_track(args) -> int:
+    from .tracking import track_sequence
+
+    names = track_sequence(args.dir, args.methods, init=args.init, progress=not args.no_progress)
+    print(f"wrote {len(names)} estimate files to {args.dir}/estimates/: {', '.join(names)}")
+    return 0
+
+
+def _cmd_eval(args) -> int:
+    from .pipeline import evaluate_and_report, summary_table
+
+    ev, metrics, report = evaluate_and_report(args.dir, args.methods)
+    print(summary_table(ev))
+    print(f"report:  {report}\nmetrics: {metrics}")
+    return 0
+
+
+def add_pipeline_commands(sub) -> None:
+    """``p3p run``, ``p3p track``, ``p3p eval`` and ``p3p demo``."""
+    from .methods import DEFAULT_METHODS, builtin_methods
+    from .tracking import INITS
+
+    methods_help = ("tracking methods: " + ", ".join(builtin_methods())
+                    + ", or module:Class for your own tracker (default: "
+                    + " ".join(DEFAULT_METHODS) + ")")
+    run = sub.add_parser(
+        "run", help="the main job: render, detect, track, evaluate and record a scene",
+        description="Render a scene with Mitsuba, detect its AprilTags, run the tracking methods "
+                    "side by side, evaluate them against the ground truth and write a report, "
+                    "metrics and a rerun recording. With no arguments: the built-in default (the "
+                    "paper's control points; a radial crossing of the danger cylinder both ways "
+                    "and a grazing pass; 640x480, about 300 frames) into runs/default.")
+    run.add_argument("--scene", default="default", metavar="PRESET_OR_FILE",
+                     help="a preset (see p3p scenes) or a scene TOML file (default: default)")
+    run.add_argument("--out", default=None, metavar="DIR",
+                     help="output folder (default: runs/<scene name>)")
+    run.add_argument("--methods", nargs="+", default=None, metavar="METHOD", help=methods_help)
+    run.add_argument("--frames", type=int, default=None, metavar="N",
+                     help="render N frames spread over the trajectory (default: all)")
+    run.add_argument("--quality", choices=("clean", "shaded"), default="clean",
+                     help="clean (fast, noise-free albedo) or shaded (light, Monte Carlo)")
+    run.add_argument("--init", choices=INITS, default="tag",
+                     help="initial pose: tag (one tag's corners pick the algebraic solution; "
+                          "default) or gt (ground truth)")
+    run.add_argument("--no-progress", action="store_true", help="no progress bars")
+    run.set_defaults(func=_cmd_run)
+
+    p = sub.add_parser("track", help="run tracking methods on a dataset's detections",
+                       description="Run the methods side by side on DIR/detections.jsonl and "
+                                   "write DIR/estimates/<method>.txt (TUM) and .jsonl.")
+    p.add_argument("dir", metavar="DIR", help="dataset folder (after p3p render and p3p detect)")
+    p.add_argument("--methods", nargs="+", default=list(DEFAULT_METHODS), metavar="METHOD",
+                   help=methods_help)
+    p.add_argument("--init", choices=INITS, default="tag", help="initial pose: tag or gt")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.set_defaults(func=_cmd_track)
+
+    p = sub.add_parser("eval", help="evaluate a dataset's estimates: metrics, report, plots",
+                       description="Compare DIR/estimates/* with the ground truth and write "
+                                   "DIR/metrics.json, DIR/report.md and DIR/plots/*.png.")
+    p.add_argument("dir", metavar="DIR", help="dataset folder (after p3p track)")
+    p.add_argument("--methods", nargs="+", default=None, metavar="METHOD",
+                   help="evaluate only these (default: every method with estimates)")
+    p.set_defaults(func=_cmd_eval)
+
+    demo = sub.add_parser(
+        "demo", help="the trackers on a simulated crossing, without rendering",
+        description="Run the tracker configurations on a simulated camera path that crosses "
+                    "the danger cylinder inwards and outwards and grazes it, over the paper's "
+                    "control points (exact or noisy bearings), and print how each did.")
+    demo.add_argument("--frames", type=int, default=300, help="frames on the path (default 300)")
+    demo.add_argument("--noise", type=float, default=0.0,
+                      help="standard deviation of bearing noise in radians (default 0: exact)")
+    demo.add_argument("--seed", type=int, default=0, help="noise seed (default 0)")
+    demo.set_defaults(func=_cmd_demo)
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="p3p",
@@ -25,16 +120,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     sub.required = True
-    run = sub.add_parser(
-        "run", help="the main job on a built-in default",
-        description="Run the trackers on the built-in default: a camera path that crosses the "
-                    "danger cylinder inwards and outwards and grazes it, over the paper's control "
-                    "points, and print how each tracker did.")
-    run.add_argument("--frames", type=int, default=300, help="frames on the path (default 300)")
-    run.add_argument("--noise", type=float, default=0.0,
-                     help="standard deviation of bearing noise in radians (default 0: exact)")
-    run.add_argument("--seed", type=int, default=0, help="noise seed (default 0)")
-    run.set_defaults(func=_cmd_run)
+    add_pipeline_commands(sub)
     add_render_commands(sub)
     add_detect_command(sub)
     return parser
@@ -185,11 +271,19 @@ def _run_detect(args) -> int:
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
+    from detect import DetectError
+    from render import RenderError
+    from scenes import SceneError
+
     try:
         return int(args.func(args) or 0)
-    except TrackError as exc:
-        print(f"p3p: error: {exc}", file=sys.stderr)
+    except (TrackError, EvalError, SceneError, RenderError, DetectError) as exc:
+        print(f"p3p {args.command}: error: {exc}", file=sys.stderr)
         return 2
+    except KeyboardInterrupt:
+        print(f"p3p {args.command}: interrupted; finished work is kept, rerun the same command "
+              "to continue", file=sys.stderr)
+        return 130
 
 
 if __name__ == "__main__":

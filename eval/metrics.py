@@ -51,9 +51,10 @@ def frame_solutions(gt, points_world) -> tuple[list[np.ndarray], np.ndarray]:
     from track.synthetic import bearings
 
     B = bearings(points_world, gt.C_world, gt.R_world_cam)
+    batch = solve_p3p(B, np.broadcast_to(points_world, B.shape), method="gao-chen")
     sols, true_idx = [], np.zeros(len(gt), int)
     for k in range(len(gt)):
-        C = np.array([p.C_world for p in solve_p3p(B[k], points_world, method="gao-chen")])
+        C = batch.C_world[k][batch.valid[k]]
         if C.size == 0:
             C = gt.C_world[k][None]
         sols.append(C)

@@ -93,10 +93,11 @@ def initial_centre(frame: FrameInput, k: int, init: str, camera, tags, gt) -> np
         from track.solvers import solve_p3p
     except ImportError:  # without the algebraic solvers, the tag pose itself
         return guess
-    poses = solve_p3p(frame.bearings, tags.points_world, method="gao-chen")
-    if not poses:
+    sol = solve_p3p(frame.bearings[None], tags.points_world[None], method="gao-chen")
+    C = sol.C_world[0][sol.valid[0]]
+    if C.size == 0:
         return guess
-    return min((p.C_world for p in poses), key=lambda c: np.linalg.norm(c - guess))
+    return C[np.argmin(np.linalg.norm(C - guess, axis=1))]
 
 
 def _estimate_record(index, timestamp, est=None, error=None, lost_reason=None) -> dict:

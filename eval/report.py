@@ -1,0 +1,152 @@
+"""``DIR/report.md`` and its plots from an :class:`eval.metrics.Evaluation`."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from .metrics import BANDS, ghost_events
+
+PLOTS = "plots"
+
+
+def _plt():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def _crossings(distance_R) -> np.ndarray:
+    """Frames where the camera crosses the danger cylinder."""
+    s = np.sign(distance_R)
+    return np.nonzero(s[1:] * s[:-1] < 0)[0] + 1
+
+
+def plot_error_by_frame(ev, path: Path) -> Path:
+    plt = _plt()
+    fig, ax = plt.subplots(figsize=(10, 4.5))
+    frames = np.arange(len(ev.gt))
+    near = np.abs(ev.distance_R) <= 0.05
+    ax.fill_between(frames, 0, 1, where=near, transform=ax.get_xaxis_transform(),
+                    color="0.9", label="within 0.05 R of the cylinder")
+    for k in _crossings(ev.distance_R):
+        ax.axvline(k, color="0.5", lw=0.8, ls="--")
+    for name, e in ev.errors.items():
+        err = np.maximum(e.position / ev.radius, 1e-12)
+        ax.semilogy(frames, err, lw=1.2, label=name)
+        lost = np.nonzero(e.lost)[0]
+        if lost.size:
+            ax.plot(lost, np.full(lost.size, 1.0), "x", ms=4)
+    ax.set_xlabel("frame (dashed: the camera crosses the danger cylinder)")
+    ax.set_ylabel("position error / R")
+    ax.set_title("Position error per frame")
+    ax.legend(fontsize=8, ncol=3)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def plot_error_by_distance(ev, path: Path) -> Path:
+    plt = _plt()
+    fig, ax = plt.subplots(figsize=(7, 4.5))
+    d = np.maximum(np.abs(ev.distance_R), 1e-5)
+    for name, e in ev.errors.items():
+        ax.loglog(d, np.maximum(e.position / ev.radius, 1e-12), ".", ms=3, label=name)
+    for _, lo, _ in BANDS[1:]:
+        ax.axvline(lo, color="0.6", lw=0.8, ls=":")
+    ax.set_xlabel("|distance to the danger cylinder| / R")
+    ax.set_ylabel("position error / R")
+    ax.set_title("Error against distance to the cylinder")
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def plot_trajectories(ev, cylinder, path: Path) -> Path:
+    """Seen from above: coordinates in the control points' plane (canonical x, y times R)."""
+    plt = _plt()
+    fig, ax = plt.subplots(figsize=(6.5, 6.5))
+    t = np.linspace(0, 2 * np.pi, 361)
+    R = cylinder.radius
+    ax.plot(R * np.cos(t), R * np.sin(t), color="k", lw=1, label="danger cylinder")
+    P = cylinder.to_canonical(cylinder.points_world) * R
+    ax.plot(P[:, 0], P[:, 1], "ks", ms=7)
+    for j, p in enumerate(P):
+        ax.annotate(f"P{j + 1}", p[:2], textcoords="offset points", xytext=(5, 5))
+    g = cylinder.to_canonical(ev.gt.C_world) * R
+    ax.plot(g[:, 0], g[:, 1], color="k", lw=2.5, alpha=0.35, label="ground truth")
+    for name, e in ev.errors.items():
+        c = cylinder.to_canonical(e.C_world) * R
+        ax.plot(c[:, 0], c[:, 1], lw=1, label=name)
+    ax.set_aspect("equal")
+    ax.set_xlabel("x in the tags' plane (world units)")
+    ax.set_ylabel("y in the tags' plane (world units)")
+    ax.set_title("Trajectories seen from above")
+    ax.legend(fontsize=8, loc="best")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def _fmt(v, scale=1.0, digits=3):
+    return "n/a" if v is None else f"{v * scale:.{digits}g}"
+
+
+def write_report(dataset_dir, ev, cylinder, title: str | None = None) -> Path:
+    from render.files import atomic_write_text
+
+    root = Path(dataset_dir)
+    (root / PLOTS).mkdir(exist_ok=True)
+    plots = [plot_error_by_frame(ev, root / PLOTS / "error_by_frame.png"),
+             plot_error_by_distance(ev, root / PLOTS / "error_by_distance.png"),
+             plot_trajectories(ev, cylinder, root / PLOTS / "trajectories.png")]
+    R = ev.radius
+    lines = [f"# {title or 'Tracking report'}: {root.name}", "",
+             f"{len(ev.gt)} frames; danger-cylinder radius R = {R:.4g} (world units). "
+             "Errors are in world units (metres) and, in brackets, in units of R.", "",
+             "| method | position median | position p95 | rotation median (deg) | ghost events "
+             "| frames on ghost | locked | lost |",
+             "|---|---|---|---|---|---|---|---|"]
+    for name, m in ev.metrics["methods"].items():
+        pm, pp = m["position_error_median"], m["position_error_p95"]
+        lines.append(f"| {name} | {_fmt(pm)} ({_fmt(pm, 1 / R)} R) | {_fmt(pp)} ({_fmt(pp, 1 / R)} R)"
+                     f" | {_fmt(m['rotation_error_median_deg'])} | {m['ghost_events']} | "
+                     f"{m['frames_on_ghost']} | {m['frames_locked']} | {m['frames_lost']} |")
+    lines += ["", "## By distance to the danger cylinder", "",
+              "Median position error in units of R (frames lost in brackets).", "",
+              "| method | " + " | ".join(k for k, _, _ in BANDS) + " |",
+              "|---|" + "---|" * len(BANDS)]
+    first = next(iter(ev.metrics["methods"].values()))
+    lines.append("| frames | " + " | ".join(str(first["by_cylinder_distance"][k]["frames"])
+                                             for k, _, _ in BANDS) + " |")
+    for name, m in ev.metrics["methods"].items():
+        cells = [f"{_fmt(m['by_cylinder_distance'][k]['position_error_median'], 1 / R)} "
+                 f"({m['by_cylinder_distance'][k]['frames_lost']})" for k, _, _ in BANDS]
+        lines.append(f"| {name} | " + " | ".join(cells) + " |")
+    lines += ["", "## Ghost events", "",
+              "A ghost event is a run of 3 or more frames in which the estimate is nearer another "
+              "of the frame's mathematical solutions than the true one.", ""]
+    any_ghost = False
+    for name, e in ev.errors.items():
+        for a, b in ghost_events(e.on_ghost):
+            any_ghost = True
+            lines.append(f"- {name}: frames {a}-{b - 1} "
+                         f"(camera {ev.distance_R[a]:+.3f} R to {ev.distance_R[b - 1]:+.3f} R "
+                         "from the cylinder)")
+    if not any_ghost:
+        lines.append("None.")
+    lines += ["", "## Plots", ""]
+    for p in plots:
+        lines.append(f"![{p.stem}]({PLOTS}/{p.name})")
+        lines.append("")
+    path = root / "report.md"
+    atomic_write_text(path, "\n".join(lines) + "\n", fsync=False)
+    return path
