@@ -68,7 +68,8 @@ def tag_pose(frame: FrameInput, camera, tags) -> np.ndarray | None:
         if det is None:
             continue
         c = np.asarray(det.corners_px, float)
-        a = 0.5 * abs(np.cross(c[2] - c[0], c[3] - c[1]))
+        d1, d2 = c[2] - c[0], c[3] - c[1]
+        a = 0.5 * abs(d1[0] * d2[1] - d1[1] * d2[0])  # area of the quad from its diagonals
         if a > area:
             best, area = (j, c), a
     if best is None:
