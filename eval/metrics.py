@@ -4,7 +4,10 @@ Per frame and method: position error (world units), rotation error (degrees), th
 distance to the danger cylinder, and which of the frame's mathematical solutions the estimate is
 nearest to. The solutions come from the algebraic solver (Gao & Chen) on the exact bearings of the
 ground-truth pose; the true one is the one nearest the ground truth. A ghost event is a run of
-3 frames or more in which the estimate is nearer another solution than the true one.
+3 frames or more in which the estimate is nearer another solution than the true one. Solutions
+within SAME_SOLUTION_R (0.01 R) of the true one count as the true one: on and next to the
+cylinder the true solution and its ghost merge into one double root, and which of two nearly
+equal points is nearer is then noise, not a jump.
 """
 
 from __future__ import annotations
@@ -22,6 +25,7 @@ from .tracking import ESTIMATES, read_estimates
 BANDS = (("within_0.01R", 0.0, 0.01), ("0.01R_to_0.05R", 0.01, 0.05),
          ("beyond_0.05R", 0.05, np.inf))
 GHOST_MIN_FRAMES = 3
+SAME_SOLUTION_R = 0.01
 
 
 @dataclass
@@ -75,7 +79,7 @@ def ghost_events(on_ghost: np.ndarray, min_frames: int = GHOST_MIN_FRAMES) -> li
     return runs
 
 
-def method_errors(name, records, gt, sols, true_idx) -> MethodErrors:
+def method_errors(name, records, gt, sols, true_idx, radius) -> MethodErrors:
     F = len(gt)
     if len(records) != F:
         raise EvalError(f"estimates of {name} have {len(records)} frames, the ground truth {F}: "
@@ -94,7 +98,9 @@ def method_errors(name, records, gt, sols, true_idx) -> MethodErrors:
     sol = np.full(F, -1)
     for k in np.nonzero(~lost)[0]:
         sol[k] = int(np.argmin(np.linalg.norm(sols[k] - C[k], axis=1)))
-    on_ghost = (~lost) & (sol != true_idx)
+    apart = np.array([sol[k] >= 0 and np.linalg.norm(sols[k][sol[k]] - sols[k][true_idx[k]])
+                      > SAME_SOLUTION_R * radius for k in range(F)])
+    on_ghost = (~lost) & (sol != true_idx) & apart
     return MethodErrors(name, pos, rot, locked, lost, sol, on_ghost, C)
 
 
@@ -155,7 +161,8 @@ def evaluate(dataset_dir, methods=None) -> Evaluation:
     distance_R = cyl.signed_distance(gt.C_world) / cyl.radius
     sols, true_idx = frame_solutions(gt, tags.points_world)
     methods = methods or methods_in(root)
-    errors = {m: method_errors(m, read_estimates(root, m), gt, sols, true_idx) for m in methods}
+    errors = {m: method_errors(m, read_estimates(root, m), gt, sols, true_idx, cyl.radius)
+              for m in methods}
     metrics = {"radius": cyl.radius, "frames": len(gt), "units": "world units (metres)",
                "methods": {m: summarise(e, distance_R) for m, e in errors.items()}}
     return Evaluation(gt, cyl.radius, distance_R, errors, metrics)

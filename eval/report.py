@@ -6,7 +6,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .metrics import BANDS, ghost_events
+from .metrics import BANDS, SAME_SOLUTION_R, ghost_events
 
 PLOTS = "plots"
 
@@ -22,8 +22,8 @@ def _plt():
 
 def _crossings(distance_R) -> np.ndarray:
     """Frames where the camera crosses the danger cylinder."""
-    s = np.sign(distance_R)
-    return np.nonzero(s[1:] * s[:-1] < 0)[0] + 1
+    s = np.where(np.asarray(distance_R) >= 0, 1, -1)
+    return np.nonzero(s[1:] != s[:-1])[0] + 1
 
 
 def plot_error_by_frame(ev, path: Path) -> Path:
@@ -133,7 +133,9 @@ def write_report(dataset_dir, ev, cylinder, title: str | None = None) -> Path:
         lines.append(f"| {name} | " + " | ".join(cells) + " |")
     lines += ["", "## Ghost events", "",
               "A ghost event is a run of 3 or more frames in which the estimate is nearer another "
-              "of the frame's mathematical solutions than the true one.", ""]
+              "of the frame's mathematical solutions than the true one (solutions within "
+              f"{SAME_SOLUTION_R:g} R of the true one count as the true one: at the cylinder the "
+              "two merge).", ""]
     any_ghost = False
     for name, e in ev.errors.items():
         for a, b in ghost_events(e.on_ghost):
