@@ -1,6 +1,5 @@
 """Small scenes for fast render tests (160 x 120 unless a test needs more)."""
 
-import copy
 import tomllib
 
 import numpy as np

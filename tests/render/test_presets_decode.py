@@ -11,7 +11,7 @@ import pytest
 import scenes
 from render.groundtruth import tag_projections
 from render.mitsuba_scene import MitsubaRenderer
-from render.sequence import frame_seed, render_frame
+from render.sequence import render_frame
 
 from .conftest import detect_tags
 
