@@ -37,6 +37,7 @@ def build_parser() -> argparse.ArgumentParser:
     run.set_defaults(func=_cmd_run)
     add_render_commands(sub)
     add_detect_command(sub)
+    add_log_commands(sub)
     return parser
 
 
@@ -180,6 +181,54 @@ def _run_detect(args) -> int:
     usable = sum(f.usable for f in frames)
     print(f"wrote {out}: {len(frames)} frames, {usable} usable, {len(frames) - usable} not")
     return 0
+
+
+# -- p3p log / p3p view: thin wrappers over eval.rerun_log ------------------------------------
+def add_log_commands(sub) -> None:
+    """Register ``p3p log DIR`` (write the rerun recording) and ``p3p view DIR`` (open it)."""
+    p = sub.add_parser(
+        "log", help="write the rerun recording DIR/run.rrd",
+        description="Write DIR/run.rrd, a rerun recording of the sequence: the tags, the danger "
+                    "cylinder, the ground-truth camera with its images, the detections, every "
+                    "method's estimated camera and trajectory, and their errors over time.")
+    p.add_argument("dir", metavar="DIR", help="dataset folder (after p3p render; detections "
+                   "and estimates are shown when p3p detect and p3p track have run)")
+    p.add_argument("--out", default=None, metavar="FILE", help="where to write "
+                   "(default DIR/run.rrd)")
+    p.add_argument("--methods", nargs="+", default=None, metavar="METHOD",
+                   help="methods to show (default: every method in DIR/estimates)")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.set_defaults(func=_cmd_log)
+
+    p = sub.add_parser("view", help="open DIR/run.rrd in the rerun viewer",
+                       description="Open DIR/run.rrd (or a .rrd file) in the rerun viewer "
+                                   "shipped with rerun-sdk; needs a display.")
+    p.add_argument("dir", metavar="DIR", help="dataset folder holding run.rrd, or a .rrd file")
+    p.set_defaults(func=_cmd_view)
+
+
+def _cmd_log(args) -> int:
+    from .errors import EvalError
+    from .rerun_log import log_sequence
+
+    try:
+        out = log_sequence(args.dir, args.out, args.methods, progress=not args.no_progress)
+    except EvalError as exc:
+        print(f"p3p log: error: {exc}", file=sys.stderr)
+        return 2
+    print(f"wrote {out}")
+    return 0
+
+
+def _cmd_view(args) -> int:
+    from .errors import EvalError
+    from .rerun_log import view_recording
+
+    try:
+        return view_recording(args.dir)
+    except EvalError as exc:
+        print(f"p3p view: error: {exc}", file=sys.stderr)
+        return 2
 
 
 def main(argv: list[str] | None = None) -> int:
