@@ -40,6 +40,8 @@ import sys
 from pathlib import Path
 
 import numpy as np
+import rerun as rr
+import rerun.blueprint as rrb
 
 from .errors import EvalError
 from .sequence import read_control_tags, read_groundtruth, read_jsonl
@@ -69,14 +71,10 @@ def method_colour(k: int) -> tuple[int, int, int]:
 
 def method_path(method: str, *rest: str) -> str:
     """``/world/methods/<method>/...`` with the method's name escaped as one path part."""
-    import rerun as rr
-
     return "/".join(["/world/methods", rr.escape_entity_path_part(method), *rest])
 
 
 def plot_path(series: str, method: str) -> str:
-    import rerun as rr
-
     return f"/plots/{series}/{rr.escape_entity_path_part(method)}"
 
 
@@ -201,9 +199,8 @@ def _to_rerun_px(points_px) -> np.ndarray:
 
 
 # -- the recording ----------------------------------------------------------------------------
-def blueprint(methods: list[str]):
-    import rerun.blueprint as rrb
-
+def blueprint():
+    """The layout: the scene in 3D beside the image and the time series."""
     return rrb.Blueprint(
         rrb.Horizontal(
             rrb.Spatial3DView(name="scene", origin="/world"),
@@ -225,8 +222,6 @@ def blueprint(methods: list[str]):
 
 def _log_static_scene(rec, tags: list[dict], cylinder: dict, s_range: tuple[float, float],
                       camera: dict, methods: list[str]) -> None:
-    import rerun as rr
-
     rec.log("/world", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
     for t in tags:
         tid, cp = int(t["id"]), t.get("control_point")
@@ -246,7 +241,7 @@ def _log_static_scene(rec, tags: list[dict], cylinder: dict, s_range: tuple[floa
     rec.log("/world/camera/gt/image", _pinhole(camera, GT_COLOUR, cylinder["radius"]),
             static=True)
     rec.log("/plots/cylinder_distance",
-            rr.SeriesLines(colors=[GT_COLOUR], names=["signed distance to the cylinder"]),
+            rr.SeriesLines(colors=[GT_COLOUR], names=["signed distance to the cylinder (world units)"]),
             static=True)
     for k, m in enumerate(methods):
         colour = [method_colour(k)]
@@ -259,8 +254,6 @@ def _log_static_scene(rec, tags: list[dict], cylinder: dict, s_range: tuple[floa
 
 
 def _pinhole(camera: dict, colour, radius: float):
-    import rerun as rr
-
     K = camera["K"].copy()
     K[0, 2] += OPENCV_TO_RERUN_PX
     K[1, 2] += OPENCV_TO_RERUN_PX
@@ -272,8 +265,6 @@ def _pinhole(camera: dict, colour, radius: float):
 def _log_overlays(rec, base: str, tags_px: dict, colour, keep=lambda t: True) -> None:
     """Centres (labelled by id) and closed outlines of ``tags_px`` ({id: {center_px,
     corners_px, ...}}) under ``base``; an empty frame clears what the last frame showed."""
-    import rerun as rr
-
     ids = [i for i, t in tags_px.items() if keep(t)]
     centres = [_to_rerun_px(tags_px[i]["center_px"]) for i in ids]
     outlines = []
@@ -287,8 +278,6 @@ def _log_overlays(rec, base: str, tags_px: dict, colour, keep=lambda t: True) ->
 
 def _log_series(rec, path: str, frame: np.ndarray, time_s: np.ndarray, values: np.ndarray):
     """A scalar series as columns, at the frames where it is defined (not NaN)."""
-    import rerun as rr
-
     ok = ~np.isnan(values)
     if not ok.any():
         return
@@ -311,7 +300,6 @@ def log_sequence(dataset_dir, rrd_path=None, methods=None, *, progress: bool = T
 
     Raises :class:`EvalError` for a missing or damaged input, naming the file and the fix.
     """
-    import rerun as rr
     from tqdm import tqdm
 
     root = Path(dataset_dir)
@@ -342,7 +330,7 @@ def log_sequence(dataset_dir, rrd_path=None, methods=None, *, progress: bool = T
     tmp = out.with_name(f".{out.name}.{os.getpid()}.tmp")
     rec = rr.RecordingStream(APPLICATION_ID)
     try:
-        rec.save(tmp, default_blueprint=blueprint(methods))
+        rec.save(tmp, default_blueprint=blueprint())
         rec.send_recording_name(root.resolve().name)
         _log_static_scene(rec, tags, cylinder, s_range, camera, methods)
 

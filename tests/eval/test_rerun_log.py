@@ -246,6 +246,17 @@ def test_a_rendered_folder_alone_is_logged_without_methods(dataset, tmp_path):
     assert not any(p.startswith(("/world/methods", "/plots/error")) for p in paths)
 
 
+def test_method_names_that_are_not_plain_path_parts_are_escaped(dataset, tmp_path):
+    import rerun as rr
+
+    d = tmp_path / "ds"
+    shutil.copytree(dataset, d, ignore=shutil.ignore_patterns("run.rrd"))
+    shutil.copy(d / "estimates" / "rieck.jsonl", d / "estimates" / "grunert+cv.jsonl")
+    paths = entity_paths(rerun_log.log_sequence(d, methods=["grunert+cv"], progress=False))
+    part = rr.escape_entity_path_part("grunert+cv")
+    assert {f"/world/methods/{part}/camera", f"/plots/error/{part}"} <= paths
+
+
 def test_an_unknown_method_names_the_command_that_writes_it(dataset, tmp_path):
     with pytest.raises(EvalError, match="p3p track"):
         rerun_log.log_sequence(dataset, tmp_path / "x.rrd", ["grunert"], progress=False)
