@@ -27,7 +27,8 @@ Entity paths mirror the scene::
 
 Pixel coordinates: the dataset uses OpenCV's convention (the centre of pixel (0, 0) at (0, 0));
 rerun draws pixel (0, 0) over [0, 1] x [0, 1]. Every pixel position, and the pinhole's principal
-point, is shifted by half a pixel on the way in, so overlays, projections and the image agree.
+point, is shifted by half a pixel on the way in, so overlays, projections and the image agree
+(the viewer draws an image of W x H pixels from (0, 0) to (W, H)).
 Lens distortion, when the camera has any, is not modelled by rerun's pinhole: the image and the
 2D overlays are shown as recorded, the frustum as if undistorted.
 """
@@ -317,11 +318,11 @@ def log_sequence(dataset_dir, rrd_path=None, methods=None, *, progress: bool = T
                           if r is not None and r.get("C_world") is not None
                           else np.full(3, np.nan) for r in estimates[m]]) for m in methods}
 
-    # The wireframe spans every point of the scene along the axis, with a margin.
+    # The wireframe spans the tags and the true camera path along the axis, with a margin
+    # (not the estimates: one diverging method would stretch it out of sight).
     a = cylinder["axis_world"] / np.linalg.norm(cylinder["axis_world"])
-    pts = [np.asarray(t["center_world"], float) for t in tags] + list(gt.C_world)
-    pts += [C for m in methods for C in C_est[m] if not np.isnan(C[0])]
-    s = (np.asarray(pts) - cylinder["center_world"]) @ a
+    pts = np.vstack([[t["center_world"] for t in tags], gt.C_world])
+    s = (pts - cylinder["center_world"]) @ a
     margin = 0.1 * max(float(s.max() - s.min()), cylinder["radius"])
     s_range = (min(float(s.min()), 0.0) - margin, float(s.max()) + margin)
 
