@@ -68,7 +68,8 @@ def tag_pose(frame: FrameInput, camera, tags) -> np.ndarray | None:
         if det is None:
             continue
         c = np.asarray(det.corners_px, float)
-        a = 0.5 * abs(np.cross(c[2] - c[0], c[3] - c[1]))
+        d1, d2 = c[2] - c[0], c[3] - c[1]
+        a = 0.5 * abs(d1[0] * d2[1] - d1[1] * d2[0])  # area of the quad from its diagonals
         if a > area:
             best, area = (j, c), a
     if best is None:
@@ -93,10 +94,11 @@ def initial_centre(frame: FrameInput, k: int, init: str, camera, tags, gt) -> np
         from track.solvers import solve_p3p
     except ImportError:  # without the algebraic solvers, the tag pose itself
         return guess
-    poses = solve_p3p(frame.bearings, tags.points_world, method="gao-chen")
-    if not poses:
+    sol = solve_p3p(frame.bearings[None], tags.points_world[None], method="gao-chen")
+    C = sol.C_world[0][sol.valid[0]]
+    if C.size == 0:
         return guess
-    return min((p.C_world for p in poses), key=lambda c: np.linalg.norm(c - guess))
+    return C[np.argmin(np.linalg.norm(C - guess, axis=1))]
 
 
 def _estimate_record(index, timestamp, est=None, error=None, lost_reason=None) -> dict:
