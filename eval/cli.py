@@ -353,7 +353,8 @@ def _run_simulate(args) -> int:
     print(format_table(res["rows"]))
     t = res["timing"]
     print(f"\n{res['trials']} trials (seed {res['seed']}): simulation {t['simulation']:.2f} s"
-          + (f", plots {t['plots']:.2f} s" if args.out else ""))
+          + (f", plots {t['plots']:.2f} s" if args.out else "")
+          + f" (load average {t['load_average']:.2f} on {t['cpus']} cores)")
     if args.out:
         print(f"wrote {len(res['files'])} files to {args.out}: "
               + ", ".join(Path(f).name for f in res["files"]))

@@ -47,8 +47,8 @@ from __future__ import annotations
 
 import json
 import math
+import os
 import time
-from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -56,6 +56,7 @@ import numpy as np
 from track import DangerCylinder, RieckTracker, TrackerConfig
 from track.conventions import cosines_from_bearings
 from track.cosines import cosines as model_cosines
+from track.cylinder import CanonicalPoints
 from track.cosines import distances, position_from_distances
 from track.estimate import LOCKED
 from track.grunert import grunert_distances
@@ -107,6 +108,23 @@ def paper_config(**changes) -> TrackerConfig:
 def default_config() -> TrackerConfig:
     """This project's default tracker, with the paper's oracle exit choice for Figure 9."""
     return TrackerConfig(exit_selection="oracle")
+
+
+def paper_frame_constants(t=PAPER_T) -> CanonicalPoints:
+    """The canonical constants in the paper's own frame: control points at t_j = tan(phi_j / 2)
+    with t = (4.3, -4.0, -0.3), the world frame of :func:`track.synthetic.points_on_circle`.
+
+    :class:`track.cylinder.DangerCylinder` picks another rotation with t1 + t2 + t3 = 0 (the best
+    conditioned, here t = (-0.83, -0.22, 1.06)). Appendix C's point is exact on the cylinder in
+    either frame, but off it the closed form depends on the frame, and so do the lock decisions.
+    """
+    t = np.asarray(t, dtype=float)
+    phi = 2.0 * np.arctan(t)
+    x, y = np.cos(phi), np.sin(phi)
+    D = [(x[a] - x[b]) ** 2 + (y[a] - y[b]) ** 2 for a, b in ((1, 2), (2, 0), (0, 1))]
+    iota = (x[0] - x[2]) * (y[1] - y[2]) - (x[1] - x[2]) * (y[0] - y[2])
+    return CanonicalPoints(*map(float, (*x, *y, *t, *D)), t_pi=float(np.prod(t)),
+                           t_sigma=float(t @ t), iota=float(iota))
 
 
 # ---------------------------------------------------------------------------------------------
@@ -345,20 +363,6 @@ def _pct(flags, mask):
 # ---------------------------------------------------------------------------------------------
 # The simulation
 # ---------------------------------------------------------------------------------------------
-@dataclass
-class _Trials:
-    """Sampled positions (canonical and world) and bearings of the trials."""
-
-    P0: np.ndarray
-    C1: np.ndarray
-    C2: np.ndarray
-    P0_w: np.ndarray
-    C1_w: np.ndarray
-    C2_w: np.ndarray
-    B1: np.ndarray
-    B2: np.ndarray
-
-
 def _check_arguments(trials, seed):
     if not (isinstance(trials, (int, np.integer)) and not isinstance(trials, bool)
             and trials >= 1):
@@ -426,12 +430,20 @@ def simulate(trials: int = 500_000, seed: int = 0, out_dir=None, progress: bool 
     stage(2)
     may_lock = d_prev <= CLOSE
     j = np.nonzero(may_lock)[0]
-    pts, mis = lock_points(cosines_from_bearings(B1[j]), np.where(P0[j, 2] >= 0, 1.0, -1.0), k)
+    cos1, side1 = cosines_from_bearings(B1[j]), np.where(P0[j, 2] >= 0, 1.0, -1.0)
+    pts, mis = lock_points(cos1, side1, k)
     mismatch = np.full(n, np.inf)
     mismatch[j] = mis
     lock_err = np.full(n, np.nan)
     lock_err[j] = np.linalg.norm(pts - C1[j], axis=1)
     sweep = {c: mismatch <= c for c in COSTOL_SWEEP}
+    # The same in the paper's own canonical frame (world coordinates here).
+    pts_p, mis_p = lock_points(cos1, side1, paper_frame_constants())
+    paper_frame = dict(err=np.full(n, np.nan))
+    paper_frame["err"][j] = np.linalg.norm(pts_p - C1_w[j], axis=1) / cyl.radius
+    for c in (COSTOL, COSTOL_LOOSE):
+        paper_frame[c] = np.zeros(n, bool)
+        paper_frame[c][j] = mis_p <= c
     bar.update()
 
     stage(3)
@@ -459,9 +471,10 @@ def simulate(trials: int = 500_000, seed: int = 0, out_dir=None, progress: bool 
     stage_s[STAGES[-1]] = time.perf_counter() - clock[0]
 
     # -- figures' data and the table ------------------------------------------------------------
-    curves = _curves(paper, ours, sweep, may_lock, d_prev, d_cam, d_away,
+    curves = _curves(paper, ours, sweep, paper_frame, may_lock, d_prev, d_cam, d_away,
                      err_g, err_gl, dg_prev, dg_cam)
-    rows = _rows(paper, ours, sweep[COSTOL_LOOSE], lock_err, may_lock, d_prev, d_cam, d_away,
+    rows = _rows(paper, ours, sweep[COSTOL_LOOSE], lock_err, paper_frame, may_lock, d_prev,
+                 d_cam, d_away,
                  err_g, err_gl, err_gl1, g_locked, g_plain[1], dg_prev, dg_cam)
     result = dict(
         trials=n, seed=int(seed), rows=rows, curves=curves,
@@ -477,7 +490,8 @@ def simulate(trials: int = 500_000, seed: int = 0, out_dir=None, progress: bool 
         setup=dict(t=list(PAPER_T), band=BAND, move=MOVE, grunert_move=GRUNERT_MOVE,
                    heights=list(HEIGHTS), away=list(AWAY), close=CLOSE, costol=COSTOL,
                    costol_loose=COSTOL_LOOSE, jclip=JCLIP),
-        timing=dict(simulation=t_sim, plots=0.0, stages=stage_s),
+        timing=dict(simulation=t_sim, plots=0.0, stages=stage_s,
+                    load_average=os.getloadavg()[0], cpus=os.cpu_count()),
     )
     if out_dir is not None:
         t0 = time.perf_counter()
@@ -486,7 +500,7 @@ def simulate(trials: int = 500_000, seed: int = 0, out_dir=None, progress: bool 
     return result
 
 
-def _curves(paper, ours, sweep, may_lock, d_prev, d_cam, d_away, err_g, err_gl,
+def _curves(paper, ours, sweep, paper_frame, may_lock, d_prev, d_cam, d_away, err_g, err_gl,
             dg_prev, dg_cam) -> dict:
     def rate(locked, mask):
         m, c = binned_mean(locked.astype(float), mask, d_cam, CAMERA_EDGES)
@@ -499,7 +513,9 @@ def _curves(paper, ours, sweep, may_lock, d_prev, d_cam, d_away, err_g, err_gl,
     out = {"fig5": dict(x_edges=CAMERA_EDGES.tolist(), series={})}
     series = [("paper's algorithm, COSTOL = 1e-6", paper["locked1"])]
     series += [(f"COSTOL = {c:g}", sweep[c]) for c in COSTOL_SWEEP if c != COSTOL]
-    series += [("our default tracker (COSTOL = 1e-6)", ours["locked1"])]
+    series += [("paper's frame t = (4.3, -4.0, -0.3), COSTOL = 1e-6", paper_frame[COSTOL]),
+               ("paper's frame, COSTOL = 5e-4", paper_frame[COSTOL_LOOSE]),
+               ("our default tracker (COSTOL = 1e-6)", ours["locked1"])]
     for name, locked in series:
         m, c = rate(locked, may_lock)
         out["fig5"]["series"][name] = dict(percent=m, count=c)
@@ -528,7 +544,7 @@ def _row(quantity, ours, paper=None):
     return {"quantity": quantity, "ours": float(ours), "paper": paper}
 
 
-def _rows(paper, ours, loose_locked, lock_err, may_lock, d_prev, d_cam, d_away,
+def _rows(paper, ours, loose_locked, lock_err, paper_frame, may_lock, d_prev, d_cam, d_away,
           err_g, err_gl, err_gl1, g_locked, g_found, dg_prev, dg_cam) -> list[dict]:
     """The table. Distances are to the cylinder, in R; "cam" is the new camera, "prev" the
     previous estimate; "[fig]" marks a quantity the paper shows only as a figure."""
@@ -559,6 +575,18 @@ def _rows(paper, ours, loose_locked, lock_err, may_lock, d_prev, d_cam, d_away,
                          _pct(loose_locked, within(d_cam, lo, hi)), p_lock))
         rows.append(_row(f"COSTOL 5e-4: mean error of those lockings, cam {rng(lo, hi)}",
                          _mean(lock_err, m & loose_locked), p_err))
+    pf = "paper's frame t = (4.3, -4.0, -0.3)"
+    for lo, hi in (bands[0], bands[-1]):
+        m = may_lock & within(d_cam, lo, hi)
+        rows.append(_row(f"Fig 5, lock in the {pf}: lockings %, cam {rng(lo, hi)}{fig}",
+                         _pct(paper_frame[COSTOL], m)))
+    for (lo, hi), p_lock, p_err in ((bands[0], PAPER_LOOSE_LOCK_NEAR_PCT, PAPER_LOOSE_ERROR_NEAR),
+                                    (bands[-1], PAPER_LOOSE_LOCK_FAR_PCT, PAPER_LOOSE_ERROR_FAR)):
+        m = may_lock & within(d_cam, lo, hi)
+        rows.append(_row(f"COSTOL 5e-4, lock in the {pf}: lockings %, cam {rng(lo, hi)}",
+                         _pct(paper_frame[COSTOL_LOOSE], m), p_lock))
+        rows.append(_row(f"COSTOL 5e-4, lock in the {pf}: mean error, cam {rng(lo, hi)}",
+                         _mean(paper_frame["err"], m & paper_frame[COSTOL_LOOSE]), p_err))
     for figname, key, label in (("Fig 6", "err1", "unlocked, 1 iteration"),
                                 ("Fig 7", "err2", "unlocked, 2nd iteration, cam stopped")):
         for who, res in (("", paper), (", default tracker", ours)):
@@ -592,6 +620,8 @@ def _rows(paper, ours, loose_locked, lock_err, may_lock, d_prev, d_cam, d_away,
                      _mean(err_gl1, m), PAPER_GRUNERT_LOCK_ERROR))
     rows.append(_row(f"Grunert: wrong solution % (error > 1e-3), {what} (paper: not reported)",
                      _pct(err_g > 1e-3, m)))
+    rows.append(_row(f"Grunert: no solution found % (previous estimate kept), {what} "
+                     f"(paper: not reported)", _pct(~g_found, m)))
     rows.append(_row(f"Grunert with locking: locked %, {what} (paper: not reported)",
                      _pct(g_locked, m)))
     return rows
@@ -694,7 +724,6 @@ def plot_figures(curves: dict, out_dir) -> list[str]:
     def error_figure(key, name, caption, xlabel, series_label):
         f = curves[key]
         x = _centres(f["x_edges"])
-        ylab = _centres(f["y_edges"])
         fig, axes = plt.subplots(1, 2, figsize=(9.0, 3.7), sharey=True)
         for ax, who in zip(axes, ("paper", "default tracker")):
             mean = np.asarray(f[who]["mean"], dtype=float)
@@ -707,7 +736,6 @@ def plot_figures(curves: dict, out_dir) -> list[str]:
             ax.set_title("paper's algorithm" if who == "paper" else "our default tracker",
                          fontsize=9)
             _axes_style(ax)
-        del ylab
         axes[0].set_ylabel("average error (R)", fontsize=9)
         axes[0].legend(fontsize=7, frameon=False)
         save(fig, name, caption)

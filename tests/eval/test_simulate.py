@@ -1,4 +1,4 @@
-"""``p3p simulate``: the paper's simulations (Rieck, sections 5.3-5.4) on a small number of trials."""
+"""``p3p simulate``: the paper's simulations (Rieck, sections 5.3-5.4) on a few trials."""
 
 import json
 import math
@@ -9,7 +9,8 @@ import pytest
 from eval.cli import build_parser, main
 from eval.errors import EvalError
 from eval.simulate import (COSTOL, cylinder_distance, exact_bearings, grunert_nearest,
-                           grunert_positions, grunert_with_lock, lock_points, sample_band,
+                           grunert_positions, grunert_with_lock, lock_points,
+                           paper_frame_constants, sample_band,
                            sample_near, simulate)
 from track import DangerCylinder
 from track.conventions import cosines_from_bearings
@@ -190,3 +191,16 @@ def test_tiny_runs_leave_empty_bins_as_nan_not_errors():
     result = simulate(trials=5, seed=0, progress=False)
     assert all(isinstance(r["ours"], float) for r in result["rows"])
     assert any(math.isnan(r["ours"]) for r in result["rows"])
+
+
+def test_the_papers_own_frame_locks_exactly_on_the_cylinder_too():
+    points = points_on_circle()  # world frame = the paper's frame, t = (4.3, -4.0, -0.3)
+    k = paper_frame_constants()
+    assert (k.t1, k.t2, k.t3) == (4.3, -4.0, -0.3)
+    np.testing.assert_allclose([[k.x1, k.y1], [k.x2, k.y2], [k.x3, k.y3]], points[:, :2],
+                               atol=1e-12)
+    phi = np.linspace(-3.0, 3.0, 40)
+    C = np.stack([np.cos(phi), np.sin(phi), np.linspace(1.0, 4.0, 40)], axis=1)
+    cos = cosines_from_bearings(exact_bearings(points, C))
+    pts, mismatch = lock_points(cos, 1.0, k)
+    assert np.abs(pts - C).max() < 1e-6 and mismatch.max() <= COSTOL
