@@ -26,6 +26,11 @@ JCLIP = 1e-50):
   candidate nearer the true camera (``exit_selection="oracle"``, as the paper did). Axes: |d(C1)|
   (where the track locked; the locked estimate itself is on the cylinder) and |d(C2)|.
 - COSTOL = 5e-4: lockings and their mean error within 0.01 and at 0.03-0.04 (section 5.4).
+  Appendix A's lock decision is the lock point's cosine mismatch <= COSTOL, so one call of the
+  tracker's own kernel (:func:`lock_points`) gives it for every COSTOL (Figure 5 shows 1e-6 to
+  5e-4); ``counts["lock_decision_differences"]`` checks it against the tracker at 1e-6. The same
+  decision is also made in the paper's own canonical frame (:func:`paper_frame_constants`), in
+  which Appendix C's closed form behaves differently off the cylinder.
 - Section 5.4's Grunert comparison: the same set-up with moves within 0.5; Grunert's solution
   nearest the previous estimate, against the same with locking (previous estimate within CLOSE
   and the lock point's cosines within COSTOL: the point on the cylinder, otherwise Grunert).
@@ -737,7 +742,7 @@ def plot_figures(curves: dict, out_dir) -> list[str]:
                          fontsize=9)
             _axes_style(ax)
         axes[0].set_ylabel("average error (R)", fontsize=9)
-        axes[0].legend(fontsize=7, frameon=False)
+        axes[0].legend(fontsize=7, frameon=False, loc="best")
         save(fig, name, caption)
 
     prev = "distance of the previous estimate to the cylinder (R)"
