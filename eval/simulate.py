@@ -225,6 +225,21 @@ def two_iterations(points_world, config: TrackerConfig, P0_w, C1_w, C2_w, B1, B2
                 locked2=e2.state == LOCKED, event2=e2.event)
 
 
+def canonical_to_world(cylinder: DangerCylinder, X_can) -> np.ndarray:
+    """:meth:`track.cylinder.DangerCylinder.to_world` for (N, 3) points, written per component.
+
+    Same result; ``X @ R`` on (N, 3) goes to a multithreaded BLAS whose idle threads keep
+    spinning after the call, which on a busy 2-core machine slows everything after it.
+    """
+    X = np.asarray(X_can, dtype=float)
+    A = cylinder.radius * cylinder.R_can_world
+    out = np.empty_like(X)
+    for i in range(3):
+        out[:, i] = (cylinder.center_world[i] + X[:, 0] * A[0, i] + X[:, 1] * A[1, i]
+                     + X[:, 2] * A[2, i])
+    return out
+
+
 def exact_bearings(points_world, C_world) -> np.ndarray:
     """(N, 3, 3) unit bearings of the control points from cameras at C_world (N, 3), with the
     identity orientation (camera axes = world axes: the cosines do not depend on it)."""
@@ -422,7 +437,7 @@ def simulate(trials: int = 500_000, seed: int = 0, out_dir=None, progress: bool 
     P0 = sample_band(rng_main, n)
     C1 = sample_near(rng_main, P0, MOVE)
     C2 = sample_near(rng_away, C1, MOVE, distance=AWAY)
-    P0_w, C1_w, C2_w = cyl.to_world(P0), cyl.to_world(C1), cyl.to_world(C2)
+    P0_w, C1_w, C2_w = (canonical_to_world(cyl, p) for p in (P0, C1, C2))
     B1, B2 = exact_bearings(points, C1_w), exact_bearings(points, C2_w)
     d_prev, d_cam, d_away = (np.abs(cylinder_distance(p)) for p in (P0, C1, C2))
     bar.update()
@@ -459,7 +474,7 @@ def simulate(trials: int = 500_000, seed: int = 0, out_dir=None, progress: bool 
     stage(4)
     G0 = sample_band(rng_grunert, n)
     G1 = sample_near(rng_grunert, G0, GRUNERT_MOVE)
-    cos_g = cosines_from_bearings(exact_bearings(points, cyl.to_world(G1)))
+    cos_g = cosines_from_bearings(exact_bearings(points, canonical_to_world(cyl, G1)))
     g_plain = grunert_nearest(cos_g, G0, k)
     jg = np.nonzero(np.abs(cylinder_distance(G0)) <= CLOSE)[0]
     lock0 = lock_points(cos_g[jg], np.where(G0[jg, 2] >= 0, 1.0, -1.0), k)

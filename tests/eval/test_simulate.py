@@ -8,7 +8,8 @@ import pytest
 
 from eval.cli import build_parser, main
 from eval.errors import EvalError
-from eval.simulate import (COSTOL, cylinder_distance, exact_bearings, grunert_nearest,
+from eval.simulate import (COSTOL, canonical_to_world, cylinder_distance, exact_bearings,
+                           grunert_nearest,
                            grunert_positions, grunert_with_lock, lock_points,
                            paper_frame_constants, sample_band,
                            sample_near, simulate)
@@ -204,3 +205,9 @@ def test_the_papers_own_frame_locks_exactly_on_the_cylinder_too():
     cos = cosines_from_bearings(exact_bearings(points, C))
     pts, mismatch = lock_points(cos, 1.0, k)
     assert np.abs(pts - C).max() < 1e-6 and mismatch.max() <= COSTOL
+
+
+def test_canonical_to_world_is_the_cylinders_own_transform():
+    cyl = DangerCylinder(points_on_circle(radius=2.5, center=(0.3, -1.0, 0.7)))
+    X = sample_band(np.random.default_rng(2), 1000)
+    np.testing.assert_allclose(canonical_to_world(cyl, X), cyl.to_world(X), atol=1e-12)
