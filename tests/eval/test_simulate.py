@@ -9,10 +9,8 @@ import pytest
 from eval.cli import build_parser, main
 from eval.errors import EvalError
 from eval.simulate import (COSTOL, canonical_to_world, cylinder_distance, exact_bearings,
-                           grunert_nearest,
-                           grunert_positions, grunert_with_lock, lock_points,
-                           paper_frame_constants, sample_band,
-                           sample_near, simulate)
+                           grunert_nearest, grunert_positions, grunert_with_lock, lock_points,
+                           paper_frame_constants, sample_band, sample_near, simulate)
 from track import DangerCylinder
 from track.conventions import cosines_from_bearings
 from track.solvers import solve_p3p
