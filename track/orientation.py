@@ -15,15 +15,17 @@ Written in components, so one frame runs on plain floats and N frames on (N,) ar
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from . import _ops
 
 
-def _triad(a, b, c):
+def _triad(a, b, c, sqrt):
     """Orthonormal triad (e1, e2, e3) of three unit vectors given as component 3-tuples."""
     mx, my, mz = a[0] + b[0] + c[0], a[1] + b[1] + c[1], a[2] + b[2] + c[2]
-    s = 1.0 / _ops.sqrt(mx * mx + my * my + mz * mz)
+    s = 1.0 / sqrt(mx * mx + my * my + mz * mz)
     mx, my, mz = mx * s, my * s, mz * s
     px, py, pz = b[0] - a[0], b[1] - a[1], b[2] - a[2]
     qx, qy, qz = c[0] - a[0], c[1] - a[1], c[2] - a[2]
@@ -31,7 +33,7 @@ def _triad(a, b, c):
     d = nx * mx + ny * my + nz * mz
     nx, ny, nz = nx - d * mx, ny - d * my, nz - d * mz
     # (Degenerate only for a camera absurdly far away; keep it finite rather than raise.)
-    s = 1.0 / _ops.sqrt(_ops.maximum(nx * nx + ny * ny + nz * nz, 1e-300))
+    s = 1.0 / sqrt(_ops.maximum(nx * nx + ny * ny + nz * nz, 1e-300))
     nx, ny, nz = nx * s, ny * s, nz * s
     return (mx, my, mz), (nx, ny, nz), (my * nz - mz * ny, mz * nx - mx * nz, mx * ny - my * nx)
 
@@ -42,34 +44,34 @@ def rotation_components(bearings, C, points):
     bearings: three 3-tuples of components (camera frame); C: 3 components (world);
     points: three 3-tuples of floats (world). Components are floats or (N,) arrays.
     """
+    sqrt = math.sqrt if type(C[0]) is float else np.sqrt
+    cx, cy, cz = C
     U = []
     for px, py, pz in points:
-        ux, uy, uz = px - C[0], py - C[1], pz - C[2]
-        s = 1.0 / _ops.sqrt(ux * ux + uy * uy + uz * uz)
+        ux, uy, uz = px - cx, py - cy, pz - cz
+        s = 1.0 / sqrt(ux * ux + uy * uy + uz * uz)
         U.append((ux * s, uy * s, uz * s))
-    w1, w2, w3 = _triad(*U)
-    e1, e2, e3 = _triad(*bearings)
+    w1, (a2x, a2y, a2z), (a3x, a3y, a3z) = _triad(U[0], U[1], U[2], sqrt)
+    e1, (e2x, e2y, e2z), (e3x, e3y, e3z) = _triad(bearings[0], bearings[1], bearings[2], sqrt)
     # The triads agree on e1 (the mean direction, stable under noise); e2 comes from the normal
     # of the tips' triangle, which is noisy when the points subtend a small angle. So fix the
     # roll about w1 by the 2D Procrustes angle of the bearings' components across w1 and e1:
     # in (e2, e3) coordinates the bearing is (p, q), in (w2, w3) the world direction is (s, t),
     # and the best roll is atan2(sum(p t - q s), sum(p s + q t)).
     sin_sum = cos_sum = 0.0
-    for b, u in ((bearings[0], U[0]), (bearings[1], U[1]), (bearings[2], U[2])):
-        p = b[0] * e2[0] + b[1] * e2[1] + b[2] * e2[2]
-        q = b[0] * e3[0] + b[1] * e3[1] + b[2] * e3[2]
-        s_ = u[0] * w2[0] + u[1] * w2[1] + u[2] * w2[2]
-        t_ = u[0] * w3[0] + u[1] * w3[1] + u[2] * w3[2]
+    for (bx, by, bz), (ux, uy, uz) in zip(bearings, U):
+        p = bx * e2x + by * e2y + bz * e2z
+        q = bx * e3x + by * e3y + bz * e3z
+        s_ = ux * a2x + uy * a2y + uz * a2z
+        t_ = ux * a3x + uy * a3y + uz * a3z
         sin_sum = sin_sum + (p * t_ - q * s_)
         cos_sum = cos_sum + (p * s_ + q * t_)
-    inv = 1.0 / _ops.sqrt(_ops.maximum(sin_sum * sin_sum + cos_sum * cos_sum, 1e-300))
+    inv = 1.0 / sqrt(_ops.maximum(sin_sum * sin_sum + cos_sum * cos_sum, 1e-300))
     sn, cs = sin_sum * inv, cos_sum * inv
-    # Rotating by the roll maps e2 -> cs w2 + sn w3 and e3 -> -sn w2 + cs w3.
-    (a2x, a2y, a2z), (a3x, a3y, a3z) = w2, w3
+    # Rotating by the roll maps e2 -> cs w2 + sn w3 and e3 -> -sn w2 + cs w3; R = sum v_k e_k^T.
     v2 = (cs * a2x + sn * a3x, cs * a2y + sn * a3y, cs * a2z + sn * a3z)
     v3 = (cs * a3x - sn * a2x, cs * a3y - sn * a2y, cs * a3z - sn * a2z)
-    # R = sum_k v_k e_k^T with v1 = w1.
-    (e1x, e1y, e1z), (e2x, e2y, e2z), (e3x, e3y, e3z) = e1, e2, e3
+    e1x, e1y, e1z = e1
     return [[w1[i] * e1x + v2[i] * e2x + v3[i] * e3x, w1[i] * e1y + v2[i] * e2y + v3[i] * e3y,
              w1[i] * e1z + v2[i] * e2z + v3[i] * e3z] for i in (0, 1, 2)]
 
