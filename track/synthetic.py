@@ -121,3 +121,27 @@ def straight_crossing(cylinder: DangerCylinder, rng: np.random.Generator, speed_
     C = cylinder.to_world(P_can)
     Rw = look_at(C, cylinder.center_world, up_world=cylinder.axis_world)
     return Crossing(C, Rw, first_past, step * R, float(angle))
+
+
+def crossing_final_error(points_world, seed: int, speed_range_R, config=None,
+                         noise_rad: float = 0.0) -> float:
+    """Track one random straight crossing (seeded) and return the final position error in R.
+
+    The path is :func:`straight_crossing` at a speed drawn from ``speed_range_R``; bearings are
+    exact or perturbed by Gaussian noise of ``noise_rad`` per component (then renormalised). The
+    tracker starts at the true first position. Used by tests and benchmarks alike.
+    """
+    from .rieck import RieckTracker
+
+    cyl = DangerCylinder(points_world)
+    rng = np.random.default_rng(seed)
+    cr = straight_crossing(cyl, rng, rng.uniform(*speed_range_R))
+    B = bearings(points_world, cr.C_world, cr.R_world_cam)
+    if noise_rad > 0:
+        B = B + rng.normal(scale=noise_rad, size=B.shape)
+        B /= np.linalg.norm(B, axis=-1, keepdims=True)
+    trk = RieckTracker(points_world, config)
+    trk.reset(cr.C_world[0])
+    for i in range(1, len(B)):
+        est = trk.step(B[i], C_true_world=cr.C_world[i])
+    return float(np.linalg.norm(est.C_world - cr.C_world[-1]) / cyl.radius)

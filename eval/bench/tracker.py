@@ -21,7 +21,7 @@ import time
 import numpy as np
 
 from track import DangerCylinder, RieckTracker, TrackerConfig
-from track.synthetic import bearings, look_at, points_on_circle, straight_crossing
+from track.synthetic import bearings, crossing_final_error, look_at, points_on_circle
 
 
 def _frames(cyl, rng, n, distance_range):
@@ -140,19 +140,9 @@ def time_batch(points, n, rng):
     return 1e6 * float(np.median(ts)) / n
 
 
-def crossing_success(points, n, speed_range, config):
-    cyl = DangerCylinder(points)
-    ok = 0
-    for seed in range(n):
-        rng = np.random.default_rng(seed)
-        cr = straight_crossing(cyl, rng, rng.uniform(*speed_range))
-        B = bearings(points, cr.C_world, cr.R_world_cam)
-        trk = RieckTracker(points, config)
-        trk.reset(cr.C_world[0])
-        for i in range(1, len(B)):
-            e = trk.step(B[i], C_true_world=cr.C_world[i])
-        ok += np.linalg.norm(e.C_world - cr.C_world[-1]) < 1e-3 * cyl.radius
-    return ok / n
+def crossing_success(points, n, speed_range, config, noise_rad=0.0, tolerance=1e-3):
+    return np.mean([crossing_final_error(points, s, speed_range, config, noise_rad) < tolerance
+                    for s in range(n)])
 
 
 def main(argv=None) -> int:
@@ -182,11 +172,21 @@ def main(argv=None) -> int:
                                                              max_newton_step=None)),
     ]
     bands = [(0.01, 0.05), (0.05, 0.10)]
+    noisy = [("rieck", TrackerConfig()),
+             ("paper as printed", TrackerConfig(predict=False, exit_distance=None,
+                                                max_newton_step=None)),
+             ("basic-iteration alone, with prediction", TrackerConfig(lock=False))]
     print(f"On the true solution 20 frames after a straight crossing ({args.crossings} crossings "
           "per cell, exact bearings, heights 1-4 R)")
     print(f"{'tracker':<48}" + "".join(f" {f'{lo:.0%}-{hi:.0%} R/frame':>16}" for lo, hi in bands))
     for name, cfg in configs:
         cells = [crossing_success(points, args.crossings, b, cfg) for b in bands]
+        print(f"{name:<48}" + "".join(f" {c:16.1%}" for c in cells))
+    print()
+    print(f"Within 0.05 R of the truth 20 frames after a crossing, bearing noise 5e-5 rad "
+          f"({args.crossings} crossings per cell)")
+    for name, cfg in noisy:
+        cells = [crossing_success(points, args.crossings, b, cfg, 5e-5, 0.05) for b in bands]
         print(f"{name:<48}" + "".join(f" {c:16.1%}" for c in cells))
     return 0
 

@@ -7,27 +7,17 @@ import pytest
 
 from track import DangerCylinder, RieckTracker, TrackerConfig, TrackError
 from track.estimate import IN_PLANE
-from track.synthetic import bearings, look_at, points_on_circle, random_rotation, straight_crossing
+from track.synthetic import (bearings, crossing_final_error, look_at, points_on_circle,
+                             random_rotation, straight_crossing)
 
 from .conftest import triangle_with_min_angle
 
 PAPER = points_on_circle(radius=2.0, center=(0.5, -0.3, 0.0))
 
 
-def run_crossing(points, seed, speed_range, config, clearance_frames=20):
-    cyl = DangerCylinder(points)
-    rng = np.random.default_rng(seed)
-    cr = straight_crossing(cyl, rng, rng.uniform(*speed_range), frames_after=clearance_frames)
-    B = bearings(points, cr.C_world, cr.R_world_cam)
-    trk = RieckTracker(points, config)
-    trk.reset(cr.C_world[0])
-    for i in range(1, len(B)):
-        est = trk.step(B[i], C_true_world=cr.C_world[i])
-    return np.linalg.norm(est.C_world - cr.C_world[-1]) / cyl.radius
-
-
-def success_rate(speed_range, config, n, points=PAPER):
-    return np.mean([run_crossing(points, s, speed_range, config) < 1e-3 for s in range(n)])
+def success_rate(speed_range, config, n, points=PAPER, noise_rad=0.0, tolerance=1e-3):
+    return np.mean([crossing_final_error(points, s, speed_range, config, noise_rad) < tolerance
+                    for s in range(n)])
 
 
 def test_crossing_never_follows_the_ghost_at_1_to_5_percent_per_frame():
@@ -185,29 +175,13 @@ def test_locks_on_the_cylinder_and_tracks_the_true_point():
     assert states.count("locked") >= 25
 
 
-def noisy_success(config, n, sigma=5e-5, speed_range=(0.01, 0.05)):
-    cyl = DangerCylinder(PAPER)
-    ok = 0
-    for seed in range(n):
-        rng = np.random.default_rng(seed)
-        cr = straight_crossing(cyl, rng, rng.uniform(*speed_range))
-        B = bearings(PAPER, cr.C_world, cr.R_world_cam)
-        B = B + rng.normal(scale=sigma, size=B.shape)
-        B /= np.linalg.norm(B, axis=-1, keepdims=True)
-        trk = RieckTracker(PAPER, config)
-        trk.reset(cr.C_world[0])
-        for i in range(1, len(B)):
-            e = trk.step(B[i])
-        ok += np.linalg.norm(e.C_world - cr.C_world[-1]) < 0.05 * cyl.radius
-    return ok / n
-
-
 def test_with_detection_noise_the_full_tracker_beats_the_paper_and_basic_iteration():
     """Bearing noise of 5e-5 rad (about 0.03 px at f = 554 px): near the cylinder every
     estimate is poor, and what matters is leaving on the right side."""
-    full = noisy_success(TrackerConfig(), 200)
-    paper = noisy_success(TrackerConfig(predict=False, exit_distance=None, max_newton_step=None),
-                          200)
-    basic = noisy_success(TrackerConfig(lock=False), 200)
+    def noisy(config):
+        return success_rate((0.01, 0.05), config, 200, noise_rad=5e-5, tolerance=0.05)
+    full = noisy(TrackerConfig())
+    paper = noisy(TrackerConfig(predict=False, exit_distance=None, max_newton_step=None))
+    basic = noisy(TrackerConfig(lock=False))
     assert full >= 0.9
     assert full > paper + 0.05 and full > basic + 0.05
