@@ -153,16 +153,17 @@ class DangerCylinder:
     def to_canonical(self, X_world) -> np.ndarray:
         """World points (..., 3) -> canonical coordinates (..., 3), in units of the radius."""
         X = np.asarray(X_world, dtype=float)
-        return (X - self.center_world) @ self.R_can_world.T / self.radius
+        # einsum, not @: a 3 x 3 product over many rows must not wake a threaded BLAS.
+        return np.einsum("...j,ij->...i", X - self.center_world, self.R_can_world) / self.radius
 
     def to_world(self, X_can) -> np.ndarray:
         """Canonical coordinates (..., 3) -> world points (..., 3)."""
         X = np.asarray(X_can, dtype=float)
-        return self.center_world + self.radius * X @ self.R_can_world
+        return self.center_world + self.radius * np.einsum("...j,ji->...i", X, self.R_can_world)
 
     def directions_to_canonical(self, v_world) -> np.ndarray:
         """World direction vectors (..., 3) -> canonical directions (rotation only, no scale)."""
-        return np.asarray(v_world, dtype=float) @ self.R_can_world.T
+        return np.einsum("...j,ij->...i", np.asarray(v_world, dtype=float), self.R_can_world)
 
     # -- distances -----------------------------------------------------------------------------
     def signed_distance(self, C_world) -> np.ndarray | float:
