@@ -48,7 +48,10 @@ def run(scene=DEFAULT_SCENE, out_dir=None, methods=None, *, frames=None, quality
     from .tracking import track_sequence
 
     methods = check_methods(list(methods or DEFAULT_METHODS))  # fail before any rendering
-    name = Path(str(scene)).stem if str(scene).endswith(".toml") else str(scene)
+    if hasattr(scene, "trajectory"):  # a loaded scenes.Scene
+        name = scene.name or "scene"
+    else:
+        name = Path(str(scene)).stem if str(scene).endswith(".toml") else str(scene)
     out = Path(out_dir) if out_dir is not None else DEFAULT_OUT / name
     res = RunResult(out)
 

@@ -88,3 +88,21 @@ def test_a_broken_plugin_is_one_clear_error_before_any_frame(name, what, dataset
     err = capsys.readouterr().err
     assert name in err and err.count("\n") == 1
     assert sorted(p.name for p in (dataset_copy / "estimates").iterdir()) == before
+
+
+def test_a_plugin_runs_through_p3p_run_into_metrics_and_recording(tmp_path):
+    import scenes
+    from eval.pipeline import run
+    from eval.rerun_log import method_path
+
+    from .conftest import small_crossing_dict
+    from .test_rerun_log import entity_paths
+
+    name = f"{HERE}:DampedTracker"
+    res = run(scenes.load(small_crossing_dict()), tmp_path / "run", ["rieck", name], frames=16,
+              init="gt", progress=False)
+    assert name in res.evaluation.metrics["methods"]
+    assert (tmp_path / "run" / "estimates" / f"{HERE}__DampedTracker.txt").is_file()
+    paths = entity_paths(res.recording)
+    assert method_path(name, "camera") in paths
+    assert method_path("rieck", "camera") in paths
