@@ -36,6 +36,8 @@ ILL_CONDITIONED = 1e-2
 #: A complex root pair whose imaginary part is below this fraction of its real part counts as
 #: a cluster of real roots that round-off split, when its linear initials are ill-conditioned.
 NEAR_REAL = 1e-2
+#: Roots of f1 closer than this (relative) are a cluster (near-repeated roots).
+CLUSTER = 1e-2
 #: A special case's defining conditions (r p - q = 0, B = 0, ...) hold when below this.
 CONDITION_TOL = 1e-7
 
@@ -88,7 +90,11 @@ def ts1(p, q, r, A, B, C):
     # roots; finish() keeps the combinations that satisfy p1.
     cond = np.minimum(np.abs(m1y * w + m0y) / (np.abs(m1y * w) + np.abs(m0y)),
                       np.abs(m1 * w + m0) / (np.abs(m1 * w) + np.abs(m0)))
-    weak = ~(cond > ILL_CONDITIONED) & (np.isfinite(x) | np.isfinite(x_near))
+    # A cluster of roots of f1 (the danger cylinder makes double roots) is known only to about
+    # the square root of the working precision: treat such roots like ill-conditioned ones.
+    gap = np.abs(w[..., :, None] - w[..., None, :]) + np.where(np.eye(4, dtype=bool), np.inf, 0)
+    cluster = (gap.min(axis=-1) < CLUSTER * np.abs(w)) | np.isfinite(x_near)
+    weak = (~(cond > ILL_CONDITIONED) | cluster) & (np.isfinite(x) | np.isfinite(x_near))
     rows = np.nonzero(weak.any(axis=1))[0]
     xs, rr, qq = np.where(np.isfinite(x), x, x_near)[rows], r[rows, None], q[rows, None]
     sy = _sqrt((A + B)[rows, None] - xs * xs * (1 - rr * rr))  # p3: y = r x +- sqrt(..)

@@ -29,6 +29,9 @@ MAX_SOLUTIONS = 4
 DEDUP_TOL = 1e-7
 #: Candidates whose largest bearing error (radians) exceeds this after refinement are dropped.
 ACCEPT_TOL = 1e-9
+#: Candidates whose residual of system (1) (normalised) lies in this range after the first
+#: Newton steps get more steps (slow, linear convergence next to a repeated root).
+SLOW_RESIDUAL = (1e-14, 1e-2)
 #: A quadratic factor whose discriminant is above -QUAD_TOL * scale counts as a (double) real root.
 QUAD_TOL = 1e-9
 
@@ -358,6 +361,15 @@ def finish(dist, ok, prob: Problem, bearings, points, refine: bool = True,
     if refine:
         with np.errstate(invalid="ignore"):
             dist = refine_distances(dist, prob)
+            # Near a repeated root Newton converges only linearly: give the candidates that are
+            # close but not yet there (a few per hundred problems) many more steps.
+            F = np.abs(law_of_cosines_residual(dist, prob)).max(-1)
+            slow = ok & (F > SLOW_RESIDUAL[0]) & (F < SLOW_RESIDUAL[1])
+            if np.any(slow):
+                n_, k_ = np.nonzero(slow)
+                sub = Problem(*(getattr(prob, f)[n_] for f in
+                                ("p", "q", "r", "a2", "b2", "c2", "scale")))
+                dist[n_, k_] = refine_distances(dist[n_, k_][:, None], sub, 40)[:, 0]
     ok = ok & np.all(np.isfinite(dist), -1) & np.all(dist > 0, -1)  # reality conditions (2)
     dist = np.where(ok[..., None], dist, 1.0)
     world = dist * prob.scale[:, None, None]
@@ -421,8 +433,11 @@ def check_problem(bearings_cam, points_world):
         if np.any(bad):
             i = int(np.argmax(bad))
             check_control_points(P[i], name=f"points_world[{i}]")  # raises with the reason
-    # bearings of distinct points must be distinct and not all in one plane through the camera
-    # is allowed (that is the coplanar case I1 = 0, which has no solution): only reject repeats
+    else:
+        P = check_control_points(P)[None]
+        B = B[None]
+    # Coplanar bearings (I1 = 0: the camera in the control points' plane) are allowed (the
+    # solvers then return what the limit allows); identical bearings are not.
     cos = cosines_from_bearings(B)
     if np.any(cos >= 1.0 - 1e-15):
         i = int(np.argwhere(cos >= 1.0 - 1e-15)[0, 0])
