@@ -11,3 +11,8 @@ from .errors import TrackError
 from .pose import Pose
 
 __all__ = ["DangerCylinder", "Pose", "TrackError"]
+
+# Algebraic P3P solvers (Grunert, Gao & Chen) and peers behind one entry point.
+from .solvers import BatchSolutions, solve_p3p  # noqa: E402
+
+__all__ += ["BatchSolutions", "solve_p3p"]

@@ -88,8 +88,9 @@ def ts1(p, q, r, A, B, C):
     # Safeguard near I2 I3 I4 = 0 (two solutions share nearly the same x, the linear initials
     # are nearly zero): also take y and z from the quadratics p3 and p2 of system (1) at such
     # roots; finish() keeps the combinations that satisfy p1.
-    cond = np.minimum(np.abs(m1y * w + m0y) / (np.abs(m1y * w) + np.abs(m0y)),
-                      np.abs(m1 * w + m0) / (np.abs(m1 * w) + np.abs(m0)))
+    with np.errstate(invalid="ignore", divide="ignore"):
+        cond = np.minimum(np.abs(m1y * w + m0y) / (np.abs(m1y * w) + np.abs(m0y)),
+                          np.abs(m1 * w + m0) / (np.abs(m1 * w) + np.abs(m0)))
     # A cluster of roots of f1 (the danger cylinder makes double roots) is known only to about
     # the square root of the working precision: treat such roots like ill-conditioned ones.
     gap = np.abs(w[..., :, None] - w[..., None, :]) + np.where(np.eye(4, dtype=bool), np.inf, 0)
