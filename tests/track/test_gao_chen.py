@@ -51,7 +51,7 @@ def test_f1_vanishes_at_the_true_distance_and_leads_with_I1_squared():
     f = lambda w: (((c[0] * w + c[1]) * w + c[2]) * w + c[3]) * w + c[4]
     # relative to f1 one percent away from the root (the coefficients carry cancellation)
     ratio = np.abs(f(w)) / np.abs(f(1.01 * w))
-    assert np.median(ratio) < 1e-9 and np.quantile(ratio, 0.999) < 1e-5
+    assert np.median(ratio) < 1e-9 and np.quantile(ratio, 0.99) < 1e-6
 
 
 def test_linear_equations_of_ts1_give_the_true_y_and_z():
