@@ -6,10 +6,12 @@ sides opposite P1, P2, P3. Every function takes floats or numpy arrays (broadcas
 integer counts (or booleans); values on a region's boundary follow the paper's statements.
 
 * Section 4.1, a = b = c and q = r: :func:`count_equilateral` from components ES1 and ES2.
-* Section 4.2, b = c and r = q: :func:`count_isosceles` from ES3 and ES4. Two of the bounds as
-  printed do not reduce to section 4.1's at cos A = 1/2 (ES3's "cos A + q^2/2" and ES4's
-  "(cos A - 1)/(2 q^2)"); re-deriving them from ES3 and ES4 gives cos A + q^2 (1 - cos A) and
-  (cos A - 1)/q^2, which do. ``printed=True`` evaluates the bounds as printed, for comparison.
+* Section 4.2, b = c and r = q: :func:`count_isosceles` from ES3 and ES4. Two bounds as printed
+  disagree with the solver: ES3's "cos A + q^2/2" (right only at cos A = 1/2) and ES4's
+  "(cos A - 1)/(2 q^2)" (which does not even reduce to section 4.1's -1/(2 q^2) at
+  cos A = 1/2). Re-deriving them from ES3 and ES4 (ES3's discriminant; ES4's |C3| > C1 > 0)
+  gives cos A + q^2 (1 - cos A) and -(1 - cos A)/q^2, which reduce to 4.1's and agree with
+  the solver. ``printed=True`` evaluates the bounds as printed, for comparison.
   (ES3's third polynomial must then read (p - 1) z^2 + 1 - cos A: with y = z the first
   equation of PS2 gives 2 (1 - p) z^2 = 2 - 2 cos A.)
 * Theorem 4: if alpha, beta, gamma are all obtuse there is at most one solution, and exactly

@@ -35,7 +35,7 @@ DEGENERATE_TOL = 1e-7
 ILL_CONDITIONED = 1e-2
 #: A complex root pair whose imaginary part is below this fraction of its real part counts as
 #: a cluster of real roots that round-off split, when its linear initials are ill-conditioned.
-NEAR_REAL = 1e-2
+NEAR_REAL = 0.1
 #: Roots of f1 closer than this (relative) are a cluster (near-repeated roots).
 CLUSTER = 1e-2
 #: A special case's defining conditions (r p - q = 0, B = 0, ...) hold when below this.

@@ -246,11 +246,14 @@ def refine_distances(dist, prob: Problem, iterations: int = 3):
             dx = (f0 * (-j12 * j21) - j01 * (f1 * 0 - j12 * f2) + j02 * (f1 * j21)) / det
             dy = (0 * (f1 * 0 - j12 * f2) - f0 * (j10 * 0 - j12 * j20) + j02 * (j10 * f2 - f1 * j20)) / det
             dz = (0 * (0 * f2 - f1 * j21) - j01 * (j10 * f2 - f1 * j20) + f0 * (j10 * j21)) / det
-            nx, ny, nz = x - dx, y - dy, z - dz
-            Fn = residual(nx, ny, nz)
-            better = _absmax3(*Fn) < _absmax3(*F)
-            x, y, z = (np.where(better, u, v) for u, v in ((nx, x), (ny, y), (nz, z)))
-            F = tuple(np.where(better, u, v) for u, v in zip(Fn, F))
+            F0 = _absmax3(*F)
+            for alpha in (1.0, 0.5, 0.25):  # backtracking: a full step can overshoot there
+                nx, ny, nz = x - alpha * dx, y - alpha * dy, z - alpha * dz
+                Fn = residual(nx, ny, nz)
+                better = _absmax3(*Fn) < F0
+                x, y, z = (np.where(better, u, v) for u, v in ((nx, x), (ny, y), (nz, z)))
+                F = tuple(np.where(better, u, v) for u, v in zip(Fn, F))
+                F0 = np.where(better, -1.0, F0)  # taken: no smaller step for this one
     return np.stack([x, y, z], axis=-1)
 
 

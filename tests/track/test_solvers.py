@@ -1,0 +1,173 @@
+"""solve_p3p: ground truth on PoseLib's benchmark problems, agreement with the peers, the batch
+path against the scalar path, repeated roots on the danger cylinder, and bad input."""
+
+import numpy as np
+import pytest
+
+from eval.bench.problems import danger_cylinder_problems, ground_truth_found, poselib_problems
+from track import Pose, TrackError, solve_p3p
+from track.grunert import grunert_quartic
+from track.solvers import Problem, real_quartic_roots, sides_of
+from track.conventions import cosines_from_bearings
+
+
+def _check_random(n, seed, method):
+    prob = poselib_problems(n, seed=seed)
+    sol = solve_p3p(prob.bearings, prob.points_world, method=method)
+    found = ground_truth_found(sol, prob)
+    return found.mean(), np.nanmax(sol.error), sol
+
+
+@pytest.mark.parametrize("method", ["gao-chen", "grunert"])
+def test_ground_truth_found_on_10000_poselib_problems(method):
+    rate, worst, _ = _check_random(10_000, 1, method)
+    assert rate >= 0.9999
+    assert worst < 1e-6
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("method", ["gao-chen", "grunert"])
+def test_ground_truth_found_on_100000_poselib_problems(method):
+    rate, worst, _ = _check_random(100_000, 2, method)
+    assert rate >= 0.9999
+    assert worst < 1e-6
+
+
+def test_solutions_agree_with_poselib_as_sets():
+    prob = poselib_problems(400, seed=5)
+    ours = solve_p3p(prob.bearings, prob.points_world, method="gao-chen")
+    theirs = solve_p3p(prob.bearings, prob.points_world, method="poselib")
+    mismatched = 0
+    for i in range(len(prob)):
+        a = ours.C_world[i][ours.valid[i]]
+        b = theirs.C_world[i][theirs.valid[i]]
+        if len(a) != len(b):
+            mismatched += 1
+            continue
+        d = np.linalg.norm(a[:, None] - b[None], axis=-1)
+        if not (np.all(d.min(1) < 1e-6) and np.all(d.min(0) < 1e-6)):
+            mismatched += 1
+    assert mismatched <= 1  # a near-repeated root may be resolved differently
+
+
+def test_gao_chen_and_grunert_find_the_same_solutions():
+    prob = poselib_problems(1000, seed=6)
+    g = solve_p3p(prob.bearings, prob.points_world, method="gao-chen")
+    h = solve_p3p(prob.bearings, prob.points_world, method="grunert")
+    assert np.mean(g.count == h.count) > 0.998
+
+
+def test_batch_path_gives_the_scalar_answers():
+    prob = poselib_problems(60, seed=7)
+    for method in ("gao-chen", "grunert"):
+        batch = solve_p3p(prob.bearings, prob.points_world, method=method)
+        for i in range(len(prob)):
+            poses = solve_p3p(prob.bearings[i], prob.points_world[i], method=method)
+            assert len(poses) == batch.count[i]
+            for k, pose in enumerate(poses):
+                assert isinstance(pose, Pose)
+                assert np.allclose(pose.C_world, batch.C_world[i, k], atol=1e-12)
+                assert np.allclose(pose.R_world_cam, batch.R_world_cam[i, k], atol=1e-12)
+
+
+def test_returned_poses_are_rotations_with_points_in_front():
+    _, _, sol = _check_random(500, 8, "gao-chen")
+    R = sol.R_world_cam[sol.valid]
+    assert np.allclose(R @ np.swapaxes(R, 1, 2), np.eye(3), atol=1e-10)
+    assert np.allclose(np.linalg.det(R), 1, atol=1e-10)
+    assert np.all(sol.distances[sol.valid] > 0)
+
+
+def test_on_the_danger_cylinder_the_double_root_is_returned_once_with_a_flag():
+    prob = danger_cylinder_problems(200, seed=3, offset=0.0)
+    sol = solve_p3p(prob.bearings, prob.points_world, method="gao-chen")
+    # A repeated root is known to about the square root of the working precision, worse where
+    # the cylinder meets near-degenerate I2 I3 I4: ask for 1e-4 and most cases.
+    found = ground_truth_found(sol, prob, tol=1e-4)
+    assert found.mean() > 0.9
+    # the true solution is a repeated root there: the solution nearest the truth is flagged
+    d = np.linalg.norm(sol.C_world - prob.C_world[:, None], axis=-1)
+    d = np.where(sol.valid, d, np.inf)
+    nearest = np.argmin(d, axis=1)
+    flagged = sol.double_root[np.arange(len(prob)), nearest]
+    assert flagged[found].mean() > 0.9
+    # and never twice: distinct solutions are at least the dedup tolerance apart
+    for i in range(len(prob)):
+        C = sol.C_world[i][sol.valid[i]]
+        if len(C) > 1:
+            gaps = np.linalg.norm(C[:, None] - C[None], axis=-1) + np.eye(len(C))
+            assert gaps.min() > 1e-7
+
+
+def test_scalar_call_flags_double_roots():
+    prob = danger_cylinder_problems(20, seed=4, offset=0.0)
+    flags = [p.flags for i in range(20) for p in solve_p3p(prob.bearings[i],
+                                                           prob.points_world[i])]
+    assert any("double_root" in f for f in flags)
+
+
+def test_real_quartic_roots_match_numpy_roots():
+    rng = np.random.default_rng(0)
+    c = rng.normal(size=(3000, 5))
+    roots, real, imag = real_quartic_roots(c)
+    for ci, ri, ki, ii in zip(c, roots, real, imag):
+        ref = np.roots(ci)
+        rr = np.sort(ref[np.abs(ref.imag) < 1e-7 * (1 + np.abs(ref))].real)
+        assert np.allclose(np.sort(ri[ki]), rr, rtol=1e-6, atol=1e-8)
+        cc = ref[np.abs(ref.imag) >= 1e-7 * (1 + np.abs(ref))]
+        if len(cc):
+            assert np.allclose(np.sort(np.abs(cc.imag)), np.sort(ii[~ki]), rtol=1e-5, atol=1e-8)
+
+
+def test_real_quartic_roots_handle_a_vanishing_leading_coefficient():
+    # (w - 1)(w - 2)(w - 3) with a tiny w^4 term: the finite roots survive
+    c = np.array([[1e-18, 1, -6, 11, -6]])
+    roots, real, _ = real_quartic_roots(c)
+    finite = np.sort(roots[real & (np.abs(roots) < 1e6)])
+    assert np.allclose(finite, [1, 2, 3], rtol=1e-9)
+
+
+def test_grunert_quartic_vanishes_at_the_true_ratio():
+    prob = poselib_problems(2000, seed=9)
+    P = Problem.from_cosines_and_sides(cosines_from_bearings(prob.bearings),
+                                       sides_of(prob.points_world))
+    Xc = np.einsum("nij,nkj->nki", prob.R_cam_world, prob.points_world) + prob.t_cam[:, None]
+    s = np.linalg.norm(Xc, axis=-1)
+    v = s[:, 2] / s[:, 0]
+    A = np.array(grunert_quartic(P.p, P.q, P.r, P.a2, P.b2, P.c2))
+    f = np.polyval(A, v) if False else sum(A[k] * v ** (4 - k) for k in range(5))
+    near = sum(A[k] * (1.01 * v) ** (4 - k) for k in range(5))
+    assert np.median(np.abs(f / near)) < 1e-10
+
+
+@pytest.mark.parametrize("method", ["opencv-p3p", "opencv-ap3p", "poselib"])
+def test_peers_behind_the_same_interface(method):
+    prob = poselib_problems(200, seed=10)
+    sol = solve_p3p(prob.bearings, prob.points_world, method=method)
+    assert ground_truth_found(sol, prob).mean() > 0.97
+    poses = solve_p3p(prob.bearings[0], prob.points_world[0], method=method)
+    assert all(isinstance(p, Pose) for p in poses)
+
+
+GOOD_B = poselib_problems(1, seed=0).bearings[0]
+GOOD_P = poselib_problems(1, seed=0).points_world[0]
+
+
+@pytest.mark.parametrize("bearings,points,match", [
+    (GOOD_B, np.array([[0, 0, 0], [1, 1, 1], [2, 2, 2.0]]), "collinear"),
+    (GOOD_B, np.array([[0, 0, 0], [0, 0, 0], [2, 2, 2.0]]), "coincide"),
+    (np.array([[0, 0, 0], GOOD_B[1], GOOD_B[2]]), GOOD_P, "unit"),
+    (np.array([[np.nan, 0, 1], GOOD_B[1], GOOD_B[2]]), GOOD_P, "NaN"),
+    (GOOD_B[:2], GOOD_P, "shape"),
+    (GOOD_B, GOOD_P[:2], "shape"),
+    (np.array([GOOD_B[0], GOOD_B[0], GOOD_B[2]]), GOOD_P, "identical"),
+    (np.stack([GOOD_B] * 4), np.stack([GOOD_P] * 3), "shape"),
+])
+def test_bad_input_raises_a_clear_error(bearings, points, match):
+    with pytest.raises(TrackError, match=match):
+        solve_p3p(bearings, points)
+
+
+def test_unknown_method_names_the_choices():
+    with pytest.raises(TrackError, match="gao-chen"):
+        solve_p3p(GOOD_B, GOOD_P, method="lambda-twist")
