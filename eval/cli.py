@@ -5,6 +5,113 @@ from __future__ import annotations
 import argparse
 import sys
 
+from track import TrackError
+
+from .errors import EvalError
+
+
+def _cmd_demo(args) -> int:
+    from .demo import format_table, run_demo
+
+    print(f"Simulated crossing of the danger cylinder: {args.frames} frames, paper layout, "
+          f"bearing noise {args.noise:g} rad")
+    dist, results = run_demo(frames=args.frames, noise_rad=args.noise, seed=args.seed)
+    print(format_table(dist, results))
+    return 0
+
+
+def _cmd_run(args) -> int:
+    from .pipeline import run, summary_table
+
+    res = run(args.scene, args.out, args.methods, frames=args.frames, quality=args.quality,
+              init=args.init, progress=not args.no_progress)
+    print(summary_table(res.evaluation))
+    print()
+    print("time per stage: " + ", ".join(f"{k} {v:.1f} s" for k, v in res.seconds.items())
+          + f"; total {sum(res.seconds.values()):.1f} s")
+    print(f"report:    {res.report}")
+    print(f"metrics:   {res.metrics}")
+    if res.recording:
+        print(f"recording: {res.recording}  (open it with: p3p view {res.out_dir})")
+    return 0
+
+
+def _cmd_track(args) -> int:
+    from .tracking import track_sequence
+
+    names = track_sequence(args.dir, args.methods, init=args.init, progress=not args.no_progress)
+    print(f"wrote {len(names)} estimate files to {args.dir}/estimates/: {', '.join(names)}")
+    return 0
+
+
+def _cmd_eval(args) -> int:
+    from .pipeline import evaluate_and_report, summary_table
+
+    ev, metrics, report = evaluate_and_report(args.dir, args.methods)
+    print(summary_table(ev))
+    print(f"report:  {report}\nmetrics: {metrics}")
+    return 0
+
+
+def add_pipeline_commands(sub) -> None:
+    """``p3p run``, ``p3p track``, ``p3p eval`` and ``p3p demo``."""
+    from .methods import DEFAULT_METHODS, builtin_methods
+    from .tracking import INITS
+
+    methods_help = ("tracking methods: " + ", ".join(builtin_methods())
+                    + ", or module:Class for your own tracker (default: "
+                    + " ".join(DEFAULT_METHODS) + ")")
+    run = sub.add_parser(
+        "run", help="the main job: render, detect, track, evaluate and record a scene",
+        description="Render a scene with Mitsuba, detect its AprilTags, run the tracking methods "
+                    "side by side, evaluate them against the ground truth and write a report, "
+                    "metrics and a rerun recording. With no arguments: the built-in default (the "
+                    "paper's control points; a radial crossing of the danger cylinder both ways "
+                    "and a grazing pass; 640x480, about 300 frames) into runs/default.")
+    run.add_argument("--scene", default="default", metavar="PRESET_OR_FILE",
+                     help="a preset (see p3p scenes) or a scene TOML file (default: default)")
+    run.add_argument("--out", default=None, metavar="DIR",
+                     help="output folder (default: runs/<scene name>)")
+    run.add_argument("--methods", nargs="+", default=None, metavar="METHOD", help=methods_help)
+    run.add_argument("--frames", type=int, default=None, metavar="N",
+                     help="render N frames spread over the trajectory (default: all)")
+    run.add_argument("--quality", choices=("clean", "shaded"), default="clean",
+                     help="clean (fast, noise-free albedo) or shaded (light, Monte Carlo)")
+    run.add_argument("--init", choices=INITS, default="tag",
+                     help="initial pose: tag (one tag's corners pick the algebraic solution; "
+                          "default) or gt (ground truth)")
+    run.add_argument("--no-progress", action="store_true", help="no progress bars")
+    run.set_defaults(func=_cmd_run)
+
+    p = sub.add_parser("track", help="run tracking methods on a dataset's detections",
+                       description="Run the methods side by side on DIR/detections.jsonl and "
+                                   "write DIR/estimates/<method>.txt (TUM) and .jsonl.")
+    p.add_argument("dir", metavar="DIR", help="dataset folder (after p3p render and p3p detect)")
+    p.add_argument("--methods", nargs="+", default=list(DEFAULT_METHODS), metavar="METHOD",
+                   help=methods_help)
+    p.add_argument("--init", choices=INITS, default="tag", help="initial pose: tag or gt")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.set_defaults(func=_cmd_track)
+
+    p = sub.add_parser("eval", help="evaluate a dataset's estimates: metrics, report, plots",
+                       description="Compare DIR/estimates/* with the ground truth and write "
+                                   "DIR/metrics.json, DIR/report.md and DIR/plots/*.png.")
+    p.add_argument("dir", metavar="DIR", help="dataset folder (after p3p track)")
+    p.add_argument("--methods", nargs="+", default=None, metavar="METHOD",
+                   help="evaluate only these (default: every method with estimates)")
+    p.set_defaults(func=_cmd_eval)
+
+    demo = sub.add_parser(
+        "demo", help="the trackers on a simulated crossing, without rendering",
+        description="Run the tracker configurations on a simulated camera path that crosses "
+                    "the danger cylinder inwards and outwards and grazes it, over the paper's "
+                    "control points (exact or noisy bearings), and print how each did.")
+    demo.add_argument("--frames", type=int, default=300, help="frames on the path (default 300)")
+    demo.add_argument("--noise", type=float, default=0.0,
+                      help="standard deviation of bearing noise in radians (default 0: exact)")
+    demo.add_argument("--seed", type=int, default=0, help="noise seed (default 0)")
+    demo.set_defaults(func=_cmd_demo)
+
 
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
@@ -13,13 +120,219 @@ def build_parser() -> argparse.ArgumentParser:
     )
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     sub.required = True
+    add_pipeline_commands(sub)
+    add_render_commands(sub)
+    add_detect_command(sub)
+    add_log_commands(sub)
     return parser
+
+
+# -- p3p render / p3p dataset: thin wrappers over render.render_sequence / render_datasets ------
+def add_render_commands(sub) -> None:
+    """Register ``p3p render`` (one sequence) and ``p3p dataset`` (many, in parallel)."""
+    common = argparse.ArgumentParser(add_help=False)
+    common.add_argument("--frames", type=int, default=None, metavar="N",
+                        help="render N frames spread evenly over the trajectory (default: all)")
+    common.add_argument("--quality", choices=("clean", "shaded"), default="clean",
+                        help="clean: noise-free albedo (fast); shaded: light, shadows, Monte Carlo")
+    common.add_argument("--variant", default=None,
+                        help="Mitsuba variant (default: cuda_ad_rgb on a GPU, else llvm_ad_rgb, "
+                             "else scalar_rgb)")
+    common.add_argument("--spp", type=int, default=None,
+                        help="samples per pixel (default: 4 clean, 16 shaded)")
+    common.add_argument("--no-progress", action="store_true", help="no progress bar")
+
+    p = sub.add_parser("render", parents=[common],
+                       help="render one scene into a dataset folder (resumes an interrupted run)")
+    p.add_argument("--scene", required=True, metavar="PRESET_OR_FILE",
+                   help="a preset name (see p3p scenes) or a scene TOML file")
+    p.add_argument("--out", required=True, metavar="DIR", help="dataset folder")
+    p.add_argument("--overwrite", action="store_true",
+                   help="replace a different render found in DIR")
+    p.set_defaults(func=_cmd_render)
+
+    p = sub.add_parser("dataset", parents=[common],
+                       help="render several scenes, each into ROOT/<scene name>, in parallel")
+    p.add_argument("--scenes", nargs="+", required=True, metavar="PRESET_OR_FILE")
+    p.add_argument("--out", required=True, metavar="ROOT")
+    p.add_argument("--jobs", type=int, default=1, metavar="N", help="parallel processes")
+    p.set_defaults(func=_cmd_dataset)
+
+    p = sub.add_parser("scenes", help="list the scene presets")
+    p.set_defaults(func=_cmd_scenes)
+
+
+def _one_line_errors(fn):
+    """Scene and render errors become one line on stderr and exit code 2."""
+    def run(args):
+        from render import RenderError
+        from scenes import SceneError
+
+        try:
+            return fn(args)
+        except (SceneError, RenderError) as exc:
+            print(f"p3p {args.command}: error: {exc}", file=sys.stderr)
+            return 2
+    return run
+
+
+@_one_line_errors
+def _cmd_render(args) -> int:
+    import render
+
+    r = render.render_sequence(args.scene, args.out, frames=args.frames, quality=args.quality,
+                               variant=args.variant, spp=args.spp,
+                               progress=not args.no_progress, overwrite=args.overwrite)
+    print(f"{r.out_dir}: {r.frames} frames ({r.rendered} rendered, {r.skipped} already there)"
+          + (f", variant {r.variant}" if r.variant else ""))
+    return 0
+
+
+@_one_line_errors
+def _cmd_dataset(args) -> int:
+    import render
+
+    results = render.render_datasets(args.scenes, args.out, jobs=args.jobs, frames=args.frames,
+                                     quality=args.quality, variant=args.variant, spp=args.spp,
+                                     progress=not args.no_progress)
+    for r in results:
+        print(f"{r['out_dir']}: {r['frames']} frames ({r['rendered']} rendered)")
+    return 0
+
+
+def _cmd_scenes(args) -> int:
+    import scenes
+
+    for name in scenes.presets():
+        s = scenes.load(name)
+        print(f"{name:24s} {len(s.trajectory):5d} frames  {s.description}")
+
+
+def add_detect_command(sub) -> None:
+    """``p3p detect DIR``: tag centres of every frame to ``DIR/detections.jsonl``."""
+    p = sub.add_parser(
+        "detect", help="detect AprilTags in a dataset folder and write DIR/detections.jsonl",
+        description="Detect the AprilTags of every frame of DIR (a folder from p3p render, or "
+                    "your own images with a camera.json) and write DIR/detections.jsonl: per "
+                    "frame, each tag's centre and corners in OpenCV's pixel convention, the "
+                    "missing, unexpected and duplicated ids, and whether the frame is usable.")
+    p.add_argument("dir", metavar="DIR", help="dataset folder (camera.json, images/, and "
+                   "optionally tags.json and frames.jsonl)")
+    p.add_argument("--backend", choices=["apriltag", "aruco"], default="apriltag",
+                   help="upstream libapriltag (default) or OpenCV's aruco")
+    p.add_argument("--preset", choices=["tuned", "library"], default="tuned",
+                   help="tuned (default: faster quad search, then the tag's pattern aligned; "
+                        "the most accurate) or the library's own defaults")
+    p.add_argument("--decimate", type=float, default=None,
+                   help="apriltag: quad_decimate (1 = full resolution; tuned: 1.5)")
+    p.add_argument("--blur", type=float, default=None,
+                   help="apriltag: quad_sigma, Gaussian blur in pixels of the image quads are "
+                        "searched in (tuned: 0.6)")
+    p.add_argument("--subpixel", choices=["none", "edges", "template"], default=None,
+                   help="apriltag: after libapriltag, refit the outer edges or align the whole "
+                        "tag pattern (tuned: template)")
+    p.add_argument("--no-refine-edges", action="store_true",
+                   help="apriltag: do not snap quad edges to image gradients")
+    p.add_argument("--threads", type=int, default=None, help="apriltag: worker threads")
+    p.add_argument("--regions", action="store_true",
+                   help="search each frame only around the previous frame's tags (faster; the "
+                        "whole frame is scanned when a tag is lost and every --full-every frames)")
+    p.add_argument("--full-every", type=int, default=30, metavar="N",
+                   help="with --regions, scan the whole frame at least every N frames (30)")
+    p.add_argument("--output", default=None, help="where to write (default DIR/detections.jsonl)")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.set_defaults(func=_run_detect)
+
+
+def _run_detect(args) -> int:
+    from detect import DetectError, detect_sequence, read_detections
+
+    apriltag_only = {"decimate": args.decimate, "blur": args.blur, "threads": args.threads,
+                     "refine_edges": False if args.no_refine_edges else None,
+                     "subpixel": args.subpixel}
+    options = {k: v for k, v in apriltag_only.items() if v is not None}
+    if options and args.backend != "apriltag":
+        print("p3p detect: --decimate, --blur, --no-refine-edges, --subpixel and --threads "
+              "apply to the apriltag backend only", file=sys.stderr)
+        return 2
+    try:
+        out = detect_sequence(args.dir, backend=args.backend, options=options,
+                              preset=args.preset, regions=args.regions,
+                              full_every=args.full_every, progress=not args.no_progress,
+                              output=args.output)
+        frames = read_detections(args.dir, out)
+    except DetectError as exc:
+        print(f"p3p detect: {exc}", file=sys.stderr)
+        return 2
+    usable = sum(f.usable for f in frames)
+    print(f"wrote {out}: {len(frames)} frames, {usable} usable, {len(frames) - usable} not")
+    return 0
+
+
+# -- p3p log / p3p view: thin wrappers over eval.rerun_log ------------------------------------
+def add_log_commands(sub) -> None:
+    """Register ``p3p log DIR`` (write the rerun recording) and ``p3p view DIR`` (open it)."""
+    p = sub.add_parser(
+        "log", help="write the rerun recording DIR/run.rrd",
+        description="Write DIR/run.rrd, a rerun recording of the sequence: the tags, the danger "
+                    "cylinder, the ground-truth camera with its images, the detections, every "
+                    "method's estimated camera and trajectory, and their errors over time.")
+    p.add_argument("dir", metavar="DIR", help="dataset folder (after p3p render; detections "
+                   "and estimates are shown when p3p detect and p3p track have run)")
+    p.add_argument("--out", default=None, metavar="FILE", help="where to write "
+                   "(default DIR/run.rrd)")
+    p.add_argument("--methods", nargs="+", default=None, metavar="METHOD",
+                   help="methods to show (default: every method in DIR/estimates)")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.set_defaults(func=_cmd_log)
+
+    p = sub.add_parser("view", help="open DIR/run.rrd in the rerun viewer",
+                       description="Open DIR/run.rrd (or a .rrd file) in the rerun viewer "
+                                   "shipped with rerun-sdk; needs a display.")
+    p.add_argument("dir", metavar="DIR", help="dataset folder holding run.rrd, or a .rrd file")
+    p.set_defaults(func=_cmd_view)
+
+
+def _cmd_log(args) -> int:
+    from .errors import EvalError
+    from .rerun_log import log_sequence
+
+    try:
+        out = log_sequence(args.dir, args.out, args.methods, progress=not args.no_progress)
+    except EvalError as exc:
+        print(f"p3p log: error: {exc}", file=sys.stderr)
+        return 2
+    print(f"wrote {out}")
+    return 0
+
+
+def _cmd_view(args) -> int:
+    from .errors import EvalError
+    from .rerun_log import view_recording
+
+    try:
+        return view_recording(args.dir)
+    except EvalError as exc:
+        print(f"p3p view: error: {exc}", file=sys.stderr)
+        return 2
 
 
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
-    return int(args.func(args) or 0)
+    from detect import DetectError
+    from render import RenderError
+    from scenes import SceneError
+
+    try:
+        return int(args.func(args) or 0)
+    except (TrackError, EvalError, SceneError, RenderError, DetectError) as exc:
+        print(f"p3p {args.command}: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print(f"p3p {args.command}: interrupted; finished work is kept, rerun the same command "
+              "to continue", file=sys.stderr)
+        return 130
 
 
 if __name__ == "__main__":

@@ -1,0 +1,481 @@
+"""Rieck's iterative P3P tracker: the state machine of Appendix A over basic-iteration
+(Appendix B), lock-onto-cylinder (Appendix C) and exit-cylinder (section 5.2).
+
+One step per frame, from the measured cosines c^_j of the new bearings:
+
+1. Unlocked and the estimate farther than CLOSE from the cylinder: basic-iteration.
+2. Otherwise lock-onto-cylinder. If the point's cosines match (sum of squared differences
+   <= COSTOL) the track locks (or stays locked) onto that point.
+3. If they do not match: a locked track leaves the cylinder by exit-cylinder (two candidates,
+   one chosen by ``exit_selection``); an unlocked one uses basic-iteration. Either way it is
+   unlocked afterwards.
+
+What this implementation adds to the paper, each switchable in :class:`TrackerConfig`:
+
+- A motion model. An alpha-beta filter (``motion_alpha``, ``motion_beta``) follows the
+  estimates, but learns only from basic-iteration estimates outside the CLOSE band, where P3P
+  is well conditioned; inside the band and while locked it coasts at constant velocity. Noisy
+  estimates near the cylinder (where even the best algebraic solution is poor) therefore never
+  reach the velocity. With noise-free constant-velocity motion it predicts exactly.
+- ``exit_selection``, the choice the paper leaves open. ``"motion"``: the candidate nearer the
+  motion model's prediction for the frame. A straight crossing, a gently curved one and a
+  grazing pass (the prediction coasts along the tangent line and stays on the side the camera
+  leaves towards) all choose right. ``"oracle"``: the candidate nearer the true position,
+  passed to :meth:`RieckTracker.step` as ``C_true_world`` (the paper's Figure 9, for studies).
+- ``predict`` (default on): basic-iteration starts from the prediction rather than the last
+  estimate, and the CLOSE test looks at both. A camera that moves more than the CLOSE band's
+  width (2 CLOSE = 0.06 R) in one frame jumps across the cylinder without ever being tested for
+  locking; Newton from the old estimate then converges to the ghost on the old side, from the
+  prediction to the right solution. The test on the prediction also catches such a jump.
+- ``exit_distance`` (default 0.045 R, 1.5 CLOSE; None for the paper's test alone): a locked
+  track also leaves when exit-cylinder's candidates lie farther than this from the cylinder.
+  COSTOL alone holds a track locked far too long: moving off the cylinder changes the cosines
+  only at second order (J is singular there), so the best point on the cylinder matches them to
+  O(delta^4), and with exact bearings a camera 0.1-0.3 R off can still pass COSTOL = 1e-6. The
+  candidates measure delta directly. Being larger than CLOSE, the threshold gives the lock a
+  hysteresis, so noisy bearings do not make the track flap in and out.
+- ``max_exit_jump`` (default 0.5 R): a candidate farther than this from the point it was
+  expanded around is discarded (the expansion holds only nearby); if both are, the track leaves
+  by basic-iteration from the prediction.
+- ``max_newton_step`` (default 0.25 R; None for the paper's unbounded step): with J nearly
+  singular and JCLIP = 1e-50 a Newton step can throw the estimate anywhere; it is scaled down so
+  no r_j changes by more than this in one step.
+- ``lock_refine_steps`` (default 1): a Gauss-Newton step along the cylinder after the closed
+  form (see :func:`track.lock.lock_onto_cylinder`); 0 is the closed form alone.
+- ``newton_steps`` (default 1, the paper's): basic-iteration steps per frame;
+  ``exit_refine_steps`` (default 1): basic-iteration steps that polish each exit candidate.
+
+Units: positions in the canonical frame are in units of the circumradius R (the paper's radius-1
+frame); CLOSE and the other distances are in R. COSTOL bounds a sum of squared cosine
+differences, which is scale-free: the paper's value means the same at any scale.
+
+The single-track path runs on Python floats (several times faster than numpy for one 3 x 3
+problem), the batch path on (N,) arrays; both call the same kernels, only the branching of
+Appendix A is written twice, as ifs and as masks, and the tests check that they agree.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from .basic import basic_iteration
+from .conventions import UNIT_TOLERANCE, check_bearings, check_control_points
+from .cosines import eta_squared
+from .cylinder import DangerCylinder
+from .errors import TrackError
+from .estimate import DIVERGED, IN_PLANE, LOCKED, NEGATIVE_Z, UNLOCKED, Estimate
+from .exit import exit_points, polish
+from .lock import lock_onto_cylinder
+from .orientation import rotation_components
+
+#: Below this eta^2 the bearings are taken as coplanar: the camera is in the points' plane.
+ETA2_MIN = 1e-12
+#: A Newton step that lands farther than this (in R) from the cylinder's axis has diverged.
+DIVERGED_AT = 1e6
+
+EXIT_SELECTIONS = ("motion", "oracle")
+_EVENTS = ("basic", "lock", "lock-rejected", "exit", "coast")
+_EVENT_NAMES = np.array(_EVENTS)
+
+
+def _positive(name, v, upper=None):
+    if not (isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
+            and v > 0 and (upper is None or v <= upper)):
+        rng = "a positive number" if upper is None else f"a number in (0, {upper}]"
+        raise TrackError(f"TrackerConfig.{name} must be {rng}, got {v!r}")
+
+
+@dataclass(frozen=True)
+class TrackerConfig:
+    """Parameters of :class:`RieckTracker`; defaults are the paper's section 5.3 values where
+    the paper has one. Distances are in units of the circumradius R.
+
+    lock : False gives basic-iteration alone (no lock-onto-cylinder, no exit-cylinder).
+    close : CLOSE, in R: how near the cylinder an estimate must be for a locking attempt.
+    costol : COSTOL: the largest sum of squared cosine differences at which a point on the
+        cylinder is accepted (cosines are scale-free, so the value holds at any radius).
+    jclip : JCLIP: |J| of Appendix B is kept at least this large.
+    exit_selection : ``"motion"`` or ``"oracle"``.
+    predict, exit_distance, max_exit_jump, max_newton_step, motion_alpha, motion_beta,
+    newton_steps, exit_refine_steps, lock_refine_steps : see :mod:`track.rieck`.
+    """
+
+    lock: bool = True
+    close: float = 0.03
+    costol: float = 1e-6
+    jclip: float = 1e-50
+    exit_selection: str = "motion"
+    predict: bool = True
+    exit_distance: float | None = 0.045
+    max_exit_jump: float = 0.5
+    max_newton_step: float | None = 0.25
+    motion_alpha: float = 0.5
+    motion_beta: float = 0.2
+    newton_steps: int = 1
+    exit_refine_steps: int = 1
+    lock_refine_steps: int = 1
+
+    def __post_init__(self):
+        for name in ("close", "costol", "jclip", "max_exit_jump"):
+            _positive(name, getattr(self, name))
+        for name in ("exit_distance", "max_newton_step"):
+            if getattr(self, name) is not None:
+                _positive(name, getattr(self, name))
+        for name in ("motion_alpha", "motion_beta"):
+            _positive(name, getattr(self, name), upper=1)
+        if self.exit_selection not in EXIT_SELECTIONS:
+            raise TrackError(f"TrackerConfig.exit_selection must be one of {EXIT_SELECTIONS}, "
+                             f"got {self.exit_selection!r}")
+        for name, low in (("newton_steps", 1), ("exit_refine_steps", 0), ("lock_refine_steps", 0)):
+            v = getattr(self, name)
+            if not (isinstance(v, int) and not isinstance(v, bool) and v >= low):
+                raise TrackError(f"TrackerConfig.{name} must be an integer >= {low}, got {v!r}")
+
+
+class _Track:
+    """State of one track, in canonical coordinates (float 3-tuples)."""
+
+    __slots__ = ("pos", "locked", "smooth", "vel")
+
+    def __init__(self, pos):
+        self.pos = pos          # the last estimate
+        self.locked = False
+        self.smooth = pos       # the motion model's position for the last frame
+        self.vel = None         # its velocity per frame; None until two estimates
+
+
+class RieckTracker:
+    """Rieck's P3P tracker for one camera, or N independent cameras at once.
+
+    Parameters
+    ----------
+    points_world : (3, 3) control points, rows P1, P2, P3 (any non-collinear points).
+    config : :class:`TrackerConfig`.
+
+    Use ``reset(C_world)`` with the initial optical centre, (3,) for one track or (N, 3) for N,
+    then ``step(bearings_cam)`` once per frame with (3, 3) or (N, 3, 3) unit bearings.
+    """
+
+    def __init__(self, points_world, config: TrackerConfig | None = None):
+        self.points_world = check_control_points(points_world)
+        self.config = TrackerConfig() if config is None else config
+        if not isinstance(self.config, TrackerConfig):
+            raise TrackError(f"config must be a TrackerConfig, got {type(self.config).__name__}")
+        self.cylinder = DangerCylinder(self.points_world)
+        self._k = self.cylinder.canonical
+        self._points_list = self.points_world.tolist()
+        self._origin = tuple(self.cylinder.center_world.tolist())
+        self._axes = [tuple((self.cylinder.radius * row).tolist())
+                      for row in self.cylinder.R_can_world]
+        self._one: _Track | None = None
+        self._batch: dict | None = None
+
+    # -- set-up --------------------------------------------------------------------------------
+    def reset(self, C_world) -> None:
+        """Start tracking from the optical centre(s) C_world, (3,) or (N, 3), world coordinates."""
+        C = np.asarray(C_world, dtype=float)
+        if C.shape == (3,):
+            batch = False
+        elif C.ndim == 2 and C.shape[1] == 3 and C.shape[0] > 0:
+            batch = True
+        else:
+            raise TrackError(f"C_world must have shape (3,) or (N, 3), got {C.shape}")
+        if not np.all(np.isfinite(C)):
+            raise TrackError("C_world contains NaN or infinite values")
+        can = self.cylinder.to_canonical(C)
+        if np.any(np.abs(can[..., 2]) < 1e-9):
+            raise TrackError("C_world lies in the control points' plane (eta = 0): P3P has no "
+                             "unique answer there; start from a camera above or below it")
+        if batch:
+            n = len(C)
+            self._one = None
+            self._batch = dict(pos=can.copy(), locked=np.zeros(n, bool), smooth=can.copy(),
+                               vel=np.zeros((n, 3)), have_vel=np.zeros(n, bool))
+        else:
+            self._batch = None
+            self._one = _Track(tuple(can.tolist()))
+
+    @property
+    def n_tracks(self) -> int | None:
+        """None for a single track, N for a batch; raises before :meth:`reset`."""
+        if self._one is not None:
+            return None
+        if self._batch is not None:
+            return len(self._batch["pos"])
+        raise TrackError("call reset(C_world) before step()")
+
+    # -- one frame -----------------------------------------------------------------------------
+    def step(self, bearings_cam, C_true_world=None) -> Estimate:
+        """Advance by one frame of unit bearings; (3, 3) after a (3,) reset, (N, 3, 3) after (N, 3).
+
+        ``C_true_world`` (same leading shape as the reset) is needed only with
+        ``exit_selection="oracle"``.
+        """
+        n = self.n_tracks
+        if self.config.exit_selection == "oracle" and C_true_world is None:
+            raise TrackError('exit_selection="oracle" needs C_true_world, the true optical centre')
+        if n is None:
+            return self._step_one(bearings_cam, C_true_world)
+        return self._step_batch(bearings_cam, C_true_world)
+
+    # -- one track, plain floats ---------------------------------------------------------------
+    def _bearings_one(self, bearings_cam):
+        if type(bearings_cam) is np.ndarray and bearings_cam.shape == (3, 3):
+            rows = bearings_cam.tolist()
+        else:
+            rows = check_bearings(bearings_cam, batch=False).tolist()
+        for bx, by, bz in rows:
+            if not abs(bx * bx + by * by + bz * bz - 1.0) <= 2.0 * UNIT_TOLERANCE:  # or NaN
+                check_bearings(rows, batch=False)  # raises with the precise message
+        return rows
+
+    def _step_one(self, bearings_cam, C_true_world) -> Estimate:
+        cfg, k, st = self.config, self._k, self._one
+        b = self._bearings_one(bearings_cam)
+        (b1x, b1y, b1z), (b2x, b2y, b2z), (b3x, b3y, b3z) = b
+        c1 = b2x * b3x + b2y * b3y + b2z * b3z
+        c2 = b3x * b1x + b3y * b1y + b3z * b1z
+        c3 = b1x * b2x + b1y * b2y + b1z * b2z
+        if eta_squared(c1, c2, c3) < ETA2_MIN:
+            return self._estimate_one(st.pos, b, "coast", IN_PLANE, None)
+        x, y, z = st.pos
+        # The motion model's prediction for this frame (coasting at constant velocity).
+        if st.vel is not None:
+            sx, sy, sz = st.smooth
+            vx, vy, vz = st.vel
+            pred = (sx + vx, sy + vy, sz + vz)
+        else:
+            pred = st.pos
+        start = pred if cfg.predict else st.pos
+        d_now = math.hypot(x, y) - 1.0
+        d_pred = math.hypot(start[0], start[1]) - 1.0
+        near = cfg.lock and (st.locked or abs(d_now) <= cfg.close or abs(d_pred) <= cfg.close
+                             or d_now * d_pred < 0.0)
+        was_locked, flags, candidates = st.locked, 0, None
+        if near:
+            (lx, ly, lz), _, (l1, l2, l3), _ = lock_onto_cylinder(
+                c1, c2, c3, k, 1.0 if z >= 0 else -1.0, cfg.lock_refine_steps)
+            stay = (l1 - c1) ** 2 + (l2 - c2) ** 2 + (l3 - c3) ** 2 <= cfg.costol
+            if was_locked:
+                plus, minus, _ = exit_points(x, y, z, c1, c2, c3, k)
+                if stay and cfg.exit_distance is not None:
+                    stay = max(abs(math.hypot(plus[0], plus[1]) - 1.0),
+                               abs(math.hypot(minus[0], minus[1]) - 1.0)) <= cfg.exit_distance
+            if stay:
+                st.locked, st.pos = True, (lx, ly, lz)
+                self._coast_one(pred)
+                return self._estimate_one(st.pos, b, "lock", 0, None)
+            st.locked = False
+        if near and was_locked:
+            new, flags, candidates = self._exit_one(plus, minus, (x, y, z), (c1, c2, c3), pred,
+                                                    C_true_world)
+            event = "exit"
+            self._coast_one(pred)
+        else:
+            nx, ny, nz, _, _, Z = basic_iteration(*start, c1, c2, c3, k, cfg.jclip,
+                                                  cfg.newton_steps, cfg.max_newton_step)
+            new = (nx, ny, nz)
+            if Z < 0.0:
+                flags |= NEGATIVE_Z
+            if not (abs(nx) + abs(ny) + abs(nz) < DIVERGED_AT):  # also catches NaN
+                new, flags = start, flags | DIVERGED
+            if near:
+                event = "lock-rejected"
+                self._coast_one(pred)
+            else:
+                event = "basic"
+                self._learn_one(new, pred)
+        st.pos = new
+        return self._estimate_one(new, b, event, flags, candidates)
+
+    def _exit_one(self, plus, minus, at, c, pred, C_true_world):
+        """Polish both candidates, drop implausible ones and choose.
+
+        Returns (position, flags, (plus, minus) polished)."""
+        cfg, k = self.config, self._k
+        pol = (*c, k, cfg.jclip, cfg.exit_refine_steps, cfg.max_newton_step)
+        plus, minus = polish(plus, *pol), polish(minus, *pol)
+        if cfg.exit_selection == "oracle":
+            target = tuple(self.cylinder.to_canonical(np.asarray(C_true_world, float)).tolist())
+        else:
+            target = pred
+        jump2 = cfg.max_exit_jump ** 2
+        best, best_d = None, math.inf
+        for cand in (plus, minus):
+            if sum((a - b) ** 2 for a, b in zip(cand, at)) < jump2:
+                d = sum((a - t) ** 2 for a, t in zip(cand, target))
+                if d < best_d:
+                    best, best_d = cand, d
+        if best is not None:
+            return best, 0, (plus, minus)
+        new = basic_iteration(*target, *c, k, cfg.jclip, cfg.newton_steps, cfg.max_newton_step)[:3]
+        if not (abs(new[0]) + abs(new[1]) + abs(new[2]) < DIVERGED_AT):
+            return tuple(target), DIVERGED, (plus, minus)
+        return new, 0, (plus, minus)
+
+    def _coast_one(self, pred):
+        if self._one.vel is not None:
+            self._one.smooth = pred
+
+    def _learn_one(self, new, pred):
+        """Alpha-beta update of the motion model with a well-conditioned estimate."""
+        st, cfg = self._one, self.config
+        if st.vel is None:
+            st.vel = (new[0] - st.pos[0], new[1] - st.pos[1], new[2] - st.pos[2])
+            st.smooth = new
+            return
+        a, b = cfg.motion_alpha, cfg.motion_beta
+        r0, r1, r2 = new[0] - pred[0], new[1] - pred[1], new[2] - pred[2]
+        st.smooth = (pred[0] + a * r0, pred[1] + a * r1, pred[2] + a * r2)
+        st.vel = (st.vel[0] + b * r0, st.vel[1] + b * r1, st.vel[2] + b * r2)
+
+    def _to_world_one(self, p):
+        (ox, oy, oz), (ex, ey, ez) = self._origin, self._axes
+        x, y, z = p
+        return (ox + x * ex[0] + y * ey[0] + z * ez[0],
+                oy + x * ex[1] + y * ey[1] + z * ez[1],
+                oz + x * ex[2] + y * ey[2] + z * ez[2])
+
+    def _estimate_one(self, pos, bearings, event, flags, candidates) -> Estimate:
+        C = self._to_world_one(pos)
+        R = rotation_components(bearings, C, self._points_list)
+        cand = None
+        if candidates is not None:
+            cand = np.array([self._to_world_one(candidates[0]), self._to_world_one(candidates[1])])
+        state = LOCKED if self._one.locked else UNLOCKED
+        return Estimate(np.array(C), np.array(R), state, cand, event, flags)
+
+    # -- N tracks, (N,) arrays -----------------------------------------------------------------
+    def _step_batch(self, bearings_cam, C_true_world) -> Estimate:
+        cfg, k, st = self.config, self._k, self._batch
+        n = len(st["pos"])
+        B = check_bearings(bearings_cam, batch=True)
+        if len(B) != n:
+            raise TrackError(f"bearings_cam has {len(B)} frames but the tracker was reset with "
+                             f"{n} tracks")
+        # Components as contiguous (N,) arrays, shared by the cosines and the orientation.
+        bc = [tuple(np.ascontiguousarray(B[:, j, i]) for i in range(3)) for j in range(3)]
+        (b1x, b1y, b1z), (b2x, b2y, b2z), (b3x, b3y, b3z) = bc
+        c1 = b2x * b3x + b2y * b3y + b2z * b3z
+        c2 = b3x * b1x + b3y * b1y + b3z * b1z
+        c3 = b1x * b2x + b1y * b2y + b1z * b2z
+        pos = st["pos"]
+        flags = np.zeros(n, np.int64)
+        event = np.zeros(n, np.int8)  # index into _EVENTS
+        in_plane = eta_squared(c1, c2, c3) < ETA2_MIN
+        have = st["have_vel"]
+        pred = np.where(have[:, None], st["smooth"] + st["vel"], pos)
+        start = pred if cfg.predict else pos
+        d_now = np.hypot(pos[:, 0], pos[:, 1]) - 1.0
+        d_pred = np.hypot(start[:, 0], start[:, 1]) - 1.0
+        was_locked = st["locked"].copy()
+        near = (was_locked | (np.abs(d_now) <= cfg.close) | (np.abs(d_pred) <= cfg.close)
+                | (d_now * d_pred < 0.0)) & ~in_plane & cfg.lock
+        new = pos.copy()
+        side = np.where(pos[:, 2] >= 0, 1.0, -1.0)
+        locked_now = np.zeros(n, bool)
+        exiting = np.zeros(n, bool)
+        candidates = None
+
+        idx = np.nonzero(near)[0]
+        if idx.size:
+            (lx, ly, lz), _, (l1, l2, l3), _ = lock_onto_cylinder(
+                c1[idx], c2[idx], c3[idx], k, side[idx], cfg.lock_refine_steps)
+            stay = (l1 - c1[idx]) ** 2 + (l2 - c2[idx]) ** 2 + (l3 - c3[idx]) ** 2 <= cfg.costol
+            held = was_locked[idx]
+            jh = idx[held]
+            if jh.size:
+                plus, minus, _ = exit_points(pos[jh, 0], pos[jh, 1], pos[jh, 2],
+                                             c1[jh], c2[jh], c3[jh], k)
+                if cfg.exit_distance is not None:
+                    far = np.maximum(np.abs(np.hypot(plus[0], plus[1]) - 1.0),
+                                     np.abs(np.hypot(minus[0], minus[1]) - 1.0)) > cfg.exit_distance
+                    stay[held] &= ~far
+            j = idx[stay]
+            new[j] = np.stack([lx[stay], ly[stay], lz[stay]], axis=1)
+            locked_now[j] = True
+            event[j] = _EVENTS.index("lock")
+            leave = ~stay[held]
+            j = jh[leave]
+            exiting[j] = True
+            if j.size:
+                plus = tuple(p[leave] for p in plus)
+                minus = tuple(p[leave] for p in minus)
+                new[j], flags[j], (pp, mm) = self._exit_batch(j, plus, minus, pos, (c1, c2, c3),
+                                                              pred, C_true_world)
+                event[j] = _EVENTS.index("exit")
+                candidates = np.full((n, 2, 3), np.nan)
+                candidates[j, 0] = self.cylinder.to_world(pp)
+                candidates[j, 1] = self.cylinder.to_world(mm)
+
+        basic = ~in_plane & ~locked_now & ~exiting
+        j = np.nonzero(basic)[0]
+        learn = np.zeros(n, bool)
+        if j.size:
+            s = start[j]
+            nx, ny, nz, _, _, Z = basic_iteration(s[:, 0], s[:, 1], s[:, 2], c1[j], c2[j], c3[j],
+                                                  k, cfg.jclip, cfg.newton_steps,
+                                                  cfg.max_newton_step)
+            res = np.stack([nx, ny, nz], axis=1)
+            flags[j[Z < 0.0]] |= NEGATIVE_Z
+            bad = ~(np.abs(res).sum(axis=1) < DIVERGED_AT)
+            res[bad] = s[bad]
+            flags[j[bad]] |= DIVERGED
+            new[j] = res
+            event[j[near[j]]] = _EVENTS.index("lock-rejected")
+            learn[j[~near[j]]] = True
+
+        # Motion model: learn from basic-iteration estimates outside the band, else coast.
+        first = learn & ~have
+        st["vel"][first] = new[first] - pos[first]
+        st["smooth"][first] = new[first]
+        more = learn & have
+        r = new[more] - pred[more]
+        st["smooth"][more] = pred[more] + cfg.motion_alpha * r
+        st["vel"][more] += cfg.motion_beta * r
+        coast = ~learn & have & ~in_plane
+        st["smooth"][coast] = pred[coast]
+        st["have_vel"] = have | first
+
+        flags[in_plane] |= IN_PLANE
+        event[in_plane] = _EVENTS.index("coast")
+        st["locked"] = np.where(in_plane, was_locked, locked_now)
+        st["pos"] = new
+        C = self.cylinder.to_world(new)
+        rows = rotation_components(bc, tuple(np.ascontiguousarray(C[:, i]) for i in range(3)),
+                                   self._points_list)
+        R = np.stack([np.stack(r, axis=-1) for r in rows], axis=-2)
+        state = np.where(st["locked"], LOCKED, UNLOCKED)
+        return Estimate(C, R, state, candidates, _EVENT_NAMES[event], flags)
+
+    def _exit_batch(self, j, plus, minus, pos, c, pred, C_true_world):
+        cfg, k = self.config, self._k
+        cj = (c[0][j], c[1][j], c[2][j])
+        pol = (*cj, k, cfg.jclip, cfg.exit_refine_steps, cfg.max_newton_step)
+        plus = np.stack(polish(plus, *pol), axis=1)
+        minus = np.stack(polish(minus, *pol), axis=1)
+        if cfg.exit_selection == "oracle":
+            target = self.cylinder.to_canonical(np.asarray(C_true_world, float))[j]
+        else:
+            target = pred[j]
+        jump2 = cfg.max_exit_jump ** 2
+        dp = np.sum((plus - target) ** 2, axis=1)
+        dm = np.sum((minus - target) ** 2, axis=1)
+        dp[~(np.sum((plus - pos[j]) ** 2, axis=1) < jump2)] = np.inf
+        dm[~(np.sum((minus - pos[j]) ** 2, axis=1) < jump2)] = np.inf
+        chosen = np.where((dp <= dm)[:, None], plus, minus)
+        flags = np.zeros(len(j), np.int64)
+        none = np.isinf(dp) & np.isinf(dm)
+        if np.any(none):
+            t = target[none]
+            res = np.stack(basic_iteration(t[:, 0], t[:, 1], t[:, 2], cj[0][none], cj[1][none],
+                                           cj[2][none], k, cfg.jclip, cfg.newton_steps,
+                                           cfg.max_newton_step)[:3], axis=1)
+            bad = ~(np.abs(res).sum(axis=1) < DIVERGED_AT)
+            res[bad] = t[bad]
+            flags[np.nonzero(none)[0][bad]] |= DIVERGED
+            chosen[none] = res
+        return chosen, flags, (plus, minus)
