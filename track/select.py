@@ -1,0 +1,189 @@
+"""Trackers built on the algebraic solvers: choose one of a frame's solutions.
+
+Rieck's section 5.4 runs Grunert's method as a tracker with "a very simple criterion ...: the
+one closest to the previously estimated position", and an altered version that "implemented
+locking onto the danger cylinder under the same nearness conditions" as the iterative tracker.
+:class:`SolverTracker` does both, for any method of :func:`track.solvers.solve_p3p`:
+
+* ``selection="nearest-previous"``: the solution nearest the previous estimate (the paper's);
+* ``selection="constant-velocity"``: the one nearest C_prev + (C_prev - C_prev2), the
+  previous estimate moved on by the last frame's motion (the first step uses the previous);
+* ``lock=True`` (section 5.4's altered version): while the previous estimate lies within
+  CLOSE of the cylinder (|1 - sqrt(x^2 + y^2)| <= CLOSE in the canonical frame), run
+  lock-onto-cylinder (Appendix C, :func:`track.lock.lock_onto_cylinder`); if its cosines match
+  the measured ones ((c'_1 - c^_1)^2 + ... <= COSTOL) the estimate is that point on the
+  cylinder (state "locked"), otherwise the solver's selection (event "lock-rejected").
+  ``exit_distance`` (default 0.045 R, as :class:`track.TrackerConfig`; None for the paper's
+  COSTOL test alone) also refuses the lock when the selected algebraic solution lies farther
+  than that from the cylinder: moving off the cylinder changes the cosines only at second
+  order, so COSTOL alone holds the lock while the camera is 0.1-0.3 R away; and when the
+  point on the cylinder is farther than twice that from the selected solution (the cosines
+  can also match at another place on the cylinder).
+
+Events: ``"solve"`` (a solution was selected), ``"lock"``, ``"lock-rejected"``, ``"coast"``
+(no solution this frame: the previous estimate is kept). The step API is that of
+:class:`track.RieckTracker` (:mod:`track.protocol`); the scalar step is the batch of one.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .conventions import check_bearings, check_control_points, cosines_from_bearings
+from .cylinder import DangerCylinder
+from .errors import TrackError
+from .estimate import LOCKED, UNLOCKED, Estimate
+from .lock import lock_onto_cylinder
+from .orientation import rotation_from_bearings
+from .solvers import METHODS, solve_p3p
+
+SELECTIONS = ("nearest-previous", "constant-velocity")
+#: Section 5.3's values (CLOSE in circumradii; COSTOL a sum of squared cosine differences).
+CLOSE = 0.03
+COSTOL = 1e-6
+#: A lock is refused when the selected solution is farther than this (in R) from the cylinder.
+EXIT_DISTANCE = 0.045
+
+
+def select_nearest(C_solutions, valid, C_ref):
+    """Index (N,) of the valid solution (N, 4, 3) nearest C_ref (N, 3); -1 where none is valid."""
+    d = np.linalg.norm(C_solutions - C_ref[:, None], axis=-1)
+    d = np.where(valid, d, np.inf)
+    k = np.argmin(d, axis=1)
+    return np.where(valid.any(axis=1), k, -1)
+
+
+class SolverTracker:
+    """A tracker that solves P3P algebraically every frame and keeps one solution.
+
+    Parameters
+    ----------
+    points_world : (3, 3) control points P1, P2, P3 (rows), world frame.
+    method : a :func:`track.solvers.solve_p3p` method (default ``"grunert"``, the paper's).
+    selection : ``"nearest-previous"`` or ``"constant-velocity"``.
+    lock : lock onto the danger cylinder near it (section 5.4's altered Grunert).
+    close, costol : CLOSE (in circumradii) and COSTOL for the lock.
+    exit_distance : in circumradii, or None (see the module docstring).
+    """
+
+    uses_truth = False
+
+    def __init__(self, points_world, method: str = "grunert",
+                 selection: str = "nearest-previous", lock: bool = False,
+                 close: float = CLOSE, costol: float = COSTOL,
+                 exit_distance: float | None = EXIT_DISTANCE):
+        if method not in METHODS:
+            raise TrackError(f"method must be one of {', '.join(METHODS)}; got {method!r}")
+        if selection not in SELECTIONS:
+            raise TrackError(f"selection must be one of {', '.join(SELECTIONS)}; "
+                             f"got {selection!r}")
+        if not (close >= 0 and costol >= 0):
+            raise TrackError(f"close and costol must be >= 0, got {close}, {costol}")
+        self.points_world = check_control_points(points_world)
+        self.method, self.selection, self.lock = method, selection, lock
+        self.close, self.costol = float(close), float(costol)
+        self.exit_distance = None if exit_distance is None else float(exit_distance)
+        self.cylinder = DangerCylinder(self.points_world)
+        self._C = None  # (N, 3) previous estimates
+        self._C_prev = None  # (N, 3) the ones before (constant velocity)
+        self._locked = None
+        self._batch = False
+
+    def reset(self, C_world) -> None:
+        """Start from optical centre(s) C_world, (3,) for one track or (N, 3) for N tracks."""
+        C = np.asarray(C_world, dtype=float)
+        if C.shape == (3,):
+            self._batch = False
+            C = C[None]
+        elif C.ndim == 2 and C.shape[1] == 3 and len(C):
+            self._batch = True
+        else:
+            raise TrackError(f"C_world must have shape (3,) or (N, 3), got {C.shape}")
+        if not np.all(np.isfinite(C)):
+            raise TrackError("C_world contains NaN or infinite values")
+        self._C = C.copy()
+        self._C_prev = None
+        self._locked = np.zeros(len(C), bool)
+
+    def step(self, bearings_cam, C_true_world=None) -> Estimate:
+        """One frame: (3, 3) bearings after a (3,) reset, (N, 3, 3) after an (N, 3) reset."""
+        if self._C is None:
+            raise TrackError("call reset(C_world) before step()")
+        B = check_bearings(bearings_cam, batch=self._batch)
+        if not self._batch:
+            B = B[None]
+        n = len(self._C)
+        if len(B) != n:
+            raise TrackError(f"bearings_cam has {len(B)} frames but the tracker was reset with "
+                             f"{n} tracks")
+        sol = solve_p3p(B, self.points_world, method=self.method)
+        if self.selection == "constant-velocity" and self._C_prev is not None:
+            ref = 2 * self._C - self._C_prev
+        else:
+            ref = self._C
+        k = select_nearest(sol.C_world, sol.valid, ref)
+        rows = np.arange(n)
+        have = k >= 0
+        C_new = np.where(have[:, None], sol.C_world[rows, np.maximum(k, 0)], self._C)
+        R_new = sol.R_world_cam[rows, np.maximum(k, 0)]
+        event = np.where(have, "solve", "coast").astype(object)
+        locked = np.zeros(n, bool)
+        if self.lock:
+            C_new, R_new, event, locked = self._try_lock(B, C_new, R_new, event)
+        if not np.all(have):  # keep the previous pose's position; orientation from the bearings
+            R_keep = self._rotation(B, self._C)
+            R_new = np.where(have[:, None, None] | locked[:, None, None], R_new, R_keep)
+        self._C_prev, self._C, self._locked = self._C, C_new, locked
+        state = np.where(locked, LOCKED, UNLOCKED)
+        event = event.astype(str)
+        if self._batch:
+            return Estimate(C_new.copy(), R_new.copy(), state, None, event, np.zeros(n, np.int64))
+        return Estimate(C_new[0].copy(), R_new[0].copy(), str(state[0]), None, str(event[0]), 0)
+
+    # -- section 5.4's locking -----------------------------------------------------------------
+    def _try_lock(self, B, C_new, R_new, event):
+        can = self.cylinder.to_canonical(self._C)
+        near = np.abs(1.0 - np.hypot(can[:, 0], can[:, 1])) <= self.close
+        locked = np.zeros(len(B), bool)
+        if not np.any(near):
+            return C_new, R_new, event, locked
+        i = np.nonzero(near)[0]
+        c = cosines_from_bearings(B[i])
+        c1h, c2h, c3h = c[:, 0], c[:, 1], c[:, 2]
+        side = np.where(can[i, 2] >= 0, 1.0, -1.0)
+        (x, y, z), _, (l1, l2, l3), _ = lock_onto_cylinder(c1h, c2h, c3h,
+                                                           self.cylinder.canonical, side)
+        match = (l1 - c1h) ** 2 + (l2 - c2h) ** 2 + (l3 - c3h) ** 2 <= self.costol
+        match &= np.isfinite(x) & np.isfinite(y) & np.isfinite(z)
+        if self.exit_distance is not None:
+            off = np.abs(self.cylinder.signed_distance(C_new[i])) / self.cylinder.radius
+            match &= ~(off > self.exit_distance)  # a frame without solution (NaN) may lock
+            # ... and when the point on the cylinder is not the selected solution's: the
+            # cosines can match at another place on the cylinder (another repeated root)
+            C_cyl = self.cylinder.to_world(np.stack([x, y, z], axis=-1))
+            jump = np.linalg.norm(C_cyl - C_new[i], axis=-1) / self.cylinder.radius
+            match &= ~(jump > 2 * self.exit_distance)
+        j = i[match]
+        C_lock = self.cylinder.to_world(np.stack([x, y, z], axis=-1)[match])
+        C_new, R_new, event = C_new.copy(), R_new.copy(), event.copy()
+        C_new[j] = C_lock
+        if len(j):
+            R_new[j] = self._rotation(B[j], C_lock)
+        event[j] = "lock"
+        event[i[~match]] = "lock-rejected"
+        locked[j] = True
+        return C_new, R_new, event, locked
+
+    def _rotation(self, B, C):
+        return rotation_from_bearings(B, C, self.points_world)
+
+
+def tracker_factories() -> dict:
+    """Method names for the pipeline (``p3p track --methods ...``) -> factory(points_world)."""
+    return {
+        "grunert": lambda P: SolverTracker(P, "grunert"),
+        "grunert-lock": lambda P: SolverTracker(P, "grunert", lock=True),
+        "grunert-cv": lambda P: SolverTracker(P, "grunert", "constant-velocity"),
+        "gao-chen": lambda P: SolverTracker(P, "gao-chen"),
+        "gao-chen-cv": lambda P: SolverTracker(P, "gao-chen", "constant-velocity"),
+    }
