@@ -29,15 +29,15 @@ from ._gao_chen_generated import ts1_f1, ts1_y_linear, ts1_z_linear
 from .solvers import Problem, real_quartic_roots
 
 #: |I_i| below this (normalised units) runs the I_i = 0 component beside TS1.
-DEGENERATE_TOL = 1e-7
+DEGENERATE_TOL = 1e-3
 #: TS1 roots whose linear initial m(x^2) is below this fraction of its terms also get y and z
 #: from system (1)'s quadratics (the linear equations lose precision there).
-ILL_CONDITIONED = 1e-2
+ILL_CONDITIONED = 1e-3
 #: A complex root pair whose imaginary part is below this fraction of its real part counts as
 #: a cluster of real roots that round-off split, when its linear initials are ill-conditioned.
-NEAR_REAL = 0.1
+NEAR_REAL = 1e-2
 #: Roots of f1 closer than this (relative) are a cluster (near-repeated roots).
-CLUSTER = 1e-2
+CLUSTER = 1e-3
 #: A special case's defining conditions (r p - q = 0, B = 0, ...) hold when below this.
 CONDITION_TOL = 1e-7
 
@@ -94,6 +94,7 @@ def ts1(p, q, r, A, B, C):
     # A cluster of roots of f1 (the danger cylinder makes double roots) is known only to about
     # the square root of the working precision: treat such roots like ill-conditioned ones.
     gap = np.abs(w[..., :, None] - w[..., None, :]) + np.where(np.eye(4, dtype=bool), np.inf, 0)
+    gap = np.where(real[..., :, None] & real[..., None, :], gap, np.inf)  # between real roots
     cluster = (gap.min(axis=-1) < CLUSTER * np.abs(w)) | np.isfinite(x_near)
     weak = (~(cond > ILL_CONDITIONED) | cluster) & (np.isfinite(x) | np.isfinite(x_near))
     rows = np.nonzero(weak.any(axis=1))[0]
@@ -222,30 +223,40 @@ def gao_chen_distances(prob: Problem):
     par = (prob.p, prob.q, prob.r, prob.A, prob.B, prob.C)
     d1, ok1, (rows1, de1, oe1) = ts1(*par)
     _, I2, I3, I4 = invariants(*par)
-    n = len(prob.p)
-    extra = {int(i): [(de1[j], oe1[j])] for j, i in enumerate(rows1)}
+    blocks = [(rows1, de1, oe1)]  # (rows, (len(rows), m, 3) candidates, (len(rows), m) mask)
+    # Where f1's roots cluster (the quartic in x^2 is ill-conditioned there), also solve TS1
+    # with P2 or P3 in the role of A (the decomposition is symmetric in the three points):
+    # the quartics in y^2 and z^2 are conditioned differently.
+    if len(rows1):
+        for perm, back in _PERMUTE.values():
+            dp, op, (rp, dpe, ope) = ts1(*(par[k][rows1] for k in perm))
+            blocks.append((rows1, dp[..., list(back)], op))
+            blocks.append((rows1[rp], dpe[..., list(back)], ope))
     for name, Ii in (("I2", I2), ("I3", I3), ("I4", I4)):
         rows = np.nonzero(np.abs(Ii) < DEGENERATE_TOL)[0]
         if not len(rows):
             continue
         if name == "I2":
-            args, back = tuple(v[rows] for v in par), (0, 1, 2)
+            args, back = tuple(v[rows] for v in par), [0, 1, 2]
         else:
             perm, back = _PERMUTE[name]
-            args = tuple(par[k][rows] for k in perm)
+            args, back = tuple(par[k][rows] for k in perm), list(back)
         dd, oo = i2_component(*args)
-        for j, i in enumerate(rows):
-            extra.setdefault(int(i), []).append((dd[j][:, list(back)], oo[j]))
-    rows = np.array(sorted(extra), dtype=int)
-    if not len(rows):
-        return d1, ok1, (rows, np.zeros((0, 0, 3)), np.zeros((0, 0), bool))
-    width = max(sum(len(o) for _, o in extra[i]) for i in rows)
+        blocks.append((rows, dd[..., back], oo))
+    blocks = [b for b in blocks if len(b[0]) and b[1].shape[1]]
+    if not blocks:
+        return d1, ok1, (np.zeros(0, int), np.zeros((0, 0, 3)), np.zeros((0, 0), bool))
+    rows = np.unique(np.concatenate([b[0] for b in blocks]))
+    width = sum(b[1].shape[1] for b in blocks)
     de = np.full((len(rows), width, 3), np.nan)
     oe = np.zeros((len(rows), width), bool)
-    for j, i in enumerate(rows):
-        dd = np.concatenate([d for d, _ in extra[i]])
-        oo = np.concatenate([o for _, o in extra[i]])
-        de[j, :len(dd)], oe[j, :len(oo)] = dd, oo
+    col = 0
+    for r_, d_, o_ in blocks:  # a few blocks, each written for all its rows at once
+        at = np.searchsorted(rows, r_)
+        m = d_.shape[1]
+        de[at, col:col + m] = d_
+        oe[at, col:col + m] = o_
+        col += m
     return d1, ok1, (rows, de, oe)
 
 

@@ -32,6 +32,9 @@ ACCEPT_TOL = 1e-9
 #: Candidates whose residual of system (1) (normalised) lies in this range after the first
 #: Newton steps get more steps (slow, linear convergence next to a repeated root).
 SLOW_RESIDUAL = (1e-14, 1e-2)
+#: Before refinement, candidates with a residual of system (1) above this fraction of
+#: x^2 + y^2 + z^2 are dropped (only where there are more than four candidates).
+PREFILTER = 1e-2
 #: A quadratic factor whose discriminant is above -QUAD_TOL * scale counts as a (double) real root.
 QUAD_TOL = 1e-9
 
@@ -361,6 +364,15 @@ def finish(dist, ok, prob: Problem, bearings, points, refine: bool = True,
             getattr(out, f)[rows] = getattr(more, f)
         return out
     dist = np.where(ok[..., None], dist, np.nan)
+    if dist.shape[1] > MAX_SOLUTIONS:
+        # many candidates (the rare rows of the safeguards): drop the hopeless ones first and
+        # keep only as many columns as the fullest row needs
+        with np.errstate(invalid="ignore"):
+            F = np.abs(law_of_cosines_residual(dist, prob)).max(-1)
+            ok = ok & (F < PREFILTER * np.einsum("nki,nki->nk", dist, dist))
+        order = np.argsort(~ok, axis=1, kind="stable")[:, :max(int(ok.sum(1).max()), 1)]
+        dist = np.take_along_axis(dist, order[..., None], 1)
+        ok = np.take_along_axis(ok, order, 1)
     if refine:
         with np.errstate(invalid="ignore"):
             dist = refine_distances(dist, prob)
@@ -384,10 +396,20 @@ def finish(dist, ok, prob: Problem, bearings, points, refine: bool = True,
     order = np.argsort(err, axis=1, kind="stable")
     take = lambda a: np.take_along_axis(a, order.reshape(order.shape + (1,) * (a.ndim - 2)), 1)
     dist, ok, err, R, C = take(dist), take(ok), take(err), take(R), take(C)
-    k = dist.shape[1]
+    # rejected candidates sort last (error inf): only the accepted columns need comparing
+    k = max(int(ok.sum(axis=1).max(initial=0)), 1)
+    dist, ok, err, R, C = dist[:, :k], ok[:, :k], err[:, :k], R[:, :k], C[:, :k]
     dup = np.zeros_like(ok)
     double = np.zeros_like(ok)
     for j in range(1, k):
+        rows = np.nonzero(ok[:, j])[0]
+        if k > MAX_SOLUTIONS:  # compare only the rows that have a candidate in column j
+            for i in range(j):
+                rr = rows[ok[rows, i] & ~dup[rows, i]]
+                same = np.abs(dist[rr, i] - dist[rr, j]).max(-1) <= DEDUP_TOL
+                dup[rr[same], j] = True
+                double[rr[same], i] = True
+            continue
         for i in range(j):
             same = ok[:, i] & ok[:, j] & ~dup[:, i] & \
                 (np.abs(dist[:, i] - dist[:, j]).max(-1) <= DEDUP_TOL)
