@@ -19,6 +19,13 @@ When |I_i| (the parameters are normalised so that the longest side is 1) is belo
 ``DEGENERATE_TOL`` the I_i component runs as well as TS1; every candidate is then refined on
 system (1), checked and deduplicated by :func:`track.solvers.finish`, so a component that does
 not apply contributes nothing and none that does is lost.
+
+Numerical safeguards (not in the paper), for the few problems per hundred that need them:
+a root of f1 whose linear initial is nearly zero, that lies in a cluster of roots, or that
+round-off turned into a nearly real complex pair (the danger cylinder makes repeated roots; far
+cameras make I1 -> 0 and f1 ill-conditioned) also gets y and z from the quadratics of system
+(1), and TS1 is solved again with P2 and P3 in the role of A (the quartics in y^2 and z^2 are
+conditioned differently).
 """
 
 from __future__ import annotations
@@ -34,7 +41,7 @@ DEGENERATE_TOL = 1e-3
 #: from system (1)'s quadratics (the linear equations lose precision there).
 ILL_CONDITIONED = 1e-3
 #: A complex root pair whose imaginary part is below this fraction of its real part counts as
-#: a cluster of real roots that round-off split, when its linear initials are ill-conditioned.
+#: a cluster of real roots that round-off split.
 NEAR_REAL = 1e-2
 #: Roots of f1 closer than this (relative) are a cluster (near-repeated roots).
 CLUSTER = 1e-3

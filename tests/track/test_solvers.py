@@ -135,7 +135,7 @@ def test_grunert_quartic_vanishes_at_the_true_ratio():
     s = np.linalg.norm(Xc, axis=-1)
     v = s[:, 2] / s[:, 0]
     A = np.array(grunert_quartic(P.p, P.q, P.r, P.a2, P.b2, P.c2))
-    f = np.polyval(A, v) if False else sum(A[k] * v ** (4 - k) for k in range(5))
+    f = sum(A[k] * v ** (4 - k) for k in range(5))  # Grunert's quartic at the true v
     near = sum(A[k] * (1.01 * v) ** (4 - k) for k in range(5))
     assert np.median(np.abs(f / near)) < 1e-10
 
