@@ -13,3 +13,8 @@ from .pose import Pose
 from .rieck import RieckTracker, TrackerConfig
 
 __all__ = ["DangerCylinder", "Estimate", "Pose", "RieckTracker", "TrackError", "TrackerConfig"]
+
+# Algebraic P3P solvers (Grunert, Gao & Chen) and peers behind one entry point.
+from .solvers import BatchSolutions, solve_p3p  # noqa: E402
+
+__all__ += ["BatchSolutions", "solve_p3p"]

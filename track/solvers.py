@@ -29,6 +29,12 @@ MAX_SOLUTIONS = 4
 DEDUP_TOL = 1e-7
 #: Candidates whose largest bearing error (radians) exceeds this after refinement are dropped.
 ACCEPT_TOL = 1e-9
+#: Candidates whose residual of system (1) (normalised) lies in this range after the first
+#: Newton steps get more steps (slow, linear convergence next to a repeated root).
+SLOW_RESIDUAL = (1e-14, 1e-2)
+#: Before refinement, candidates with a residual of system (1) above this fraction of
+#: x^2 + y^2 + z^2 are dropped (only where there are more than four candidates).
+PREFILTER = 1e-2
 #: A quadratic factor whose discriminant is above -QUAD_TOL * scale counts as a (double) real root.
 QUAD_TOL = 1e-9
 
@@ -243,11 +249,14 @@ def refine_distances(dist, prob: Problem, iterations: int = 3):
             dx = (f0 * (-j12 * j21) - j01 * (f1 * 0 - j12 * f2) + j02 * (f1 * j21)) / det
             dy = (0 * (f1 * 0 - j12 * f2) - f0 * (j10 * 0 - j12 * j20) + j02 * (j10 * f2 - f1 * j20)) / det
             dz = (0 * (0 * f2 - f1 * j21) - j01 * (j10 * f2 - f1 * j20) + f0 * (j10 * j21)) / det
-            nx, ny, nz = x - dx, y - dy, z - dz
-            Fn = residual(nx, ny, nz)
-            better = _absmax3(*Fn) < _absmax3(*F)
-            x, y, z = (np.where(better, u, v) for u, v in ((nx, x), (ny, y), (nz, z)))
-            F = tuple(np.where(better, u, v) for u, v in zip(Fn, F))
+            F0 = _absmax3(*F)
+            for alpha in (1.0, 0.5, 0.25):  # backtracking: a full step can overshoot there
+                nx, ny, nz = x - alpha * dx, y - alpha * dy, z - alpha * dz
+                Fn = residual(nx, ny, nz)
+                better = _absmax3(*Fn) < F0
+                x, y, z = (np.where(better, u, v) for u, v in ((nx, x), (ny, y), (nz, z)))
+                F = tuple(np.where(better, u, v) for u, v in zip(Fn, F))
+                F0 = np.where(better, -1.0, F0)  # taken: no smaller step for this one
     return np.stack([x, y, z], axis=-1)
 
 
@@ -355,9 +364,27 @@ def finish(dist, ok, prob: Problem, bearings, points, refine: bool = True,
             getattr(out, f)[rows] = getattr(more, f)
         return out
     dist = np.where(ok[..., None], dist, np.nan)
+    if dist.shape[1] > MAX_SOLUTIONS:
+        # many candidates (the rare rows of the safeguards): drop the hopeless ones first and
+        # keep only as many columns as the fullest row needs
+        with np.errstate(invalid="ignore"):
+            F = np.abs(law_of_cosines_residual(dist, prob)).max(-1)
+            ok = ok & (F < PREFILTER * np.einsum("nki,nki->nk", dist, dist))
+        order = np.argsort(~ok, axis=1, kind="stable")[:, :max(int(ok.sum(1).max()), 1)]
+        dist = np.take_along_axis(dist, order[..., None], 1)
+        ok = np.take_along_axis(ok, order, 1)
     if refine:
         with np.errstate(invalid="ignore"):
             dist = refine_distances(dist, prob)
+            # Near a repeated root Newton converges only linearly: give the candidates that are
+            # close but not yet there (a few per hundred problems) many more steps.
+            F = np.abs(law_of_cosines_residual(dist, prob)).max(-1)
+            slow = ok & (F > SLOW_RESIDUAL[0]) & (F < SLOW_RESIDUAL[1])
+            if np.any(slow):
+                n_, k_ = np.nonzero(slow)
+                sub = Problem(*(getattr(prob, f)[n_] for f in
+                                ("p", "q", "r", "a2", "b2", "c2", "scale")))
+                dist[n_, k_] = refine_distances(dist[n_, k_][:, None], sub, 40)[:, 0]
     ok = ok & np.all(np.isfinite(dist), -1) & np.all(dist > 0, -1)  # reality conditions (2)
     dist = np.where(ok[..., None], dist, 1.0)
     world = dist * prob.scale[:, None, None]
@@ -369,10 +396,20 @@ def finish(dist, ok, prob: Problem, bearings, points, refine: bool = True,
     order = np.argsort(err, axis=1, kind="stable")
     take = lambda a: np.take_along_axis(a, order.reshape(order.shape + (1,) * (a.ndim - 2)), 1)
     dist, ok, err, R, C = take(dist), take(ok), take(err), take(R), take(C)
-    k = dist.shape[1]
+    # rejected candidates sort last (error inf): only the accepted columns need comparing
+    k = max(int(ok.sum(axis=1).max(initial=0)), 1)
+    dist, ok, err, R, C = dist[:, :k], ok[:, :k], err[:, :k], R[:, :k], C[:, :k]
     dup = np.zeros_like(ok)
     double = np.zeros_like(ok)
     for j in range(1, k):
+        rows = np.nonzero(ok[:, j])[0]
+        if k > MAX_SOLUTIONS:  # compare only the rows that have a candidate in column j
+            for i in range(j):
+                rr = rows[ok[rows, i] & ~dup[rows, i]]
+                same = np.abs(dist[rr, i] - dist[rr, j]).max(-1) <= DEDUP_TOL
+                dup[rr[same], j] = True
+                double[rr[same], i] = True
+            continue
         for i in range(j):
             same = ok[:, i] & ok[:, j] & ~dup[:, i] & \
                 (np.abs(dist[:, i] - dist[:, j]).max(-1) <= DEDUP_TOL)
@@ -421,8 +458,11 @@ def check_problem(bearings_cam, points_world):
         if np.any(bad):
             i = int(np.argmax(bad))
             check_control_points(P[i], name=f"points_world[{i}]")  # raises with the reason
-    # bearings of distinct points must be distinct and not all in one plane through the camera
-    # is allowed (that is the coplanar case I1 = 0, which has no solution): only reject repeats
+    else:
+        P = check_control_points(P)[None]
+        B = B[None]
+    # Coplanar bearings (I1 = 0: the camera in the control points' plane) are allowed (the
+    # solvers then return what the limit allows); identical bearings are not.
     cos = cosines_from_bearings(B)
     if np.any(cos >= 1.0 - 1e-15):
         i = int(np.argwhere(cos >= 1.0 - 1e-15)[0, 0])
