@@ -8,6 +8,7 @@ control points, then ``reset``/``step``).
 from __future__ import annotations
 
 import importlib
+import importlib.util
 import inspect
 from typing import Callable
 
@@ -31,12 +32,28 @@ def _registry() -> dict[str, Callable]:
                                             max_newton_step=None)),
         "rieck-oracle": _rieck(TrackerConfig(exit_selection="oracle")),
     }
-    try:
-        from track import select
-    except ImportError:
-        return reg
-    reg.update(select.tracker_factories())
+    reg.update(_solver_methods())
     return reg
+
+
+def _solver_methods() -> dict[str, Callable]:
+    """Every algebraic solver in two flavours: ``<solver>`` keeps the solution nearest the
+    previous estimate (the paper's rule), ``<solver>+cv`` the one nearest a constant-velocity
+    prediction; and ``grunert-lock``, Grunert with section 5.4's locking onto the cylinder."""
+    from track.select import SolverTracker
+    from track.solvers import METHODS
+
+    def factory(method, selection="nearest-previous", lock=False):
+        return lambda points: SolverTracker(points, method, selection, lock=lock)
+
+    out = {}
+    for method in METHODS:
+        if method == "poselib" and importlib.util.find_spec("poselib") is None:
+            continue  # an optional peer
+        out[method] = factory(method)
+        out[f"{method}+cv"] = factory(method, "constant-velocity")
+    out["grunert-lock"] = factory("grunert", lock=True)
+    return out
 
 
 def builtin_methods() -> list[str]:

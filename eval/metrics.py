@@ -36,7 +36,7 @@ class MethodErrors:
     position: np.ndarray
     rotation_deg: np.ndarray
     locked: np.ndarray
-    lost: np.ndarray
+    lost: np.ndarray            # no pose, or the last pose kept ("coast")
     solution: np.ndarray        # index of the nearest mathematical solution, -1 if none/lost
     on_ghost: np.ndarray        # nearer another solution than the true one
     C_world: np.ndarray         # (F, 3), NaN where lost
@@ -87,20 +87,25 @@ def method_errors(name, records, gt, sols, true_idx, radius) -> MethodErrors:
     C = np.full((F, 3), np.nan)
     R = np.full((F, 3, 3), np.nan)
     locked = np.zeros(F, bool)
+    coast = np.zeros(F, bool)
     for k, r in enumerate(records):
         if r["C_world"] is not None:
             C[k] = r["C_world"]
             R[k] = r["R_world_cam"]
         locked[k] = r["state"] == "locked"
-    lost = np.isnan(C[:, 0])
+        coast[k] = r.get("event") == "coast"
+    # A frame is lost when the method gave no pose, or only kept its last one ("coast": no
+    # solution this frame, as when noise turns a double root complex).
+    lost = np.isnan(C[:, 0]) | coast
     pos = np.linalg.norm(C - gt.C_world, axis=1)
-    rot = np.where(lost, np.nan, rotation_error_deg(np.nan_to_num(R), gt.R_world_cam))
+    rot = np.where(np.isnan(C[:, 0]), np.nan,
+                   rotation_error_deg(np.nan_to_num(R), gt.R_world_cam))
     sol = np.full(F, -1)
-    for k in np.nonzero(~lost)[0]:
+    for k in np.nonzero(~np.isnan(C[:, 0]))[0]:
         sol[k] = int(np.argmin(np.linalg.norm(sols[k] - C[k], axis=1)))
     apart = np.array([sol[k] >= 0 and np.linalg.norm(sols[k][sol[k]] - sols[k][true_idx[k]])
                       > SAME_SOLUTION_R * radius for k in range(F)])
-    on_ghost = (~lost) & (sol != true_idx) & apart
+    on_ghost = (sol >= 0) & (sol != true_idx) & apart
     return MethodErrors(name, pos, rot, locked, lost, sol, on_ghost, C)
 
 
