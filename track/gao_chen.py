@@ -79,7 +79,8 @@ def _quadratic_in_X(a2, a1, a0):
 
 def ts1(p, q, r, A, B, C):
     """Main component TS1: (k, 4, 3) candidate distances (x, y, z) and a (k, 4) mask, plus
-    ``(rows, candidates, mask)`` from the quadratics for ill-conditioned roots."""
+    ``(rows, candidates, mask, clustered)`` from the quadratics for ill-conditioned roots
+    (``clustered``: which of those rows have clustered or nearly real complex roots)."""
     coeffs = np.stack(np.broadcast_arrays(*ts1_f1(p, q, r, A, B, C)), axis=-1)  # f1 in w = x^2
     w, real, imag = real_quartic_roots(coeffs)
     x = np.sqrt(np.where(real & (w > 0), w, np.nan))
@@ -112,7 +113,8 @@ def ts1(p, q, r, A, B, C):
                             for ys in (rr * xs + sy, rr * xs - sy)
                             for zs in (qq * xs + sz, qq * xs - sz)], axis=1)
     okx = np.tile(weak[rows], 4) & np.all(np.isfinite(extra), axis=-1)
-    return d, ok, (rows, extra, okx)
+    clustered = np.isin(rows, np.nonzero((cluster & np.isfinite(w)).any(axis=1))[0])
+    return d, ok, (rows, extra, okx, clustered)
 
 
 def _near(*vals):
@@ -228,17 +230,18 @@ def gao_chen_distances(prob: Problem):
     the further candidates of the few rows that need them, for :func:`track.solvers.finish`.
     """
     par = (prob.p, prob.q, prob.r, prob.A, prob.B, prob.C)
-    d1, ok1, (rows1, de1, oe1) = ts1(*par)
+    d1, ok1, (rows1, de1, oe1, clustered) = ts1(*par)
     _, I2, I3, I4 = invariants(*par)
     blocks = [(rows1, de1, oe1)]  # (rows, (len(rows), m, 3) candidates, (len(rows), m) mask)
     # Where f1's roots cluster (the quartic in x^2 is ill-conditioned there), also solve TS1
     # with P2 or P3 in the role of A (the decomposition is symmetric in the three points):
     # the quartics in y^2 and z^2 are conditioned differently.
-    if len(rows1):
+    rows_c = rows1[clustered]
+    if len(rows_c):
         for perm, back in _PERMUTE.values():
-            dp, op, (rp, dpe, ope) = ts1(*(par[k][rows1] for k in perm))
-            blocks.append((rows1, dp[..., list(back)], op))
-            blocks.append((rows1[rp], dpe[..., list(back)], ope))
+            dp, op, (rp, dpe, ope, _) = ts1(*(par[k][rows_c] for k in perm))
+            blocks.append((rows_c, dp[..., list(back)], op))
+            blocks.append((rows_c[rp], dpe[..., list(back)], ope))
     for name, Ii in (("I2", I2), ("I3", I3), ("I4", I4)):
         rows = np.nonzero(np.abs(Ii) < DEGENERATE_TOL)[0]
         if not len(rows):
