@@ -24,8 +24,10 @@ Numerical safeguards (not in the paper), for the few problems per hundred that n
 a root of f1 whose linear initial is nearly zero, that lies in a cluster of roots, or that
 round-off turned into a nearly real complex pair (the danger cylinder makes repeated roots; far
 cameras make I1 -> 0 and f1 ill-conditioned) also gets y and z from the quadratics of system
-(1), and TS1 is solved again with P2 and P3 in the role of A (the quartics in y^2 and z^2 are
-conditioned differently).
+(1); where roots cluster or |I1| < SMALL_I1 (then every root's real part counts), TS1 is
+also solved with P2 and P3 in the role of A (the quartics in y^2 and z^2 are conditioned
+differently) and Grunert's quartic adds its candidates. All candidates meet the same
+refinement and acceptance test, so the safeguards can add solutions but no false ones.
 """
 
 from __future__ import annotations
@@ -43,6 +45,9 @@ ILL_CONDITIONED = 1e-3
 #: A complex root pair whose imaginary part is below this fraction of its real part counts as
 #: a cluster of real roots that round-off split.
 NEAR_REAL = 1e-2
+#: ... or of this fraction where |I1| < SMALL_I1.
+NEAR_REAL_SMALL_I1 = 0.1
+SMALL_I1 = 1e-4
 #: Roots of f1 closer than this (relative) are a cluster (near-repeated roots).
 CLUSTER = 1e-3
 #: A special case's defining conditions (r p - q = 0, B = 0, ...) hold when below this.
@@ -84,8 +89,12 @@ def ts1(p, q, r, A, B, C):
     coeffs = np.stack(np.broadcast_arrays(*ts1_f1(p, q, r, A, B, C)), axis=-1)  # f1 in w = x^2
     w, real, imag = real_quartic_roots(coeffs)
     x = np.sqrt(np.where(real & (w > 0), w, np.nan))
-    # a nearly real complex pair: roots that cluster where solutions share x (near I2 I3 I4 = 0)
-    x_near = np.sqrt(np.where(~real & (imag < NEAR_REAL * np.abs(w)) & (w > 0), w, np.nan))
+    # a nearly real complex pair: roots that cluster where solutions share x (near I2 I3 I4 = 0);
+    # with I1 -> 0 (a far camera: the leading coefficient I1^2 vanishes) f1's coefficients lose
+    # precision and round-off moves clustered roots much further
+    I1 = invariants(p, q, r, A, B, C)[0]
+    tol = np.where(np.abs(I1) < SMALL_I1, NEAR_REAL_SMALL_I1, NEAR_REAL)[:, None]
+    x_near = np.sqrt(np.where(~real & (imag < tol * np.abs(w)) & (w > 0), w, np.nan))
     pq = [v[:, None] for v in (p, q, r, A, B, C)]
     m1y, m0y, n2, n1, n0 = ts1_y_linear(*pq)  # f2: 2 x m_y(w) y + n_y(w) = 0
     y = _div(-((n2 * w + n1) * w + n0), 2 * x * (m1y * w + m0y))
@@ -103,10 +112,15 @@ def ts1(p, q, r, A, B, C):
     # the square root of the working precision: treat such roots like ill-conditioned ones.
     gap = np.abs(w[..., :, None] - w[..., None, :]) + np.where(np.eye(4, dtype=bool), np.inf, 0)
     gap = np.where(real[..., :, None] & real[..., None, :], gap, np.inf)  # between real roots
-    cluster = (gap.min(axis=-1) < CLUSTER * np.abs(w)) | np.isfinite(x_near)
-    weak = (~(cond > ILL_CONDITIONED) | cluster) & (np.isfinite(x) | np.isfinite(x_near))
+    cluster = (gap.min(axis=-1) < CLUSTER * np.abs(w)) | np.isfinite(x_near) | \
+        (np.abs(I1) < SMALL_I1)[:, None]
+    x_any = np.where(np.isfinite(x), x, x_near)
+    if np.any(np.abs(I1) < SMALL_I1):  # every real part of a root there, complex or not
+        x_any = np.where(np.isfinite(x_any) | ~(np.abs(I1) < SMALL_I1)[:, None], x_any,
+                         np.sqrt(np.where(w > 0, w, np.nan)))
+    weak = (~(cond > ILL_CONDITIONED) | cluster) & np.isfinite(x_any)
     rows = np.nonzero(weak.any(axis=1))[0]
-    xs, rr, qq = np.where(np.isfinite(x), x, x_near)[rows], r[rows, None], q[rows, None]
+    xs, rr, qq = x_any[rows], r[rows, None], q[rows, None]
     sy = _sqrt((A + B)[rows, None] - xs * xs * (1 - rr * rr))  # p3: y = r x +- sqrt(..)
     sz = _sqrt((A + C)[rows, None] - xs * xs * (1 - qq * qq))  # p2: z = q x +- sqrt(..)
     extra = np.concatenate([np.stack([xs, ys, zs], axis=-1)
@@ -242,6 +256,12 @@ def gao_chen_distances(prob: Problem):
             dp, op, (rp, dpe, ope, _) = ts1(*(par[k][rows_c] for k in perm))
             blocks.append((rows_c, dp[..., list(back)], op))
             blocks.append((rows_c[rp], dpe[..., list(back)], ope))
+        # and Grunert's quartic in s3 / s1, conditioned differently again
+        from .grunert import grunert_distances
+        sub = Problem(*(getattr(prob, f)[rows_c] for f in
+                        ("p", "q", "r", "a2", "b2", "c2", "scale")))
+        dg, og, _ = grunert_distances(sub)
+        blocks.append((rows_c, dg, og))
     for name, Ii in (("I2", I2), ("I3", I3), ("I4", I4)):
         rows = np.nonzero(np.abs(Ii) < DEGENERATE_TOL)[0]
         if not len(rows):
