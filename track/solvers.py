@@ -35,6 +35,9 @@ SLOW_RESIDUAL = (1e-14, 1e-2)
 #: Before refinement, candidates with a residual of system (1) above this fraction of
 #: x^2 + y^2 + z^2 are dropped (only where there are more than four candidates).
 PREFILTER = 1e-2
+#: A real root from Ferrari whose residual exceeds this fraction of the polynomial's size
+#: sends its row to the companion-matrix solver.
+FERRARI_CHECK = 1e-10
 #: A quadratic factor whose discriminant is above -QUAD_TOL * scale counts as a (double) real root.
 QUAD_TOL = 1e-9
 
@@ -154,7 +157,46 @@ def real_quartic_roots(coeffs):
         better = real & np.isfinite(fn) & (np.abs(fn) < np.abs(f))
         roots = np.where(better, new, roots)
     real = real & np.isfinite(roots)
+    # Ferrari loses the small roots when the roots spread over many orders of magnitude (the
+    # depressing shift cancels them): where a root's residual says so, take the companion
+    # matrix's eigenvalues instead (a few rows in ten thousand).
+    with np.errstate(invalid="ignore", over="ignore"):
+        w = roots
+        f = (((k[..., 0] * w + k[..., 1]) * w + k[..., 2]) * w + k[..., 3]) * w + k[..., 4]
+        size = (((np.abs(k[..., 0]) * np.abs(w) + np.abs(k[..., 1])) * np.abs(w)
+                 + np.abs(k[..., 2])) * np.abs(w) + np.abs(k[..., 3])) * np.abs(w) \
+            + np.abs(k[..., 4])
+        bad = np.any((real & ~(np.abs(f) <= FERRARI_CHECK * size)) | (~real & (imag == 0)),
+                     axis=-1) | ~np.all(np.isfinite(roots) | ~real, axis=-1)
+    if np.any(bad):
+        idx = np.nonzero(bad)
+        roots, real, imag = roots.copy(), real.copy(), imag.copy()
+        roots[idx], real[idx], imag[idx] = _companion_roots(a[idx])
     return roots, real, imag
+
+
+def _companion_roots(a):
+    """Roots of quartics (M, 5) by the eigenvalues of the companion matrix, as
+    :func:`real_quartic_roots` returns them (real parts, real mask, |imaginary parts|)."""
+    M = len(a)
+    lead = np.where(a[:, 0] != 0, a[:, 0], 1e-300)
+    Cm = np.zeros((M, 4, 4))
+    Cm[:, 0, :] = -a[:, 1:] / lead[:, None]
+    Cm[:, 1, 0] = Cm[:, 2, 1] = Cm[:, 3, 2] = 1.0
+    ev = np.linalg.eigvals(Cm)
+    ev = ev[np.arange(M)[:, None], np.argsort(np.abs(ev.imag), axis=1, kind="stable")]
+    real = np.abs(ev.imag) <= 1e-7 * np.maximum(np.abs(ev), 1e-300)
+    w = np.where(real, ev.real, ev.real)
+    k = a[:, None, :]
+    for _ in range(2):
+        with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
+            f = (((k[..., 0] * w + k[..., 1]) * w + k[..., 2]) * w + k[..., 3]) * w + k[..., 4]
+            df = ((4 * k[..., 0] * w + 3 * k[..., 1]) * w + 2 * k[..., 2]) * w + k[..., 3]
+            new = w - f / df
+            fn = (((k[..., 0] * new + k[..., 1]) * new + k[..., 2]) * new + k[..., 3]) * new \
+                + k[..., 4]
+        w = np.where(real & np.isfinite(fn) & (np.abs(fn) < np.abs(f)), new, w)
+    return w, real, np.where(real, 0.0, np.abs(ev.imag))
 
 
 # ---------------------------------------------------------------------------------------------

@@ -171,3 +171,14 @@ def test_bad_input_raises_a_clear_error(bearings, points, match):
 def test_unknown_method_names_the_choices():
     with pytest.raises(TrackError, match="gao-chen"):
         solve_p3p(GOOD_B, GOOD_P, method="lambda-twist")
+
+
+def test_real_quartic_roots_keep_small_roots_when_roots_spread_widely():
+    # f1 of a PoseLib problem (seed 2, #16738): roots 1311 +- 134i, 1.884 and 6.4e-7, where
+    # Ferrari's depressing shift cancels the small roots; the companion matrix takes over
+    c = np.array([[2.15347833e-08, -5.65093303e-05, 3.75088059e-02, -7.04824403e-02,
+                   4.52443284e-08]])
+    roots, real, _ = real_quartic_roots(c)
+    ref = np.roots(c[0])
+    ref = np.sort(ref[np.abs(ref.imag) < 1e-9].real)
+    assert np.allclose(np.sort(roots[real]), ref, rtol=1e-8)
