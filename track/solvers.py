@@ -38,6 +38,8 @@ PREFILTER = 1e-2
 #: A real root from Ferrari whose residual exceeds this fraction of the polynomial's size
 #: sends its row to the companion-matrix solver.
 FERRARI_CHECK = 1e-10
+#: Newton stops for a candidate whose residual is below this times x^2 + y^2 + z^2.
+ROUNDOFF = 1e-15
 #: A quadratic factor whose discriminant is above -QUAD_TOL * scale counts as a (double) real root.
 QUAD_TOL = 1e-9
 
@@ -267,39 +269,53 @@ def refine_distances(dist, prob: Problem, iterations: int = 3):
 
     The Jacobian has a zero diagonal (each law of cosines misses one distance), so the step is
     Cramer's rule written out. Near a repeated root (the danger cylinder) the Jacobian is
-    singular; a step is kept only where it lowers the residual, so refinement never makes a
-    candidate worse.
+    singular; a step is kept only where it lowers the residual (halving it up to twice), so
+    refinement never makes a candidate worse. Candidates already at round-off level are left
+    alone, so each step works only on those that still move.
     """
-    p, q, r = (v[:, None] for v in (prob.p, prob.q, prob.r))
-    a2, b2, c2 = (v[:, None] for v in (prob.a2, prob.b2, prob.c2))
-    x, y, z = dist[..., 0], dist[..., 1], dist[..., 2]
+    shape = dist.shape[:-1]
+    P = {k: np.broadcast_to(getattr(prob, k)[:, None], shape).ravel()
+         for k in ("p", "q", "r", "a2", "b2", "c2")}
+    x, y, z = (dist[..., i].ravel().copy() for i in range(3))
 
-    def residual(x, y, z):
-        return (y * y + z * z - 2 * y * z * p - a2, z * z + x * x - 2 * z * x * q - b2,
-                x * x + y * y - 2 * x * y * r - c2)
+    def residual(i, x, y, z):
+        p, q, r = P["p"][i], P["q"][i], P["r"][i]
+        return (y * y + z * z - 2 * y * z * p - P["a2"][i],
+                z * z + x * x - 2 * z * x * q - P["b2"][i],
+                x * x + y * y - 2 * x * y * r - P["c2"][i])
 
-    F = residual(x, y, z)
     with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
+        idx = np.arange(x.size)
+        F = residual(idx, x, y, z)
         for _ in range(iterations):
-            # J = [[0, j01, j02], [j10, 0, j12], [j20, j21, 0]] (halved)
-            j01, j02 = y - z * p, z - y * p
-            j10, j12 = x - z * q, z - x * q
-            j20, j21 = x - y * r, y - x * r
+            F0 = _absmax3(*F)
+            act = np.nonzero(F0 > ROUNDOFF * (x[idx] ** 2 + y[idx] ** 2 + z[idx] ** 2))[0]
+            if not len(act):
+                break
+            idx, F = idx[act], tuple(f[act] for f in F)
+            F0 = F0[act]
+            xi, yi, zi = x[idx], y[idx], z[idx]
+            p, q, r = P["p"][idx], P["q"][idx], P["r"][idx]
+            # J / 2 = [[0, j01, j02], [j10, 0, j12], [j20, j21, 0]]
+            j01, j02 = yi - zi * p, zi - yi * p
+            j10, j12 = xi - zi * q, zi - xi * q
+            j20, j21 = xi - yi * r, yi - xi * r
             det = j01 * j12 * j20 + j02 * j10 * j21
             f0, f1, f2 = (0.5 * f for f in F)
-            # Cramer: columns replaced by f
-            dx = (f0 * (-j12 * j21) - j01 * (f1 * 0 - j12 * f2) + j02 * (f1 * j21)) / det
-            dy = (0 * (f1 * 0 - j12 * f2) - f0 * (j10 * 0 - j12 * j20) + j02 * (j10 * f2 - f1 * j20)) / det
-            dz = (0 * (0 * f2 - f1 * j21) - j01 * (j10 * f2 - f1 * j20) + f0 * (j10 * j21)) / det
-            F0 = _absmax3(*F)
+            dx = (-f0 * j12 * j21 + j01 * j12 * f2 + j02 * f1 * j21) / det
+            dy = (f0 * j12 * j20 + j02 * (j10 * f2 - f1 * j20)) / det
+            dz = (-j01 * (j10 * f2 - f1 * j20) + f0 * j10 * j21) / det
             for alpha in (1.0, 0.5, 0.25):  # backtracking: a full step can overshoot there
-                nx, ny, nz = x - alpha * dx, y - alpha * dy, z - alpha * dz
-                Fn = residual(nx, ny, nz)
+                nx, ny, nz = xi - alpha * dx, yi - alpha * dy, zi - alpha * dz
+                Fn = residual(idx, nx, ny, nz)
                 better = _absmax3(*Fn) < F0
-                x, y, z = (np.where(better, u, v) for u, v in ((nx, x), (ny, y), (nz, z)))
+                xi, yi, zi = (np.where(better, u, v) for u, v in ((nx, xi), (ny, yi), (nz, zi)))
                 F = tuple(np.where(better, u, v) for u, v in zip(Fn, F))
                 F0 = np.where(better, -1.0, F0)  # taken: no smaller step for this one
-    return np.stack([x, y, z], axis=-1)
+                if not np.any(F0 >= 0):
+                    break
+            x[idx], y[idx], z[idx] = xi, yi, zi
+    return np.stack([x.reshape(shape), y.reshape(shape), z.reshape(shape)], axis=-1)
 
 
 def _cross(u, v):
