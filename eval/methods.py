@@ -17,7 +17,8 @@ from track import RieckTracker, TrackerConfig
 from .errors import EvalError
 
 #: The default methods of ``p3p run`` / ``p3p track``.
-DEFAULT_METHODS = ("rieck", "rieck-basic")
+DEFAULT_METHODS = ("rieck", "rieck-basic", "grunert", "grunert+cv", "grunert-lock", "gao-chen+cv",
+                   "poselib")
 
 
 def _rieck(config):

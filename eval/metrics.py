@@ -97,9 +97,9 @@ def method_errors(name, records, gt, sols, true_idx, radius) -> MethodErrors:
     # A frame is lost when the method gave no pose, or only kept its last one ("coast": no
     # solution this frame, as when noise turns a double root complex).
     lost = np.isnan(C[:, 0]) | coast
-    pos = np.linalg.norm(C - gt.C_world, axis=1)
-    rot = np.where(np.isnan(C[:, 0]), np.nan,
-                   rotation_error_deg(np.nan_to_num(R), gt.R_world_cam))
+    # Errors of the frames the method answered; lost frames are counted, not averaged in.
+    pos = np.where(lost, np.nan, np.linalg.norm(C - gt.C_world, axis=1))
+    rot = np.where(lost, np.nan, rotation_error_deg(np.nan_to_num(R), gt.R_world_cam))
     sol = np.full(F, -1)
     for k in np.nonzero(~np.isnan(C[:, 0]))[0]:
         sol[k] = int(np.argmin(np.linalg.norm(sols[k] - C[k], axis=1)))

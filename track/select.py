@@ -43,6 +43,8 @@ CLOSE = 0.03
 COSTOL = 1e-6
 #: A lock is refused when the selected solution is farther than this (in R) from the cylinder.
 EXIT_DISTANCE = 0.045
+#: A selected solution farther than this (in R) from the reference is not taken (see max_jump).
+MAX_JUMP = 0.25
 
 
 def select_nearest(C_solutions, valid, C_ref):
@@ -64,6 +66,12 @@ class SolverTracker:
     lock : lock onto the danger cylinder near it (section 5.4's altered Grunert).
     close, costol : CLOSE (in circumradii) and COSTOL for the lock.
     exit_distance : in circumradii, or None (see the module docstring).
+    max_jump : in circumradii, or None for the paper's rule (the nearest solution is "always
+        selected"). When the solution nearest the reference is farther than this, the frame
+        has no acceptable solution and the tracker coasts (keeps its position, event "coast").
+        This is what happens near the danger cylinder with noisy bearings: the true double root
+        turns complex and the solver returns only far solutions; jumping to one of them would
+        make the tracker follow that branch from then on.
     """
 
     uses_truth = False
@@ -71,7 +79,8 @@ class SolverTracker:
     def __init__(self, points_world, method: str = "grunert",
                  selection: str = "nearest-previous", lock: bool = False,
                  close: float = CLOSE, costol: float = COSTOL,
-                 exit_distance: float | None = EXIT_DISTANCE):
+                 exit_distance: float | None = EXIT_DISTANCE,
+                 max_jump: float | None = MAX_JUMP):
         if method not in METHODS:
             raise TrackError(f"method must be one of {', '.join(METHODS)}; got {method!r}")
         if selection not in SELECTIONS:
@@ -83,6 +92,10 @@ class SolverTracker:
         self.method, self.selection, self.lock = method, selection, lock
         self.close, self.costol = float(close), float(costol)
         self.exit_distance = None if exit_distance is None else float(exit_distance)
+        if max_jump is not None and not max_jump > 0:
+            raise TrackError(f"max_jump must be a positive number of circumradii or None, "
+                             f"got {max_jump}")
+        self.max_jump = None if max_jump is None else float(max_jump)
         self.cylinder = DangerCylinder(self.points_world)
         self._C = None  # (N, 3) previous estimates
         self._C_prev = None  # (N, 3) the ones before (constant velocity)
@@ -123,6 +136,10 @@ class SolverTracker:
             ref = self._C
         k = select_nearest(sol.C_world, sol.valid, ref)
         rows = np.arange(n)
+        if self.max_jump is not None:
+            far = np.linalg.norm(sol.C_world[rows, np.maximum(k, 0)] - ref, axis=1) \
+                > self.max_jump * self.cylinder.radius
+            k = np.where(far, -1, k)
         have = k >= 0
         C_new = np.where(have[:, None], sol.C_world[rows, np.maximum(k, 0)], self._C)
         R_new = sol.R_world_cam[rows, np.maximum(k, 0)]

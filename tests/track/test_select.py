@@ -127,3 +127,24 @@ def test_factories_and_bad_arguments():
     trk.reset(np.array([0.0, 0.0, 2.0]))
     with pytest.raises(TrackError):
         trk.step(np.zeros((3, 3)))
+
+
+def test_a_frame_without_a_nearby_solution_coasts_instead_of_jumping():
+    """The true solution missing from a frame (as noise near the cylinder makes it): the
+    tracker keeps its position rather than jump to a far branch and follow it."""
+    import numpy as np
+
+    from track.select import SolverTracker
+    from track.synthetic import bearings, look_at, points_on_circle
+
+    P = points_on_circle(radius=1.0)
+    C = np.array([0.3, 1.8, 2.5])
+    b = bearings(P, C, look_at(C, [0, 0, 0]))
+    far_start = C + np.array([0.0, 0.0, 1.0])   # 1 R from every solution near the truth
+    for max_jump, expected in ((0.25, "coast"), (None, "solve")):
+        trk = SolverTracker(P, "gao-chen", max_jump=max_jump)
+        trk.reset(far_start)
+        est = trk.step(b)
+        assert est.event == expected
+        if expected == "coast":
+            assert np.allclose(est.C_world, far_start)
