@@ -58,16 +58,26 @@ def time_per_frame(points, n_frames, rng):
             return fn(i)
         return go
 
-    # Each timed call starts from the truth of the previous frame so every call takes the same
-    # path; the reset is outside the timed region.
+    # Steady tracking: a slow orbit 0.5 R outside the cylinder, one step per frame.
+    phi = np.linspace(0.0, 2.0, n_frames)
+    Cp = cyl.to_world(np.stack([1.5 * np.cos(phi), 1.5 * np.sin(phi), 2.0 + 0.2 * np.sin(3 * phi)],
+                               axis=1))
+    Bp = bearings(points, Cp, look_at(Cp, cyl.center_world, cyl.axis_world))
+    trk.reset(Cp[0])
+    ts = []
+    for i in range(1, n_frames):
+        t0 = time.perf_counter()
+        e = trk.step(Bp[i])
+        ts.append(time.perf_counter() - t0)
+        assert e.event == "basic"
+    rows.append(("rieck: basic-iteration step (tracking)", 1e6 * np.median(ts)))
     ts = []
     for i in range(n_frames):
         trk.reset(C[i] + 1e-3 * cyl.radius)
         t0 = time.perf_counter()
-        e = trk.step(B[i])
+        trk.step(B[i])
         ts.append(time.perf_counter() - t0)
-        assert e.event == "basic"
-    rows.append(("rieck: basic-iteration step", 1e6 * np.median(ts)))
+    rows.append(("rieck: first step after a reset", 1e6 * np.median(ts)))
 
     Con, Ron = _frames(cyl, rng, n_frames, (0.0, 0.0))
     Bon = bearings(points, Con, Ron)
