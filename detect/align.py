@@ -9,8 +9,11 @@ is invariant to gain and offset of the intensities, so shading and exposure do n
 tag's centre and corners are then the images of the cell-space centre and corners through the
 aligned homography: exact projections for a planar tag under a pinhole camera.
 
-The template covers the black square and half of the white quiet zone, so what lies beyond the
-tag never enters the fit.
+The template covers the black square and its white quiet zone (one cell, as libapriltag's own
+tag images have), so what lies beyond the tag does not enter the fit. Its pixel edges fall on
+cell edges, so it is sharp; the image is sampled at the template's pixels by bilinear
+interpolation. On 640x480 frames rendered with 16 Monte Carlo samples per pixel the centres
+then come out about 0.027 px RMS from the truth, which is close to what the pixel noise allows.
 """
 
 from __future__ import annotations
@@ -22,13 +25,19 @@ import numpy as np
 
 from .families import CELLS_ACROSS
 
-#: Template pixels per cell: about the tag's own scale in the image, within these bounds.
+#: Template pixels per cell: OVERSAMPLE times the tag's own scale in the image, within bounds
+#: (oversampling by 2 gains about 0.001 px for four times the work).
 MIN_PX_PER_CELL, MAX_PX_PER_CELL = 3, 8
-#: Part of the quiet zone (in cells) the template reaches into.
-QUIET_CELLS = 0.5
-#: ECC settings: Gaussian pre-filter size (1 = none; 3 helps on Monte Carlo noise), iterations
-#: and convergence threshold.
-GAUSS_SIZE, ITERATIONS, EPSILON = 3, 15, 1e-4
+OVERSAMPLE = 1.0
+#: How far (cells) the template reaches into the white quiet zone: all of libapriltag's one-cell
+#: border (on 16-spp renders 0.027 px RMS, against 0.029 px for half of it).
+QUIET_CELLS = 1.0
+#: ECC settings: Gaussian pre-filter size (1 = none: the template and the image are on different
+#: pixel grids, so the same kernel blurs them differently; 3 costs 0.002 px on 16-spp renders),
+#: iterations and convergence threshold.
+GAUSS_SIZE, ITERATIONS, EPSILON = 1, 15, 1e-4
+#: Pre-filter of the first, coarse alignment (``align_tag(..., coarse=True)``).
+COARSE_GAUSS_SIZE = 7
 #: A fit that moves a corner further than this (pixels) from the detector's is rejected, and so
 #: is one whose correlation with the template stays below MIN_CORRELATION (0.99 is typical on
 #: 16-spp renders).
@@ -43,8 +52,11 @@ def _template(family: str, tag_id: int, px_per_cell: int):
 
     cells = tag_cells(family, tag_id)
     m = cells.shape[0]
-    lo, s = -QUIET_CELLS, float(px_per_cell)
-    n = int(round((m + 2 * QUIET_CELLS) * s))
+    s = float(px_per_cell)
+    # Template pixel edges on cell edges: a sharp template (partly covered pixels cost accuracy).
+    margin_px = max(1, int(round(QUIET_CELLS * s)))
+    lo = -margin_px / s
+    n = m * px_per_cell + 2 * margin_px
     # Template pixel (x, y) is centred on cell coordinates (lo + (x + 0.5) / s, ...).
     A = np.array([[1 / s, 0, lo + 0.5 / s], [0, 1 / s, lo + 0.5 / s], [0, 0, 1.0]])
     image = render_tags((n, n), [(cells, np.linalg.inv(A))], supersample=8, background=255.0,
@@ -54,18 +66,21 @@ def _template(family: str, tag_id: int, px_per_cell: int):
     return image, A
 
 
-def align_tag(image: np.ndarray, family: str, tag_id: int, corners_px):
+def align_tag(image: np.ndarray, family: str, tag_id: int, corners_px, *,
+              coarse: bool = False):
     """Align one decoded tag; ``(corners_px (4, 2), center_px (2,))``, or None when ECC fails.
 
     ``image``: the (H, W) frame, uint8 or float32. ``corners_px``: the detector's quad in
-    :data:`detect.detection.CORNER_ORDER`.
+    :data:`detect.detection.CORNER_ORDER`. ``coarse``: the quad may be a pixel or two off (as
+    OpenCV's unrefined aruco corners are on noisy frames): align a blurred copy first, whose
+    wider basin of convergence brings the fine alignment within reach.
     """
     m = CELLS_ACROSS[family]
     corners = np.asarray(corners_px, float)
     cells = np.array([[0, m], [m, m], [m, 0], [0, 0]], np.float32)  # CORNER_ORDER in cells
     H = cv2.getPerspectiveTransform(cells, corners.astype(np.float32))
     side = float(np.linalg.norm(np.roll(corners, -1, axis=0) - corners, axis=1).mean())
-    s = int(np.clip(round(side / m), MIN_PX_PER_CELL, MAX_PX_PER_CELL))
+    s = int(np.clip(round(OVERSAMPLE * side / m), MIN_PX_PER_CELL, MAX_PX_PER_CELL))
     template, A = _template(family, int(tag_id), s)
     # Work on a crop around the tag: ECC filters and differentiates its whole input image.
     h, w = image.shape
@@ -80,10 +95,13 @@ def align_tag(image: np.ndarray, family: str, tag_id: int, corners_px):
     shift = np.array([[1.0, 0, -x0], [0, 1.0, -y0], [0, 0, 1.0]])
     W = (shift @ H @ A).astype(np.float32)
     W /= W[2, 2]
+    criteria = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, ITERATIONS, EPSILON)
     try:
-        cc, W = cv2.findTransformECC(template, crop, W, cv2.MOTION_HOMOGRAPHY,
-                                    (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS,
-                                     ITERATIONS, EPSILON), None, GAUSS_SIZE)
+        if coarse:
+            _, W = cv2.findTransformECC(template, crop, W, cv2.MOTION_HOMOGRAPHY, criteria, None,
+                                        COARSE_GAUSS_SIZE)
+        cc, W = cv2.findTransformECC(template, crop, W, cv2.MOTION_HOMOGRAPHY, criteria, None,
+                                     GAUSS_SIZE)
     except cv2.error:
         return None
     if cc < MIN_CORRELATION:  # not the tag we think (covered in part, or a poor start)
@@ -94,6 +112,7 @@ def align_tag(image: np.ndarray, family: str, tag_id: int, corners_px):
     if np.any(pts[:, 2] <= 0):
         return None
     pts = pts[:, :2] / pts[:, 2:]
-    if not np.all(np.isfinite(pts)) or np.abs(pts[:4] - corners).max() > MAX_MOVE_PX:
+    if not np.all(np.isfinite(pts)) or np.abs(pts[:4] - corners).max() > MAX_MOVE_PX * (
+            3 if coarse else 1):
         return None
     return pts[:4], pts[4]

@@ -25,7 +25,9 @@ _TO_CORNER_ORDER = [1, 0, 3, 2]
 
 #: Corner refinements: OpenCV's own, or ``"edges"``: aruco's unrefined corners, then the four
 #: outer edges refitted by :func:`detect.refine.refine_quad_edges` (the most accurate).
-#: ``"template"``: aruco's unrefined corners, then the whole pattern aligned (:mod:`detect.align`).
+#: ``"template"``: aruco's unrefined corners, then the whole pattern aligned (:mod:`detect.align`);
+#: ``"edges"`` is sharp on noise-free frames but can go a pixel or more astray on Monte Carlo
+#: noise when it starts from aruco's unrefined corners.
 REFINEMENTS = {
     "template": cv2.aruco.CORNER_REFINE_NONE,
     "edges": cv2.aruco.CORNER_REFINE_NONE,
@@ -83,12 +85,20 @@ class ArucoBackend:
             return []
         quads_aruco = np.asarray(corners, float).reshape(-1, 4, 2)
         quads = quads_aruco[:, _TO_CORNER_ORDER]
-        if self.options["refinement"] in ("edges", "template"):
+        if self.options["refinement"] == "edges":
             quads = refine_quads(image, quads, CELLS_ACROSS[self.family], passes=2)
         centers = [homography_center(q) for q in quads]
         if self.options["refinement"] == "template":
             for k, tag_id in enumerate(ids.ravel()):
-                fit = align_tag(image, self.family, int(tag_id), quads[k])
+                fit = align_tag(image, self.family, int(tag_id), quads[k], coarse=True)
+                # One raw corner far off (snapped to a shadow or the ground's pattern): start
+                # again with it replaced by the parallelogram of the other three.
+                for bad in range(4) if fit is None else ():
+                    start = quads[k].copy()
+                    start[bad] = start[bad - 1] + start[(bad + 1) % 4] - start[(bad + 2) % 4]
+                    fit = align_tag(image, self.family, int(tag_id), start, coarse=True)
+                    if fit is not None:
+                        break
                 if fit is not None:
                     quads[k], centers[k] = fit
         found = []

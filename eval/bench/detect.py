@@ -1,8 +1,8 @@
 """Detection benchmark: time per frame on one core and centre error, every backend on the same frames.
 
     python -m eval.bench.detect                       # synthetic exact frames (no renderer needed)
-    python -m eval.bench.detect --dataset DIR         # a dataset from p3p render (ground truth
-                                                      # from DIR/frames.jsonl)
+    python -m eval.bench.detect --dataset DIR [DIR ...]  # datasets from p3p render (ground
+                                                      # truth from DIR/frames.jsonl), pooled
     python -m eval.bench.detect --render paper-crossing --quality shaded --spp 16 --frames 20
 
 Rows: the upstream library with its default options and tuned ones (quad_decimate,
@@ -99,6 +99,23 @@ def run_config(backend, options, family, frames, repeats, control_ids):
             "cpu_ms": 1e3 * float(np.mean(cpu)), "wall_ms": 1e3 * float(np.mean(wall))}
 
 
+def _pool(parts, n_frames):
+    """Results of several datasets as one: counts added, RMS and means weighted."""
+    tags = np.array([p["found"] for p in parts], float)
+    frames = np.array(n_frames, float)
+    out = {k: sum(p[k] for p in parts) for k in ("found", "visible", "other")}
+    for k in ("centre_rms", "corner_rms"):
+        out[k] = float(np.sqrt(np.nansum(tags * np.array([p[k] for p in parts]) ** 2)
+                               / max(tags.sum(), 1)))
+    out["centre_max"] = float(np.nanmax([p["centre_max"] for p in parts]))
+    for k in ("cpu_ms", "wall_ms"):
+        out[k] = float((frames * np.array([p[k] for p in parts])).sum() / frames.sum())
+    out["note"] = "".join(p["note"] for p in parts[:1]) if len(parts) == 1 else (
+        f" ({sum(int(p['note'].split('(')[1].split()[0]) for p in parts)} whole-frame scans)"
+        if parts[0]["note"] else "")
+    return out
+
+
 def print_table(rows, title):
     head = ("configuration", "tags found", "centre RMS px", "centre max px", "corner RMS px",
             "CPU ms/frame", "wall ms/frame")
@@ -118,7 +135,9 @@ def print_table(rows, title):
 
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(prog="python -m eval.bench.detect", description=__doc__.split("\n")[0])
-    p.add_argument("--dataset", type=Path, help="a dataset folder with frames.jsonl ground truth")
+    p.add_argument("--dataset", type=Path, nargs="+",
+                   help="dataset folders with frames.jsonl ground truth (frames pooled; "
+                        "one tag family and camera size)")
     p.add_argument("--render", metavar="SCENE", help="render SCENE first (needs render/ and Mitsuba)")
     p.add_argument("--quality", default="shaded", help="render quality (default shaded)")
     p.add_argument("--spp", type=int, default=16, help="render samples per pixel (default 16)")
@@ -133,29 +152,31 @@ def main(argv=None) -> int:
         from render import render_sequence  # eval/ may use render/; detect/ never does
 
         tmp = tempfile.TemporaryDirectory(prefix="bench-detect-")
-        root = Path(tmp.name) / args.render
-        render_sequence(args.render, root, frames=args.frames, quality=args.quality,
+        roots = [Path(tmp.name) / args.render]
+        render_sequence(args.render, roots[0], frames=args.frames, quality=args.quality,
                         spp=args.spp, progress=True)
         source = f"{args.render} rendered by Mitsuba, {args.quality}, {args.spp} spp"
     elif args.dataset:
-        root = args.dataset
-        source = f"dataset {root}"
+        roots = args.dataset
+        source = "datasets " + ", ".join(str(r) for r in roots)
     else:
         from detect.synthetic import write_synthetic_dataset
 
         tmp = tempfile.TemporaryDirectory(prefix="bench-detect-")
-        root = write_synthetic_dataset(Path(tmp.name) / "synthetic", n_frames=args.frames,
-                                       noise_sigma=args.noise)
+        roots = [write_synthetic_dataset(Path(tmp.name) / "synthetic", n_frames=args.frames,
+                                         noise_sigma=args.noise)]
         source = (f"synthetic exact frames (box-filtered, 8x8 jittered samples per pixel, "
                   f"noise sigma {args.noise})")
-    dataset, frames = load_frames(root, args.frames)
-    family = dataset.families[0]
-    h, w = frames[0][0].shape
+    pooled = [load_frames(root, args.frames) for root in roots]
+    family = pooled[0][0].families[0]
+    h, w = pooled[0][1][0][0].shape
+    n_frames = sum(len(frames) for _, frames in pooled)
     rows = []
     for label, backend, options in CONFIGS:
-        rows.append((label, run_config(backend, options, family, frames, args.repeats,
-                                       dataset.control_ids)))
-    print_table(rows, f"Detection on {len(frames)} frames {w}x{h} of {source}; {family}; "
+        parts = [run_config(backend, options, family, frames, args.repeats, dataset.control_ids)
+                 for dataset, frames in pooled]
+        rows.append((label, _pool(parts, [len(f) for _, f in pooled])))
+    print_table(rows, f"Detection on {n_frames} frames {w}x{h} of {source}; {family}; "
                       f"one core, median of {args.repeats} runs per frame")
     if tmp is not None:
         tmp.cleanup()
