@@ -9,11 +9,12 @@ is invariant to gain and offset of the intensities, so shading and exposure do n
 tag's centre and corners are then the images of the cell-space centre and corners through the
 aligned homography: exact projections for a planar tag under a pinhole camera.
 
-The template covers the black square and its white quiet zone (one cell, as libapriltag's own
-tag images have), so what lies beyond the tag does not enter the fit. Its pixel edges fall on
-cell edges, so it is sharp; the image is sampled at the template's pixels by bilinear
-interpolation. On 640x480 frames rendered with 16 Monte Carlo samples per pixel the centres
-then come out about 0.027 px RMS from the truth, which is close to what the pixel noise allows.
+The template covers the black square and half of its white quiet zone (libapriltag's own tag
+images have one cell), so what lies beyond the tag does not enter the fit. Its pixel edges fall
+on cell edges, so it is sharp; the image is sampled at the template's pixels by bilinear
+interpolation. On 640x480 frames rendered with 16 Monte Carlo samples per pixel the centres then
+come out about 0.029 px RMS from the truth, close to what the pixel noise allows (the same
+scenes at 64 samples per pixel: about 0.02 px).
 """
 
 from __future__ import annotations
@@ -29,13 +30,17 @@ from .families import CELLS_ACROSS
 #: (oversampling by 2 gains about 0.001 px for four times the work).
 MIN_PX_PER_CELL, MAX_PX_PER_CELL = 3, 8
 OVERSAMPLE = 1.0
-#: How far (cells) the template reaches into the white quiet zone: all of libapriltag's one-cell
-#: border (on 16-spp renders 0.027 px RMS, against 0.029 px for half of it).
-QUIET_CELLS = 1.0
+#: How far (cells) the template reaches into the white quiet zone. Half of libapriltag's one-cell
+#: border: on Mitsuba renders 0.015/0.017 px RMS (clean) and 0.029 px (shaded, 16 spp); all of
+#: it gives 0.017/0.020 and 0.027 px.
+QUIET_CELLS = 0.5
 #: ECC settings: Gaussian pre-filter size (1 = none: the template and the image are on different
-#: pixel grids, so the same kernel blurs them differently; 3 costs 0.002 px on 16-spp renders),
-#: iterations and convergence threshold.
+#: pixel grids, so the same kernel blurs them differently; 3 is 0.003 px worse on 16-spp renders
+#: and 0.002 px better on clean ones), iterations and convergence threshold.
 GAUSS_SIZE, ITERATIONS, EPSILON = 1, 15, 1e-4
+#: On clean frames (pixel noise below NOISY_LEVELS intensity levels) a 3-pixel pre-filter is
+#: better: 0.013 against 0.015 px RMS on clean Mitsuba renders.
+CLEAN_GAUSS_SIZE, NOISY_LEVELS = 3, 2.0
 #: Pre-filter of the first, coarse alignment (``align_tag(..., coarse=True)``).
 COARSE_GAUSS_SIZE = 7
 #: A fit that moves a corner further than this (pixels) from the detector's is rejected, and so
@@ -52,11 +57,8 @@ def _template(family: str, tag_id: int, px_per_cell: int):
 
     cells = tag_cells(family, tag_id)
     m = cells.shape[0]
-    s = float(px_per_cell)
-    # Template pixel edges on cell edges: a sharp template (partly covered pixels cost accuracy).
-    margin_px = max(1, int(round(QUIET_CELLS * s)))
-    lo = -margin_px / s
-    n = m * px_per_cell + 2 * margin_px
+    lo, s = -QUIET_CELLS, float(px_per_cell)
+    n = int(round((m + 2 * QUIET_CELLS) * s))
     # Template pixel (x, y) is centred on cell coordinates (lo + (x + 0.5) / s, ...).
     A = np.array([[1 / s, 0, lo + 0.5 / s], [0, 1 / s, lo + 0.5 / s], [0, 0, 1.0]])
     image = render_tags((n, n), [(cells, np.linalg.inv(A))], supersample=8, background=255.0,
@@ -64,6 +66,16 @@ def _template(family: str, tag_id: int, px_per_cell: int):
     image = image.astype(np.float32)
     image.setflags(write=False)
     return image, A
+
+
+def _prefilter(crop: np.ndarray) -> int:
+    """ECC pre-filter for this crop: GAUSS_SIZE on noisy pixels, CLEAN_GAUSS_SIZE on clean ones.
+
+    The noise is the robust spread of the crop around its 3x3 median (intensity levels).
+    """
+    u8 = np.clip(crop, 0, 255).astype(np.uint8)
+    noise = 1.4826 * float(np.median(np.abs(crop - cv2.medianBlur(u8, 3).astype(np.float32))))
+    return CLEAN_GAUSS_SIZE if noise < NOISY_LEVELS else GAUSS_SIZE
 
 
 def align_tag(image: np.ndarray, family: str, tag_id: int, corners_px, *,
@@ -101,7 +113,7 @@ def align_tag(image: np.ndarray, family: str, tag_id: int, corners_px, *,
             _, W = cv2.findTransformECC(template, crop, W, cv2.MOTION_HOMOGRAPHY, criteria, None,
                                         COARSE_GAUSS_SIZE)
         cc, W = cv2.findTransformECC(template, crop, W, cv2.MOTION_HOMOGRAPHY, criteria, None,
-                                     GAUSS_SIZE)
+                                     _prefilter(crop))
     except cv2.error:
         return None
     if cc < MIN_CORRELATION:  # not the tag we think (covered in part, or a poor start)
