@@ -12,10 +12,11 @@ from track import Estimate, RieckTracker, TrackerConfig
 
 
 class DampedTracker:
-    """A user's tracker: basic-iteration only, returning the same Estimate type."""
+    """A user's tracker, delegating to the full Rieck tracker: its estimates must then be the
+    built-in ``rieck``'s, frame for frame, which checks that the plugin path loses nothing."""
 
     def __init__(self, points_world):
-        self._inner = RieckTracker(points_world, TrackerConfig(lock=False))
+        self._inner = RieckTracker(points_world, TrackerConfig())
 
     def reset(self, C_world):
         self._inner.reset(C_world)
@@ -61,8 +62,9 @@ def test_a_plugin_runs_beside_a_builtin_and_is_evaluated(dataset_copy, capsys):
     ev = evaluate(dataset_copy)
     assert f"{HERE}:DampedTracker" in ev.metrics["methods"]
     assert f"| {HERE}:DampedTracker |" in (dataset_copy / "report.md").read_text()
-    far = np.abs(ev.distance_R) > 0.1
-    assert np.median(ev.errors[f"{HERE}:DampedTracker"].position[far]) < 0.05
+    mine, builtin = ev.errors[f"{HERE}:DampedTracker"], ev.errors["rieck"]
+    assert np.array_equal(mine.C_world, builtin.C_world)
+    assert ev.metrics["methods"][f"{HERE}:DampedTracker"] == ev.metrics["methods"]["rieck"]
 
 
 def test_a_plugin_that_raises_loses_that_frame_and_the_others_go_on(dataset_copy):
