@@ -131,18 +131,23 @@ def build_parser() -> argparse.ArgumentParser:
 # -- p3p render / p3p dataset: thin wrappers over render.render_sequence / render_datasets ------
 def add_render_commands(sub) -> None:
     """Register ``p3p render`` (one sequence) and ``p3p dataset`` (many, in parallel)."""
-    common = argparse.ArgumentParser(add_help=False)
-    common.add_argument("--frames", type=int, default=None, metavar="N",
-                        help="render N frames spread evenly over the trajectory (default: all)")
-    common.add_argument("--quality", choices=("clean", "shaded"), default="clean",
-                        help="clean: noise-free albedo (fast); shaded: light, shadows, Monte Carlo")
-    common.add_argument("--variant", default=None,
-                        help="Mitsuba variant (default: cuda_ad_rgb on a GPU, else llvm_ad_rgb, "
-                             "else scalar_rgb)")
-    common.add_argument("--spp", type=int, default=None,
-                        help="samples per pixel (default: 4 clean, 16 shaded)")
-    common.add_argument("--no-progress", action="store_true", help="no progress bar")
+    def settings(quality_default):  # a fresh parent per command: they share no defaults
+        common = argparse.ArgumentParser(add_help=False)
+        common.add_argument("--frames", type=int, default=None, metavar="N",
+                            help="render N frames spread evenly over the trajectory "
+                                 "(default: all)")
+        common.add_argument("--quality", choices=("clean", "shaded"), default=quality_default,
+                            help="clean: noise-free albedo (fast; the default); shaded: light, "
+                                 "shadows, Monte Carlo")
+        common.add_argument("--variant", default=None,
+                            help="Mitsuba variant (default: cuda_ad_rgb on a GPU, else "
+                                 "llvm_ad_rgb, else scalar_rgb)")
+        common.add_argument("--spp", type=int, default=None,
+                            help="samples per pixel (default: 4 clean, 16 shaded)")
+        common.add_argument("--no-progress", action="store_true", help="no progress bar")
+        return common
 
+    common = settings("clean")
     p = sub.add_parser("render", parents=[common],
                        help="render one scene into a dataset folder (resumes an interrupted run)")
     p.add_argument("--scene", required=True, metavar="PRESET_OR_FILE",
@@ -152,11 +157,35 @@ def add_render_commands(sub) -> None:
                    help="replace a different render found in DIR")
     p.set_defaults(func=_cmd_render)
 
-    p = sub.add_parser("dataset", parents=[common],
-                       help="render several scenes, each into ROOT/<scene name>, in parallel")
-    p.add_argument("--scenes", nargs="+", required=True, metavar="PRESET_OR_FILE")
+    p = sub.add_parser(
+        "dataset", parents=[settings(None)],
+        help="render many sequences into ROOT/<id>, in parallel processes or on a Ray cluster",
+        description="Render several scenes (each into ROOT/<scene name>) or a sweep file's "
+                    "sequences (each into ROOT/<sequence id>; see render/README.md). Sequences "
+                    "complete on disk are skipped and partial ones resumed, so rerunning the "
+                    "same command finishes an interrupted run; a failed sequence is retried, "
+                    "then reported while the others go on. ROOT/manifest.jsonl has one line per "
+                    "sequence (status, frames, seconds, node).")
+    what = p.add_mutually_exclusive_group(required=True)
+    what.add_argument("--scenes", nargs="+", metavar="PRESET_OR_FILE")
+    what.add_argument("--sweep", metavar="SWEEP.toml",
+                      help="a sweep file: scenes x trajectories x seeds (its [render] settings "
+                           "are overridden by --frames, --quality, --spp, --variant)")
     p.add_argument("--out", required=True, metavar="ROOT")
-    p.add_argument("--jobs", type=int, default=1, metavar="N", help="parallel processes")
+    p.add_argument("--engine", choices=("local", "ray"), default="local",
+                   help="local: processes on this machine (default); ray: one Ray task per "
+                        "sequence (pip install '.[cluster]')")
+    p.add_argument("--address", default=None, metavar="auto|HOST:PORT",
+                   help="ray: join this running cluster (default: start a local one for the "
+                        "run); ROOT must be on a filesystem every node shares")
+    p.add_argument("--jobs", type=int, default=None, metavar="N",
+                   help="sequences at a time (default: 1 local; ray: cluster CPUs / "
+                        "--cpus-per-task)")
+    p.add_argument("--cpus-per-task", type=int, default=1, metavar="C",
+                   help="ray: CPUs each task reserves and Dr.Jit threads it uses (default 1); "
+                        "a task also reserves one GPU with --variant cuda_ad_rgb")
+    p.add_argument("--retries", type=int, default=2, metavar="K",
+                   help="run a failed sequence again up to K times (default 2)")
     p.set_defaults(func=_cmd_dataset)
 
     p = sub.add_parser("scenes", help="list the scene presets")
@@ -192,12 +221,25 @@ def _cmd_render(args) -> int:
 @_one_line_errors
 def _cmd_dataset(args) -> int:
     import render
+    from render.dataset import render_dataset
+    from render.sweep import expand_sweep
 
-    results = render.render_datasets(args.scenes, args.out, jobs=args.jobs, frames=args.frames,
-                                     quality=args.quality, variant=args.variant, spp=args.spp,
-                                     progress=not args.no_progress)
-    for r in results:
-        print(f"{r['out_dir']}: {r['frames']} frames ({r['rendered']} rendered)")
+    engine = dict(engine=args.engine, jobs=args.jobs, address=args.address,
+                  cpus_per_task=args.cpus_per_task, retries=args.retries,
+                  progress=not args.no_progress)
+    if args.scenes:
+        results = render.render_datasets(args.scenes, args.out, frames=args.frames,
+                                         quality=args.quality or "clean", variant=args.variant,
+                                         spp=args.spp, **engine)
+        for r in results:
+            print(f"{r['out_dir']}: {r['frames']} frames ({r['rendered']} rendered)")
+        return 0
+    planned = expand_sweep(args.sweep, args.out, frames=args.frames, quality=args.quality,
+                           variant=args.variant, spp=args.spp)
+    run = render_dataset(planned, args.out, **engine)
+    print(f"{run.root}: {len(run.records)} sequences ({run.rendered} rendered, {run.skipped} "
+          f"already complete, {run.retried} retries) in {run.seconds:.1f} s; manifest "
+          f"{run.root / 'manifest.jsonl'}")
     return 0
 
 

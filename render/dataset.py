@@ -1,16 +1,21 @@
-"""Many sequences: each one is a self-contained :class:`RenderJob`, run in parallel processes.
+"""Many sequences: each one is a self-contained :class:`RenderJob`, run by an engine.
 
-A job names its scene (preset name or TOML path), its output folder and its settings, and
-nothing else: it can be pickled and run anywhere that has the project installed, which is what a
-distributed engine would need later. Jobs resume like single renders do.
+A job names its scene (preset name, TOML path, or the scene table itself), its output folder and
+its settings, and nothing else: it can be pickled and run anywhere that has the project
+installed. :func:`render_dataset` runs planned sequences (:mod:`render.sweep`) on an engine
+(:mod:`render.engines`: ``local`` processes or ``ray`` tasks), skips those complete on disk,
+resumes partial ones, retries failed ones a bounded number of times and keeps
+``ROOT/manifest.jsonl`` (:mod:`render.manifest`) up to date. :func:`render_datasets` is the
+``--scenes`` form that also writes ``ROOT/datasets.json``.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import os
-from concurrent.futures import ProcessPoolExecutor, as_completed
+import socket
+import time
 from dataclasses import asdict, dataclass
-from multiprocessing import get_context
 from pathlib import Path
 
 import scenes
@@ -18,27 +23,45 @@ import scenes
 from .errors import RenderError
 from .files import atomic_write_json
 
+INJECTED_FAILURE = "injected failure (test hook)"
+
 
 @dataclass(frozen=True)
 class RenderJob:
-    scene: str
+    scene: str | dict
     out_dir: str
     frames: int | None = None
     quality: str = "clean"
     variant: str | None = None
     spp: int | None = None
     threads: int | None = None
+    source: str | None = None  # where a scene table came from (metadata.json's scene_source)
 
 
 def run_job(job: RenderJob, progress: bool = False) -> dict:
     """Render one job (in this process); returns a JSON-able summary."""
     from .sequence import render_sequence
 
-    r = render_sequence(job.scene, job.out_dir, frames=job.frames, quality=job.quality,
+    scene = job.scene
+    if isinstance(scene, dict):
+        scene = scenes.load(scene)
+        if job.source:
+            scene = dataclasses.replace(scene, source=job.source)
+    r = render_sequence(scene, job.out_dir, frames=job.frames, quality=job.quality,
                         variant=job.variant, spp=job.spp, threads=job.threads, progress=progress)
-    return {"scene": job.scene, "out_dir": str(r.out_dir), "frames": r.frames,
+    return {"scene": job.source or job.scene, "out_dir": str(r.out_dir), "frames": r.frames,
             "rendered": r.rendered, "skipped": r.skipped, "variant": r.variant,
             "seconds": round(r.seconds, 3)}
+
+
+def run_task(job: RenderJob, inject_failure: bool = False) -> dict:
+    """What an engine runs for one sequence (a worker process or a Ray task): :func:`run_job`
+    plus the node it ran on. ``inject_failure`` (tests only) fails this attempt up front."""
+    if inject_failure:
+        raise RenderError(INJECTED_FAILURE)
+    out = run_job(job)
+    out["node"] = socket.gethostname()
+    return out
 
 
 def plan_jobs(scene_names, out_root, *, frames=None, quality="clean", variant=None, spp=None,
@@ -61,51 +84,208 @@ def plan_jobs(scene_names, out_root, *, frames=None, quality="clean", variant=No
     return planned
 
 
+@dataclass
+class DatasetRun:
+    """What :func:`render_dataset` did: the manifest records of this dataset's sequences."""
+
+    root: Path
+    records: list[dict]
+    rendered: int    # sequences rendered (in full or the rest of a partial one) by this run
+    skipped: int     # found complete on disk
+    retried: int     # attempts repeated after a failure
+    seconds: float
+
+    @property
+    def failed(self) -> list[dict]:
+        return [r for r in self.records if r["status"] != "done"]
+
+
+def check_output_root(root) -> Path:
+    """Create ``root`` when missing; raise :class:`RenderError` when it is a file or not
+    writable from here."""
+    root = Path(root)
+    if root.exists() and not root.is_dir():
+        raise RenderError(f"--out {root} is a file; give a folder (created when missing)")
+    try:
+        root.mkdir(parents=True, exist_ok=True)
+        probe = root / f".write-check-{os.getpid()}"
+        probe.write_bytes(b"")
+        probe.unlink()
+    except OSError as exc:
+        raise RenderError(f"--out {root} cannot be written here ({exc.strerror or exc}); give "
+                          "a folder this user can write") from None
+    return root
+
+
+def render_dataset(planned, root, *, engine: str = "local", jobs: int | None = None,
+                   address: str | None = None, cpus_per_task: int = 1, retries: int = 2,
+                   progress: bool = True, _inject_failures=(), _stop_after: int | None = None,
+                   ) -> DatasetRun:
+    """Render the planned sequences (:mod:`render.sweep`) into ``root/<id>/`` on ``engine``.
+
+    Parameters
+    ----------
+    engine : ``"local"`` (``jobs`` worker processes; in this process when ``jobs`` is 1) or
+        ``"ray"`` (one Ray task per sequence on the cluster at ``address``, ``"auto"`` or
+        ``HOST:PORT``; a local cluster started here when None). See :mod:`render.engines`.
+    jobs : sequences at a time (default: 1 for local, the cluster's CPUs / ``cpus_per_task``
+        for ray).
+    cpus_per_task : CPUs each Ray task reserves; Dr.Jit's threads in the task are capped to it.
+    retries : a failed sequence is run again up to this many times, then recorded ``failed``
+        while the others go on.
+
+    A sequence whose folder holds its complete render (same fingerprint, every image) is
+    skipped; a partial one is resumed. ``root/manifest.jsonl`` gets one line per sequence as it
+    finishes. Raises :class:`RenderError` after all ran if any failed, naming each.
+    ``_inject_failures`` (ids whose first attempt fails) and ``_stop_after`` (raise
+    KeyboardInterrupt after that many sequences finished) are test hooks.
+    """
+    from .engines import make_engine
+    from .manifest import Manifest
+    from .sequence import completed_render
+
+    t_start = time.perf_counter()
+    if retries < 0:
+        raise RenderError(f"--retries must be >= 0, got {retries}")
+    if jobs is not None and jobs < 1:
+        raise RenderError(f"--jobs must be >= 1, got {jobs}")
+    planned = list(planned)
+    if not planned:
+        raise RenderError("no sequences to render")
+    ids = [p.id for p in planned]
+    if len(set(ids)) != len(ids):
+        dup = next(i for i in ids if ids.count(i) > 1)
+        raise RenderError(f"two sequences have the id {dup!r}")
+    root = check_output_root(root)
+    manifest = Manifest(root, ids)
+
+    def record(p, status, *, error=None, result=None, attempts=0, seconds=None, node=None):
+        result = result or {}
+        return {"id": p.id, "out_dir": os.path.relpath(p.job.out_dir, root), "scene": p.source,
+                "scene_sha256": p.scene_sha256, "seed": p.seed, "status": status,
+                "error": error, "frames": result.get("frames"),
+                "rendered": result.get("rendered", 0),
+                "seconds": round(seconds if seconds is not None else result.get("seconds", 0.0), 3),
+                "node": result.get("node", node), "attempts": attempts,
+                "variant": result.get("variant"), "fingerprint": p.fingerprint}
+
+    todo, skipped = [], 0
+    for p in planned:
+        meta = completed_render(p.job.out_dir, p.fingerprint)
+        if meta is None:
+            todo.append(p)
+            continue
+        skipped += 1
+        old = manifest.get(p.id)
+        if not (old and old.get("status") == "done" and old.get("fingerprint") == p.fingerprint
+                and old.get("scene_sha256") == p.scene_sha256):
+            # complete on disk but not (or not so) in the manifest: a run stopped in between
+            manifest.records[p.id] = record(
+                p, "done", result={"frames": meta.get("frames"), "rendered": 0,
+                                   "variant": meta.get("variant")},
+                seconds=meta.get("render_seconds", 0.0))
+    if skipped:
+        manifest.write()
+
+    run = DatasetRun(root, [], 0, skipped, 0, 0.0)
+    bar = None
+    if todo:
+        eng = make_engine(engine, jobs=jobs, address=address, cpus_per_task=cpus_per_task,
+                          variant=planned[0].job.variant)
+        inject = set(_inject_failures)
+        queue = [(p, 1) for p in todo]
+        inflight: dict = {}  # handle -> (planned, attempt, start time)
+        n_done = n_failed = 0
+        if progress:
+            from tqdm import tqdm
+
+            bar = tqdm(total=len(planned), initial=skipped, unit="seq", desc="dataset",
+                       dynamic_ncols=True)
+        try:
+            eng.check_root(root)
+            while queue or inflight:
+                while queue and len(inflight) < eng.slots:
+                    p, attempt = queue.pop(0)
+                    job = dataclasses.replace(p.job, threads=eng.threads)
+                    h = eng.submit(run_task, job, attempt == 1 and p.id in inject)
+                    inflight[h] = (p, attempt, time.perf_counter())
+                if bar is not None:
+                    bar.set_postfix_str(f"done {skipped + n_done}, failed {n_failed}, "
+                                        f"running {len(inflight)}", refresh=True)
+                for h, ok, value in eng.wait(list(inflight), timeout=0.5):
+                    p, attempt, t0 = inflight.pop(h)
+                    if ok:
+                        manifest.set(record(p, "done", result=value, attempts=attempt))
+                        n_done += 1
+                    elif attempt <= retries:
+                        run.retried += 1
+                        queue.append((p, attempt + 1))
+                        continue
+                    else:
+                        error, node = value
+                        manifest.set(record(p, "failed", error=error, attempts=attempt,
+                                            seconds=time.perf_counter() - t0, node=node))
+                        n_failed += 1
+                    if bar is not None:
+                        bar.update(1)
+                    if _stop_after is not None and n_done + n_failed >= _stop_after:
+                        raise KeyboardInterrupt
+        except BaseException:
+            eng.cancel(list(inflight))
+            raise
+        finally:
+            if bar is not None:
+                bar.set_postfix_str(f"done {skipped + n_done}, failed {n_failed}, running 0")
+                bar.close()
+            eng.close()
+        run.rendered = n_done
+    run.records = [manifest.get(p.id) for p in planned]
+    run.seconds = time.perf_counter() - t_start
+    failed = run.failed
+    if failed:
+        raise RenderError(f"{len(failed)} of {len(planned)} sequences failed: "
+                          + "; ".join(f"{r['id']}: {r['error']}" for r in failed)
+                          + f" (see {manifest.path}; rerun the same command to retry them)")
+    return run
+
+
 def render_datasets(scene_names, out_root, *, jobs: int = 1, frames=None, quality="clean",
-                    variant=None, spp=None, progress: bool = True) -> list[dict]:
-    """Render several scenes into ``out_root``, ``jobs`` processes at a time.
+                    variant=None, spp=None, progress: bool = True, engine: str = "local",
+                    address: str | None = None, cpus_per_task: int = 1,
+                    retries: int = 2) -> list[dict]:
+    """Render several scenes into ``out_root/<scene name>``, ``jobs`` at a time (see
+    :func:`render_dataset` for the engines, skipping, retries and the manifest).
 
     Writes ``out_root/datasets.json`` listing the sequences. Raises :class:`RenderError` after
     all jobs ran if any failed, naming each failed scene and its error.
     """
-    if jobs < 1:
-        raise RenderError(f"--jobs must be >= 1, got {jobs}")
-    planned = plan_jobs(scene_names, out_root, frames=frames, quality=quality, variant=variant,
-                        spp=spp, jobs=jobs)
-    Path(out_root).mkdir(parents=True, exist_ok=True)
-    results, failures = [None] * len(planned), []
-    bar = None
-    if progress:
-        from tqdm import tqdm
+    from .sweep import plan_scenes
 
-        bar = tqdm(total=len(planned), unit="sequence", desc="datasets")
+    if jobs is not None and jobs < 1:
+        raise RenderError(f"--jobs must be >= 1, got {jobs}")
+    planned = plan_scenes(scene_names, out_root, frames=frames, quality=quality,
+                          variant=variant, spp=spp)
+    error = None
     try:
-        if jobs == 1:
-            for i, job in enumerate(planned):
-                try:
-                    results[i] = run_job(job, progress=progress)
-                except (RenderError, scenes.SceneError) as exc:
-                    failures.append(f"{job.scene}: {exc}")
-                if bar is not None:
-                    bar.update(1)
-        else:
-            with ProcessPoolExecutor(max_workers=jobs, mp_context=get_context("spawn")) as pool:
-                futures = {pool.submit(run_job, job): i for i, job in enumerate(planned)}
-                for fut in as_completed(futures):
-                    i = futures[fut]
-                    try:
-                        results[i] = fut.result()
-                    except (RenderError, scenes.SceneError) as exc:
-                        failures.append(f"{planned[i].scene}: {exc}")
-                    if bar is not None:
-                        bar.update(1)
-    finally:
-        if bar is not None:
-            bar.close()
+        run = render_dataset(planned, out_root, engine=engine, jobs=jobs, address=address,
+                             cpus_per_task=cpus_per_task, retries=retries, progress=progress)
+        records = run.records
+    except RenderError as exc:
+        from .manifest import Manifest
+
+        if not (Path(out_root) / "manifest.jsonl").exists():
+            raise
+        error = exc
+        m = Manifest(out_root, [p.id for p in planned])
+        records = [m.get(p.id) for p in planned]
+    results = [{"scene": p.source, "out_dir": p.job.out_dir, "frames": r["frames"],
+                "rendered": r["rendered"], "variant": r["variant"], "seconds": r["seconds"],
+                "node": r["node"]}
+               for p, r in zip(planned, records) if r and r["status"] == "done"]
+    failures = [f"{r['id']}: {r['error']}" for r in records if r and r["status"] != "done"]
     atomic_write_json(Path(out_root) / "datasets.json",
-                      {"sequences": [r for r in results if r is not None],
-                       "jobs": [asdict(j) for j in planned], "failed": failures})
-    if failures:
-        raise RenderError(f"{len(failures)} of {len(planned)} sequences failed: "
-                          + "; ".join(failures))
+                      {"sequences": results, "jobs": [asdict(p.job) for p in planned],
+                       "failed": failures})
+    if error is not None:
+        raise error
     return results

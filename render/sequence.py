@@ -88,6 +88,35 @@ def _fingerprint(job: dict) -> str:
     return hashlib.sha256(json.dumps(job, sort_keys=True).encode()).hexdigest()[:16]
 
 
+def _plan(scene: Scene, frames, quality: str, spp: int):
+    indices = scene.frame_indices(frames)
+    if frames is not None and frames >= len(scene.trajectory):
+        frames = None  # all of them: the same job as leaving --frames out
+    job = _job(scene, indices, quality, spp, frames)
+    return indices, job, _fingerprint(job)
+
+
+def render_fingerprint(scene: Scene, *, frames: int | None = None, quality: str = "clean",
+                       spp: int | None = None) -> str:
+    """The ``fingerprint`` that :func:`render_sequence` writes to ``metadata.json`` for these
+    settings: equal fingerprints mean equal images, so a folder holding it complete is done."""
+    if quality not in QUALITIES:
+        raise RenderError(f"--quality {quality!r} is unknown; use one of {', '.join(QUALITIES)}")
+    return _plan(scene, frames, quality, int(spp or QUALITIES[quality]["spp"]))[2]
+
+
+def completed_render(out_dir: str | os.PathLike, fingerprint: str) -> dict | None:
+    """``out_dir``'s metadata when it holds the complete render ``fingerprint`` (every image on
+    disk), else None: a partial, different or missing render."""
+    out_dir = Path(out_dir)
+    meta = _read_meta(out_dir)
+    if not meta.get("complete") or meta.get("fingerprint") != fingerprint:
+        return None
+    if not all((out_dir / image_name(i)).exists() for i in range(int(meta.get("frames", 0)))):
+        return None
+    return meta
+
+
 def _encode_png(img_u8: np.ndarray) -> bytes:
     import cv2
 
@@ -169,11 +198,7 @@ def render_sequence(scene: Scene | str | os.PathLike, out_dir: str | os.PathLike
     if spp < 1:
         raise RenderError(f"--spp must be >= 1, got {spp}")
     out_dir = Path(out_dir)
-    indices = scene.frame_indices(frames)
-    if frames is not None and frames >= len(scene.trajectory):
-        frames = None  # all of them: the same job as leaving --frames out
-    job = _job(scene, indices, quality, spp, frames)
-    fingerprint = _fingerprint(job)
+    indices, job, fingerprint = _plan(scene, frames, quality, spp)
     _prepare(out_dir, job, fingerprint, overwrite)
     remove_stale_temporaries(out_dir)
     remove_stale_temporaries(out_dir / "images")

@@ -1,0 +1,57 @@
+"""``ROOT/manifest.jsonl``: one line per sequence of a dataset, rewritten atomically.
+
+    {"id", "out_dir" (relative to ROOT), "scene" (preset or file), "scene_sha256" (of the scene
+     as loaded, see metadata.json's "scene"), "seed", "status": "done" | "failed",
+     "error" (null when done), "frames", "rendered" (images rendered by the last run; 0 when
+     it found the sequence complete), "seconds" (of the last attempt), "node" (host name),
+     "attempts" (of the last run), "variant", "fingerprint"}
+
+A sequence has at most one line, in the order the dataset lists them; one that never finished
+(not started yet, or interrupted) has none. Every change rewrites the file through a temporary
+file and a rename, so an interrupted run leaves the previous complete manifest.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+from .files import atomic_write_bytes
+
+MANIFEST = "manifest.jsonl"
+
+
+class Manifest:
+    def __init__(self, root: str | Path, order: list[str]):
+        self.path = Path(root) / MANIFEST
+        self.order = {sid: i for i, sid in enumerate(order)}
+        self.records: dict[str, dict] = {}
+        if self.path.exists():
+            for line in self.path.read_text(encoding="utf-8").splitlines():
+                try:
+                    rec = json.loads(line)
+                except json.JSONDecodeError:
+                    continue  # a line a foreign writer cut short: the sequence is redone
+                if isinstance(rec, dict) and "id" in rec:
+                    self.records[rec["id"]] = rec
+
+    def get(self, seq_id: str) -> dict | None:
+        return self.records.get(seq_id)
+
+    def set(self, record: dict) -> None:
+        self.records[record["id"]] = record
+        self.write()
+
+    def write(self) -> None:
+        # sequences of this dataset in its order; lines of other (earlier) sweeps kept after them
+        ids = sorted(self.records, key=lambda s: (self.order.get(s, len(self.order)), s))
+        text = "".join(json.dumps(self.records[s]) + "\n" for s in ids)
+        atomic_write_bytes(self.path, text.encode("utf-8"))
+
+
+def read_manifest(root: str | Path) -> list[dict]:
+    """The records of ``ROOT/manifest.jsonl`` in file order (empty when there is none)."""
+    path = Path(root) / MANIFEST
+    if not path.exists():
+        return []
+    return [json.loads(line) for line in path.read_text(encoding="utf-8").splitlines() if line]

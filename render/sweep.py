@@ -1,0 +1,246 @@
+"""Sweep files: one TOML file that expands into many sequences, each with its own seed and id.
+
+    # every scene x every trajectory x 3 seeds = ROOT/<id>/ for 2 x 2 x 3 = 12 sequences
+    scenes = ["paper-crossing", "equilateral-crossing", "my_scene.toml"]  # presets or files
+    seeds = 3              # seeds per scene and trajectory (derived from `seed`), or a list
+    seed = 0               # base of the derived seeds (default 0)
+
+    [render]               # settings of every sequence (the command line's override them)
+    frames = 8
+    quality = "clean"      # or "shaded"
+    spp = 4
+    variant = "llvm_ad_rgb"
+
+    [scene]                # tables merged into every scene, key by key (here: small images)
+    camera = { width = 160, height = 120, fov_x_deg = 70.0 }
+
+    [trajectories]         # named trajectories replacing each scene's own (one or more segments)
+    crossing = [{ kind = "radial", theta_deg = 90, height_R = 2.5, rho_from_R = 1.35, rho_to_R = 0.65 }]
+    graze = [{ kind = "graze", theta_deg = 100, height_R = 2.5, half_length_R = 0.5 }]
+
+A sequence's id is ``<scene name>[-<trajectory>]-<k>`` (k = 000, 001, ... over the seeds); its
+seed is the k-th of ``seeds`` when that is a list, else derived from (``seed``, scene name,
+trajectory, k) by SHA-256, so it does not change when other scenes or seeds are added. Scene
+files are read relative to the sweep file. Every sequence's scene is loaded and validated when
+the sweep is expanded, before anything renders.
+"""
+
+from __future__ import annotations
+
+import copy
+import hashlib
+import json
+import re
+import tomllib
+from dataclasses import dataclass
+from pathlib import Path
+
+import scenes
+
+from .dataset import RenderJob
+from .errors import RenderError
+from .mitsuba_scene import QUALITIES
+from .sequence import render_fingerprint
+
+_TOP_KEYS = ("name", "description", "scenes", "seeds", "seed", "render", "scene", "trajectories")
+_RENDER_KEYS = ("frames", "quality", "spp", "variant")
+
+
+@dataclass(frozen=True)
+class PlannedSequence:
+    """One sequence of a dataset: what to render (``job``) and what the manifest records."""
+
+    id: str
+    job: RenderJob
+    seed: int
+    source: str          # the scene's preset name or file
+    scene_sha256: str    # of the scene as loaded (defaults filled in, the sweep's changes made)
+    fingerprint: str     # render_sequence's fingerprint of these settings (see metadata.json)
+
+
+def scene_sha256(config: dict) -> str:
+    """SHA-256 of a scene as loaded (``Scene.config``, the ``scene`` of metadata.json)."""
+    return hashlib.sha256(json.dumps(config, sort_keys=True).encode()).hexdigest()
+
+
+def derived_seed(base: int, scene_name: str, trajectory: str, k: int) -> int:
+    """A 31-bit seed that depends only on these four (not on the sweep's other entries)."""
+    h = hashlib.sha256(f"{base}:{scene_name}:{trajectory}:{k}".encode()).digest()
+    return int.from_bytes(h[:4], "little") & 0x7FFFFFFF
+
+
+def _safe_id(text: str) -> str:
+    return re.sub(r"[^A-Za-z0-9._-]+", "_", text).strip("._") or "scene"
+
+
+def _scene_table(name: str, base_dir: Path | None) -> tuple[dict, str]:
+    """The parsed TOML of a preset or file, and the path it was read from."""
+    text = str(name)
+    path = Path(text)
+    if base_dir is not None and not path.is_absolute() and (base_dir / path).exists():
+        path = base_dir / path
+    if not path.exists():
+        if path.suffix == ".toml" or "/" in text:
+            raise RenderError(f"scene file {text!r} does not exist (relative paths are read "
+                              f"from the sweep file's folder {base_dir})")
+        path = scenes.PRESET_DIR / f"{text}.toml"
+        if not path.exists():
+            raise RenderError(f"no preset named {text!r} and no such file; presets are: "
+                              f"{', '.join(scenes.presets())} (or give a path to a .toml file)")
+    try:
+        return tomllib.loads(path.read_text(encoding="utf-8")), str(path)
+    except tomllib.TOMLDecodeError as exc:
+        raise RenderError(f"{path}: not valid TOML: {exc}") from None
+
+
+def _merge(base: dict, changes: dict) -> dict:
+    out = copy.deepcopy(base)
+    for k, v in changes.items():
+        if isinstance(v, dict) and isinstance(out.get(k), dict):
+            out[k] = _merge(out[k], v)
+        else:
+            out[k] = copy.deepcopy(v)
+    return out
+
+
+def _settings(frames, quality, spp, variant) -> tuple:
+    if frames is not None and (isinstance(frames, bool) or not isinstance(frames, int)
+                               or frames < 1):
+        raise RenderError(f"frames must be a positive integer, got {frames!r}")
+    if quality not in QUALITIES:
+        raise RenderError(f"quality {quality!r} is unknown; use one of {', '.join(QUALITIES)}")
+    if spp is not None and (isinstance(spp, bool) or not isinstance(spp, int) or spp < 1):
+        raise RenderError(f"spp must be a positive integer, got {spp!r}")
+    if variant is not None and not isinstance(variant, str):
+        raise RenderError(f"variant must be a string such as 'llvm_ad_rgb', got {variant!r}")
+    return frames, quality, spp, variant
+
+
+def _plan_one(seq_id, scene_spec, source, out_root, frames, quality, spp, variant, threads):
+    """``scene_spec``: a preset name or file (``--scenes``) or a scene table (sweeps)."""
+    scene = scenes.load(scene_spec)  # SceneError names the field, before anything renders
+    job = RenderJob(scene_spec, str(Path(out_root) / seq_id), frames, quality, variant, spp,
+                    threads, source)
+    return PlannedSequence(seq_id, job, int(scene.seed), source, scene_sha256(scene.config),
+                           render_fingerprint(scene, frames=frames, quality=quality, spp=spp))
+
+
+def plan_scenes(scene_names, out_root, *, frames=None, quality="clean", variant=None, spp=None,
+                threads=None) -> list[PlannedSequence]:
+    """``--scenes A B ...``: one sequence per scene, its id the scene's name (made unique as
+    ``NAME-2``, ...), its seed the scene's own."""
+    if not scene_names:
+        raise RenderError("--scenes is empty: name one or more presets or TOML files")
+    frames, quality, spp, variant = _settings(frames, quality or "clean", spp, variant)
+    planned, used = [], set()
+    for name in scene_names:
+        base = _safe_id(scenes.load(name).name or Path(str(name)).stem)
+        seq_id, k = base, 2
+        while seq_id in used:
+            seq_id, k = f"{base}-{k}", k + 1
+        used.add(seq_id)
+        planned.append(_plan_one(seq_id, str(name), str(name), out_root, frames, quality, spp,
+                                 variant, threads))
+    return planned
+
+
+def load_sweep(path) -> dict:
+    """Parse and check a sweep file's structure (unknown keys are errors); returns its table."""
+    path = Path(path)
+    if not path.is_file():
+        raise RenderError(f"sweep file {str(path)!r} does not exist")
+    try:
+        data = tomllib.loads(path.read_text(encoding="utf-8"))
+    except tomllib.TOMLDecodeError as exc:
+        raise RenderError(f"sweep {path}: not valid TOML: {exc}") from None
+
+    def unknown(table, known, where):
+        bad = [k for k in table if k not in known]
+        if bad:
+            raise RenderError(f"sweep {path}: unknown key {bad[0]!r} in {where}; known keys "
+                              f"are: {', '.join(known)}")
+
+    unknown(data, _TOP_KEYS, "the top level")
+    for key in ("render", "scene", "trajectories"):
+        if key in data and not isinstance(data[key], dict):
+            raise RenderError(f"sweep {path}: {key} must be a table ([{key}])")
+    unknown(data.get("render", {}), _RENDER_KEYS, "[render]")
+    sc = data.get("scenes")
+    if sc is None:
+        raise RenderError(f"sweep {path}: scenes is missing: list presets or scene files, "
+                          "e.g. scenes = [\"paper-crossing\"]")
+    if not isinstance(sc, list) or not all(isinstance(s, str) for s in sc):
+        raise RenderError(f"sweep {path}: scenes must be a list of preset names or files")
+    seeds = data.get("seeds", 1)
+    if isinstance(seeds, bool) or not (
+            (isinstance(seeds, int) and seeds >= 0)
+            or (isinstance(seeds, list) and all(isinstance(s, int) and not isinstance(s, bool)
+                                                and s >= 0 for s in seeds))):
+        raise RenderError(f"sweep {path}: seeds = {seeds!r}: give a count (seeds = 3) or a list "
+                          "of seeds >= 0 (seeds = [1, 2, 3])")
+    base = data.get("seed", 0)
+    if isinstance(base, bool) or not isinstance(base, int) or base < 0:
+        raise RenderError(f"sweep {path}: seed = {base!r} must be an integer >= 0")
+    for name, segs in data.get("trajectories", {}).items():
+        segs = [segs] if isinstance(segs, dict) else segs
+        if not isinstance(segs, list) or not segs or not all(isinstance(s, dict) for s in segs):
+            raise RenderError(f"sweep {path}: trajectories.{name} must be one or more segment "
+                              "tables, e.g. [{ kind = \"radial\", ... }]")
+    return data
+
+
+def expand_sweep(path, out_root, *, frames=None, quality=None, variant=None, spp=None,
+                 threads=None) -> list[PlannedSequence]:
+    """Every sequence of the sweep file ``path``, into ``out_root/<id>/``, in a fixed order
+    (scenes, then trajectories, then seeds). Keyword settings given (not None) override the
+    sweep's ``[render]`` table. Raises :class:`RenderError` (or :class:`scenes.SceneError` for
+    a scene the sweep makes impossible) naming what is wrong."""
+    path = Path(path)
+    data = load_sweep(path)
+    r = data.get("render", {})
+    settings = _settings(frames if frames is not None else r.get("frames"),
+                         quality or r.get("quality", "clean"),
+                         spp if spp is not None else r.get("spp"),
+                         variant or r.get("variant"))
+    seeds = data.get("seeds", 1)
+    seed_list = seeds if isinstance(seeds, list) else None
+    n_seeds = len(seeds) if isinstance(seeds, list) else seeds
+    trajectories = data.get("trajectories")
+    if trajectories is not None:
+        traj_items = [(str(k), [v] if isinstance(v, dict) else v)
+                      for k, v in trajectories.items()]
+    else:
+        traj_items = [(None, None)]
+    counts = (f"{len(data['scenes'])} scenes x {len(traj_items)} trajectories x {n_seeds} seeds")
+    if not data["scenes"] or not traj_items or n_seeds == 0:
+        raise RenderError(f"sweep {path} expands into zero sequences ({counts}); list at least "
+                          "one scene, one trajectory (or leave [trajectories] out) and one seed")
+    planned, ids, names = [], set(), {}
+    for source in data["scenes"]:
+        table, where = _scene_table(source, path.parent)
+        table = _merge(table, data.get("scene", {}))
+        scene_name = table.get("name") if isinstance(table.get("name"), str) else Path(where).stem
+        if scene_name in names:
+            raise RenderError(f"sweep {path}: scenes {names[scene_name]!r} and {source!r} are "
+                              f"both named {scene_name!r}; give the scene files distinct names")
+        names[scene_name] = source
+        for traj_name, segments in traj_items:
+            for k in range(n_seeds):
+                seed = (seed_list[k] if seed_list is not None
+                        else derived_seed(data.get("seed", 0), scene_name, traj_name or "", k))
+                seq_id = _safe_id("-".join(p for p in (scene_name, traj_name) if p)) + f"-{k:03d}"
+                if seq_id in ids:
+                    raise RenderError(f"sweep {path}: two sequences get the id {seq_id!r}; "
+                                      "rename a scene or trajectory")
+                ids.add(seq_id)
+                t = dict(table, name=scene_name, seed=seed)
+                if segments is not None:
+                    t["trajectory"] = copy.deepcopy(segments)
+                try:
+                    planned.append(_plan_one(seq_id, t, f"{where} (sweep {path.name})",
+                                             out_root, *settings, threads))
+                except scenes.SceneError as exc:
+                    raise RenderError(f"sweep {path}: sequence {seq_id} (scene {source!r}"
+                                      f"{', trajectory ' + traj_name if traj_name else ''}) is "
+                                      f"impossible: {str(exc).removeprefix('<dict>: ')}") from None
+    return planned
