@@ -196,6 +196,12 @@ def render_dataset(planned, root, *, engine: str = "local", jobs: int | None = N
         queue = [(p, 1) for p in todo]
         inflight: dict = {}  # handle -> (planned, attempt, start time)
         n_done = n_failed = 0
+
+        def show(bar, running):
+            if bar is not None:
+                bar.set_postfix_str(f"done {skipped + n_done}, failed {n_failed}, "
+                                    f"running {running}", refresh=True)
+
         if progress:
             from tqdm import tqdm
 
@@ -209,9 +215,7 @@ def render_dataset(planned, root, *, engine: str = "local", jobs: int | None = N
                     job = dataclasses.replace(p.job, threads=eng.threads)
                     h = eng.submit(run_task, job, attempt == 1 and p.id in inject)
                     inflight[h] = (p, attempt, time.perf_counter())
-                if bar is not None:
-                    bar.set_postfix_str(f"done {skipped + n_done}, failed {n_failed}, "
-                                        f"running {len(inflight)}", refresh=True)
+                show(bar, len(inflight))
                 for h, ok, value in eng.wait(list(inflight), timeout=0.5):
                     p, attempt, t0 = inflight.pop(h)
                     if ok:
@@ -228,6 +232,7 @@ def render_dataset(planned, root, *, engine: str = "local", jobs: int | None = N
                         n_failed += 1
                     if bar is not None:
                         bar.update(1)
+                        show(bar, len(inflight))
                     if _stop_after is not None and n_done + n_failed >= _stop_after:
                         raise KeyboardInterrupt
         except BaseException:
@@ -235,7 +240,7 @@ def render_dataset(planned, root, *, engine: str = "local", jobs: int | None = N
             raise
         finally:
             if bar is not None:
-                bar.set_postfix_str(f"done {skipped + n_done}, failed {n_failed}, running 0")
+                show(bar, 0)
                 bar.close()
             eng.close()
         run.rendered = n_done

@@ -27,6 +27,7 @@ its CPUs so that tasks do not oversubscribe a node. On a cluster:
 from __future__ import annotations
 
 import concurrent.futures as cf
+from concurrent.futures.process import BrokenProcessPool
 import os
 import socket
 import uuid
@@ -94,7 +95,7 @@ class LocalEngine:
             if exc is None:
                 out.append((fut, True, fut.result()))
             else:
-                if isinstance(exc, cf.process.BrokenProcessPool):
+                if isinstance(exc, BrokenProcessPool):
                     self._pool = None  # a worker died: the next submit starts a fresh pool
                 out.append((fut, False, (_error_text(exc), socket.gethostname())))
         return out

@@ -87,8 +87,9 @@ def _scene_table(name: str, base_dir: Path | None) -> tuple[dict, str]:
         if not path.exists():
             raise RenderError(f"no preset named {text!r} and no such file; presets are: "
                               f"{', '.join(scenes.presets())} (or give a path to a .toml file)")
+    where = f"preset {path.stem!r}" if path.parent == scenes.PRESET_DIR else str(path)
     try:
-        return tomllib.loads(path.read_text(encoding="utf-8")), str(path)
+        return tomllib.loads(path.read_text(encoding="utf-8")), where
     except tomllib.TOMLDecodeError as exc:
         raise RenderError(f"{path}: not valid TOML: {exc}") from None
 
@@ -219,7 +220,8 @@ def expand_sweep(path, out_root, *, frames=None, quality=None, variant=None, spp
     for source in data["scenes"]:
         table, where = _scene_table(source, path.parent)
         table = _merge(table, data.get("scene", {}))
-        scene_name = table.get("name") if isinstance(table.get("name"), str) else Path(where).stem
+        scene_name = (table["name"] if isinstance(table.get("name"), str)
+                      else Path(str(source)).stem)
         if scene_name in names:
             raise RenderError(f"sweep {path}: scenes {names[scene_name]!r} and {source!r} are "
                               f"both named {scene_name!r}; give the scene files distinct names")
