@@ -27,6 +27,7 @@ its CPUs so that tasks do not oversubscribe a node. On a cluster:
 from __future__ import annotations
 
 import concurrent.futures as cf
+import contextlib
 from concurrent.futures.process import BrokenProcessPool
 import os
 import socket
@@ -113,6 +114,22 @@ class LocalEngine:
             self._pool = None
 
 
+@contextlib.contextmanager
+def project_on_pythonpath():
+    """PYTHONPATH with this checkout first while a local Ray instance starts: its processes
+    inherit it, so workers (started ahead, before any task) import this ``render`` even when the
+    project is not installed."""
+    old = os.environ.get("PYTHONPATH")
+    os.environ["PYTHONPATH"] = os.pathsep.join(p for p in (str(PROJECT_ROOT), old) if p)
+    try:
+        yield
+    finally:
+        if old is None:
+            del os.environ["PYTHONPATH"]
+        else:
+            os.environ["PYTHONPATH"] = old
+
+
 def _import_ray():
     try:
         import ray
@@ -153,11 +170,9 @@ class RayEngine:
         if not ray.is_initialized():
             kw = dict(include_dashboard=False, log_to_driver=False,
                       logging_level=logging.WARNING)
-            if address is None:  # a local instance for this run; workers import this checkout
-                path = os.pathsep.join(p for p in (str(PROJECT_ROOT),
-                                                   os.environ.get("PYTHONPATH")) if p)
-                ray.init(num_cpus=(jobs or os.cpu_count() or 1) * self.cpus,
-                         runtime_env={"env_vars": {"PYTHONPATH": path}}, **kw)
+            if address is None:  # a local instance for this run
+                with project_on_pythonpath():
+                    ray.init(num_cpus=(jobs or os.cpu_count() or 1) * self.cpus, **kw)
             else:
                 try:
                     ray.init(address=address, **kw)

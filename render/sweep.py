@@ -1,18 +1,18 @@
 """Sweep files: one TOML file that expands into many sequences, each with its own seed and id.
 
-    # every scene x every trajectory x 3 seeds = ROOT/<id>/ for 2 x 2 x 3 = 12 sequences
+    # every scene x every trajectory x 3 seeds: ROOT/<id>/ for 3 x 2 x 3 = 18 sequences
     scenes = ["paper-crossing", "equilateral-crossing", "my_scene.toml"]  # presets or files
     seeds = 3              # seeds per scene and trajectory (derived from `seed`), or a list
     seed = 0               # base of the derived seeds (default 0)
 
-    [render]               # settings of every sequence (the command line's override them)
+    [render]               # settings of every sequence (command-line options override them)
     frames = 8
     quality = "clean"      # or "shaded"
     spp = 4
     variant = "llvm_ad_rgb"
 
     [scene]                # tables merged into every scene, key by key (here: small images)
-    camera = { width = 160, height = 120, fov_x_deg = 70.0 }
+    camera = { width = 320, height = 240, fov_x_deg = 70.0 }
 
     [trajectories]         # named trajectories replacing each scene's own (one or more segments)
     crossing = [{ kind = "radial", theta_deg = 90, height_R = 2.5, rho_from_R = 1.35, rho_to_R = 0.65 }]

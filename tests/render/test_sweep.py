@@ -48,9 +48,10 @@ def ray_cluster():
     """A Ray instance on this machine for the module's tests: 2 CPUs, no dashboard, nothing but
     this machine's own processes joining it. The engines find it running and use it."""
     ray = pytest.importorskip("ray", reason="Ray is not installed (pip install '.[cluster]')")
-    repo = str(Path(__file__).resolve().parents[2])
-    ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False,
-             runtime_env={"env_vars": {"PYTHONPATH": repo}})
+    from render.engines import project_on_pythonpath
+
+    with project_on_pythonpath():  # the workers import this checkout
+        ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False)
     yield ray
     ray.shutdown()
 
