@@ -21,6 +21,7 @@ is doing: compare the rows of one run.
 from __future__ import annotations
 
 import argparse
+import logging
 import os
 import statistics
 import tempfile
@@ -85,7 +86,8 @@ def main(argv=None) -> None:
             rows["local (2 processes)"].append(_run(sweep, "local", workdir, k))
             rows["ray, local cluster started"].append(_run(sweep, "ray-start", workdir, k))
             with project_on_pythonpath():
-                ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False)
+                ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False,
+                         logging_level=logging.WARNING)
             time.sleep(2)  # as a running cluster would be: its first workers started
             try:
                 rows["ray, running cluster"].append(_run(sweep, "ray-running", workdir, k))
