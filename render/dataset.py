@@ -212,7 +212,9 @@ def render_dataset(planned, root, *, engine: str = "local", jobs: int | None = N
             while queue or inflight:
                 while queue and len(inflight) < eng.slots:
                     p, attempt = queue.pop(0)
-                    job = dataclasses.replace(p.job, threads=eng.threads)
+                    # absolute: a worker's working folder need not be this one
+                    job = dataclasses.replace(p.job, threads=eng.threads,
+                                              out_dir=os.path.abspath(p.job.out_dir))
                     h = eng.submit(run_task, job, attempt == 1 and p.id in inject)
                     inflight[h] = (p, attempt, time.perf_counter())
                 show(bar, len(inflight))

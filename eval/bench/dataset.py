@@ -94,6 +94,13 @@ def main(argv=None) -> None:
             finally:
                 ray.shutdown()
 
+        t0 = time.perf_counter()
+        with project_on_pythonpath():
+            ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False,
+                     logging_level=logging.WARNING)
+        ray.shutdown()
+        start_stop_s = time.perf_counter() - t0
+
     base = statistics.median(rows["local (2 processes)"])
     load = os.getloadavg()[0]
     print(f"p3p dataset: 8 sequences x {args.frames} frames at {args.width} x {args.height}, "
@@ -105,6 +112,8 @@ def main(argv=None) -> None:
         over = "" if name.startswith("local") else f"{100 * (t - base) / base:+.0f} %"
         print(f"{name:30s} {t:8.2f} {8 * 60 / t:8.1f} {over:>9s}   "
               + " ".join(f"{x:.2f}" for x in ts))
+    print(f"\nstarting and stopping a local Ray instance alone: {start_stop_s:.2f} s (paid once "
+          "per command, not per sequence)")
 
 
 if __name__ == "__main__":
