@@ -83,8 +83,18 @@ class LocalEngine:
         if self._pool is None:
             from multiprocessing import get_context
 
-            self._pool = cf.ProcessPoolExecutor(max_workers=self.slots,
-                                                mp_context=get_context("spawn"))
+            with capped_native_threads(self.threads):  # the workers start with these
+                self._pool = cf.ProcessPoolExecutor(max_workers=self.slots,
+                                                    mp_context=get_context("spawn"))
+                # start every worker now, while the environment holds the caps
+                try:
+                    for f in [self._pool.submit(os.getpid) for _ in range(self.slots)]:
+                        f.result()
+                except BrokenProcessPool as exc:
+                    self._pool = None
+                    raise RenderError(f"the local worker processes did not start ({exc}); "
+                                      "a script that calls this must guard its top level with "
+                                      "if __name__ == '__main__'") from None
         return self._pool.submit(fn, *args)
 
     def wait(self, handles, timeout: float):
@@ -112,6 +122,29 @@ class LocalEngine:
         if self._pool is not None:
             self._pool.shutdown(wait=True)
             self._pool = None
+
+
+NATIVE_THREAD_VARIABLES = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
+
+
+@contextlib.contextmanager
+def _environment(**values):
+    old = {k: os.environ.get(k) for k in values}
+    os.environ.update(values)
+    try:
+        yield
+    finally:
+        for k, v in old.items():
+            if v is None:
+                os.environ.pop(k, None)
+            else:
+                os.environ[k] = v
+
+
+def capped_native_threads(n: int):
+    """While worker processes start: BLAS and OpenMP pools of ``n`` threads in them (what Ray
+    does for its tasks), so that numpy in N workers does not run N x cores threads."""
+    return _environment(**{k: str(n) for k in NATIVE_THREAD_VARIABLES})
 
 
 @contextlib.contextmanager
