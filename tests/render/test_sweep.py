@@ -212,3 +212,15 @@ def test_ray_resumes_an_interrupted_run_without_redoing_finished_ones(sweep, tmp
     assert {p: p.stat().st_mtime_ns for p in (root / kept / "images").iterdir()} == stamps
     assert records[partial]["rendered"] == 1  # only the missing image
     assert run.skipped + run.rendered == 4 and run.skipped >= 1
+
+
+def test_ray_tasks_reserve_their_cpus_and_a_gpu_for_cuda(ray_cluster):
+    from render.engines import make_engine
+
+    eng = make_engine("ray", cpus_per_task=2)
+    assert (eng.cpus, eng.gpus, eng.threads, eng.slots) == (2, 0, 2, 1)  # 2-CPU cluster
+    with pytest.raises(RenderError, match="has only 2 CPUs"):
+        make_engine("ray", cpus_per_task=4)
+    with pytest.raises(RenderError, match="cuda_ad_rgb needs a GPU per task"):
+        make_engine("ray", variant="cuda_ad_rgb")  # this cluster has no GPU
+    assert ray_cluster.is_initialized()  # an instance the engine did not start stays up
