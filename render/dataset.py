@@ -67,21 +67,13 @@ def run_task(job: RenderJob, inject_failure: bool = False) -> dict:
 def plan_jobs(scene_names, out_root, *, frames=None, quality="clean", variant=None, spp=None,
               jobs: int = 1) -> list[RenderJob]:
     """One job per scene, each into ``out_root/<scene name>`` (made unique); scenes are loaded
-    here first so that a bad one fails before anything renders."""
-    if not scene_names:
-        raise RenderError("--scenes is empty: name one or more presets or TOML files")
+    here first so that a bad one fails before anything renders (see
+    :func:`render.sweep.plan_scenes`, which this is the jobs of)."""
+    from .sweep import plan_scenes
+
     threads = max(1, (os.cpu_count() or 1) // max(1, jobs)) if jobs > 1 else None
-    planned, used = [], set()
-    for name in scene_names:
-        scene = scenes.load(name)
-        base = scene.name or Path(str(name)).stem
-        folder, k = base, 2
-        while folder in used:
-            folder, k = f"{base}-{k}", k + 1
-        used.add(folder)
-        planned.append(RenderJob(str(name), str(Path(out_root) / folder), frames, quality,
-                                 variant, spp, threads))
-    return planned
+    return [p.job for p in plan_scenes(scene_names, out_root, frames=frames, quality=quality,
+                                       variant=variant, spp=spp, threads=threads)]
 
 
 @dataclass
