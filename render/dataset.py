@@ -161,11 +161,14 @@ def render_dataset(planned, root, *, engine: str = "local", jobs: int | None = N
                 "node": result.get("node", node), "attempts": attempts,
                 "variant": result.get("variant"), "fingerprint": p.fingerprint}
 
-    todo, skipped = [], 0
+    todo, skipped, changed = [], 0, False
     for p in planned:
         meta = completed_render(p.job.out_dir, p.fingerprint)
         if meta is None:
             todo.append(p)
+            if (manifest.get(p.id) or {}).get("status") == "done":
+                del manifest.records[p.id]  # no longer complete on disk: it is redone
+                changed = True
             continue
         skipped += 1
         old = manifest.get(p.id)
@@ -176,7 +179,8 @@ def render_dataset(planned, root, *, engine: str = "local", jobs: int | None = N
                 p, "done", result={"frames": meta.get("frames"), "rendered": 0,
                                    "variant": meta.get("variant")},
                 seconds=meta.get("render_seconds", 0.0))
-    if skipped:
+            changed = True
+    if changed:
         manifest.write()
 
     run = DatasetRun(root, [], 0, skipped, 0, 0.0)

@@ -7,7 +7,8 @@
      "attempts" (of the last run), "variant", "fingerprint"}
 
 A sequence has at most one line, in the order the dataset lists them; one that never finished
-(not started yet, or interrupted) has none. Every change rewrites the file through a temporary
+(not started yet, or interrupted) has none, and a ``done`` line is dropped when a rerun finds the
+sequence no longer complete on disk (until it is done again). Every change rewrites the file through a temporary
 file and a rename, so an interrupted run leaves the previous complete manifest.
 """
 
