@@ -9,7 +9,8 @@ same jobs, so they write the same images.
 ``cpu_count // jobs`` Dr.Jit threads; in this process when ``jobs`` is 1.
 
 ``ray``: one Ray task per sequence. ``address=None`` starts a Ray instance on this machine for
-the run (``jobs`` x ``cpus_per_task`` CPUs, no dashboard) and stops it afterwards; ``"auto"``
+the run (``jobs`` x ``cpus_per_task`` CPUs, no dashboard, listening on 127.0.0.1 only) and stops
+it afterwards; ``"auto"``
 or ``"HOST:PORT"`` joins a running cluster (``ray start --head`` on one node, ``ray start
 --address HEAD:6379`` on the others). Each task reserves ``cpus_per_task`` CPUs, and one GPU when
 the variant is ``cuda_ad_rgb`` (so those tasks go to GPU nodes), and caps Dr.Jit's thread pool to
@@ -31,6 +32,7 @@ import contextlib
 from concurrent.futures.process import BrokenProcessPool
 import os
 import socket
+import sys
 import uuid
 from pathlib import Path
 
@@ -163,7 +165,16 @@ def project_on_pythonpath():
             os.environ["PYTHONPATH"] = old
 
 
-def _import_ray():
+LOOPBACK_ONLY = "RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER"
+
+
+def _import_ray(loopback_only: bool = False):
+    """``import ray``; with ``loopback_only`` (a Ray instance for this machine alone) and Ray
+    not imported yet, Ray's processes advertise and listen on 127.0.0.1 only: Ray reads
+    ``RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER=0`` at import, as on macOS, where a single-machine
+    instance is the default."""
+    if loopback_only and "ray" not in sys.modules:
+        os.environ.setdefault(LOOPBACK_ONLY, "0")
     try:
         import ray
     except ImportError:
@@ -194,7 +205,7 @@ class RayEngine:
                  gpu: bool):
         import logging
 
-        ray = _import_ray()
+        ray = _import_ray(loopback_only=address is None)
         self.ray = ray
         self.cpus = int(cpus_per_task)
         self.gpus = 1 if gpu else 0

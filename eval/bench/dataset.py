@@ -64,6 +64,9 @@ def main(argv=None) -> None:
     ap.add_argument("--height", type=int, default=240)
     ap.add_argument("--repeats", type=int, default=2, help="runs of each row (median)")
     args = ap.parse_args(argv)
+    from render.engines import LOOPBACK_ONLY
+
+    os.environ.setdefault(LOOPBACK_ONLY, "0")  # Ray on 127.0.0.1 only (read at import)
     try:
         import ray
     except ImportError:

@@ -45,10 +45,13 @@ def sweep(tmp_path):
 
 @pytest.fixture(scope="module")
 def ray_cluster():
-    """A Ray instance on this machine for the module's tests: 2 CPUs, no dashboard, nothing but
-    this machine's own processes joining it. The engines find it running and use it."""
+    """A Ray instance on this machine for the module's tests: 2 CPUs, no dashboard, listening
+    on loopback only. The engines find it running and use it."""
+    from render.engines import LOOPBACK_ONLY, project_on_pythonpath
+
+    if "ray" not in sys.modules:
+        os.environ.setdefault(LOOPBACK_ONLY, "0")  # read by Ray at import
     ray = pytest.importorskip("ray", reason="Ray is not installed (pip install '.[cluster]')")
-    from render.engines import project_on_pythonpath
 
     with project_on_pythonpath():  # the workers import this checkout
         ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False)
@@ -224,3 +227,7 @@ def test_ray_tasks_reserve_their_cpus_and_a_gpu_for_cuda(ray_cluster):
     with pytest.raises(RenderError, match="cuda_ad_rgb needs a GPU per task"):
         make_engine("ray", variant="cuda_ad_rgb")  # this cluster has no GPU
     assert ray_cluster.is_initialized()  # an instance the engine did not start stays up
+
+
+def test_the_test_cluster_listens_on_loopback_only(ray_cluster):
+    assert {n["NodeManagerAddress"] for n in ray_cluster.nodes()} == {"127.0.0.1"}
