@@ -1,7 +1,7 @@
 """Sweep files: one TOML file that expands into many sequences, each with its own seed and id.
 
     # every scene x every trajectory x 3 seeds: ROOT/<id>/ for 3 x 2 x 3 = 18 sequences
-    scenes = ["paper-crossing", "equilateral-crossing", "my_scene.toml"]  # presets or files
+    scenes = ["paper-crossing", "equilateral-crossing", "my_scene.toml"]  # or "presets": all
     seeds = 3              # seeds per scene and trajectory (derived from `seed`), or a list
     seed = 0               # base of the derived seeds (default 0)
 
@@ -167,11 +167,14 @@ def load_sweep(path) -> dict:
             raise RenderError(f"sweep {path}: {key} must be a table ([{key}])")
     unknown(data.get("render", {}), _RENDER_KEYS, "[render]")
     sc = data.get("scenes")
+    if sc == "presets":
+        sc = data["scenes"] = scenes.presets()
     if sc is None:
         raise RenderError(f"sweep {path}: scenes is missing: list presets or scene files, "
                           "e.g. scenes = [\"paper-crossing\"]")
     if not isinstance(sc, list) or not all(isinstance(s, str) for s in sc):
-        raise RenderError(f"sweep {path}: scenes must be a list of preset names or files")
+        raise RenderError(f"sweep {path}: scenes must be a list of preset names or files, "
+                          "or \"presets\" for every shipped preset")
     seeds = data.get("seeds", 1)
     if isinstance(seeds, bool) or not (
             (isinstance(seeds, int) and seeds >= 0)

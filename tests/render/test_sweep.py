@@ -9,6 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+import scenes
 from eval.cli import main
 from render import RenderError
 from render.dataset import render_dataset
@@ -95,6 +96,9 @@ def test_a_sweep_expands_into_sequences_with_deterministic_ids_and_seeds(sweep, 
     sweep.write_text(SMALL_SWEEP.replace("seeds = 2", "seeds = [5, 9]"))
     planned = expand_sweep(sweep, tmp_path / "root", frames=2)
     assert [p.seed for p in planned] == [5, 9, 5, 9] and planned[0].job.frames == 2
+    # every preset layout x the sweep's trajectories x its seeds
+    sweep.write_text(SMALL_SWEEP.replace('["paper-crossing", "equilateral-crossing"]', '"presets"'))
+    assert len(expand_sweep(sweep, tmp_path / "root")) == 2 * len(scenes.presets())
 
 
 @pytest.mark.parametrize("change, words", [
