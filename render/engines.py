@@ -216,7 +216,9 @@ class RayEngine:
                       logging_level=logging.WARNING)
             if address is None:  # a local instance for this run
                 with project_on_pythonpath():
-                    ray.init(num_cpus=(jobs or os.cpu_count() or 1) * self.cpus, **kw)
+                    # "local": a new instance, never one that `ray start` left running here
+                    ray.init(address="local", num_cpus=(jobs or os.cpu_count() or 1) * self.cpus,
+                             **kw)
             else:
                 try:
                     ray.init(address=address, **kw)

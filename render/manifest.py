@@ -1,15 +1,17 @@
 """``ROOT/manifest.jsonl``: one line per sequence of a dataset, rewritten atomically.
 
-    {"id", "out_dir" (relative to ROOT), "scene" (preset or file), "scene_sha256" (of the scene
-     as loaded, see metadata.json's "scene"), "seed", "status": "done" | "failed",
+    {"id", "out_dir" (relative to ROOT), "scene" (preset or file), "scene_sha256" (of the
+     scene as loaded, see metadata.json's "scene"), "seed", "status": "done" | "failed",
      "error" (null when done), "frames", "rendered" (images rendered by the last run; 0 when
      it found the sequence complete), "seconds" (of the last attempt), "node" (host name),
-     "attempts" (of the last run), "variant", "fingerprint"}
+     "attempts" (of the last run; 0 when it found the sequence complete), "variant",
+     "fingerprint"}
 
 A sequence has at most one line, in the order the dataset lists them; one that never finished
 (not started yet, or interrupted) has none, and a ``done`` line is dropped when a rerun finds the
-sequence no longer complete on disk (until it is done again). Every change rewrites the file through a temporary
-file and a rename, so an interrupted run leaves the previous complete manifest.
+sequence no longer complete on disk (until it is done again). Every change rewrites the file
+through a temporary file and a rename, so an interrupted run leaves the previous complete
+manifest.
 """
 
 from __future__ import annotations

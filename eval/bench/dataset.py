@@ -89,8 +89,8 @@ def main(argv=None) -> None:
             rows["local (2 processes)"].append(_run(sweep, "local", workdir, k))
             rows["ray, local cluster started"].append(_run(sweep, "ray-start", workdir, k))
             with project_on_pythonpath():
-                ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False,
-                         logging_level=logging.WARNING)
+                ray.init(address="local", num_cpus=2, include_dashboard=False,
+                         log_to_driver=False, logging_level=logging.WARNING)
             time.sleep(2)  # as a running cluster would be: its first workers started
             try:
                 rows["ray, running cluster"].append(_run(sweep, "ray-running", workdir, k))
@@ -99,8 +99,8 @@ def main(argv=None) -> None:
 
         t0 = time.perf_counter()
         with project_on_pythonpath():
-            ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False,
-                     logging_level=logging.WARNING)
+            ray.init(address="local", num_cpus=2, include_dashboard=False,
+                     log_to_driver=False, logging_level=logging.WARNING)
         ray.shutdown()
         start_stop_s = time.perf_counter() - t0
 

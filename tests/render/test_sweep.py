@@ -55,7 +55,7 @@ def ray_cluster():
     ray = pytest.importorskip("ray", reason="Ray is not installed (pip install '.[cluster]')")
 
     with project_on_pythonpath():  # the workers import this checkout
-        ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False)
+        ray.init(address="local", num_cpus=2, include_dashboard=False, log_to_driver=False)
     yield ray
     ray.shutdown()
 
