@@ -1,6 +1,6 @@
 """``p3p dataset`` throughput: the same sweep of 8 short sequences on ``local`` and on ``ray``.
 
-    python -m eval.bench.dataset [--frames 60] [--width 320] [--height 240] [--repeats 2]
+    python -m eval.bench.dataset [--frames 60] [--width 320] [--height 240] [--repeats 3]
 
 The sweep is 2 scenes x 4 seeds (paper-crossing, equilateral-crossing), each sequence
 ``--frames`` frames at ``--width`` x ``--height``, clean quality, llvm_ad_rgb. Every run renders
@@ -12,8 +12,9 @@ into a fresh folder (nothing skipped), with 2 workers of 1 Dr.Jit thread each:
 - ``ray, running cluster``: a Ray instance started before the clock (as ``--address auto`` on a
   cluster finds one); its worker processes' first imports are included.
 
-Rows alternate (local, ray, ray, local, ...) ``--repeats`` times and report the median run.
-Overhead = (ray seconds - local seconds) / local seconds. One sequence is rendered first, untimed,
+Rows alternate (local, ray, ray, local, ...) ``--repeats`` times; the table gives the best run
+(the least disturbed by other work on the machine) and the median. Overhead = (ray seconds -
+local seconds) / local seconds, best against best and median against median. One sequence is rendered first, untimed,
 so that Dr.Jit's kernel cache (~/.drjit) is warm for all. Wall-clock on whatever else the machine
 is doing: compare the rows of one run.
 """
@@ -62,7 +63,7 @@ def main(argv=None) -> None:
     ap.add_argument("--frames", type=int, default=60, help="frames per sequence (60)")
     ap.add_argument("--width", type=int, default=320)
     ap.add_argument("--height", type=int, default=240)
-    ap.add_argument("--repeats", type=int, default=2, help="runs of each row (median)")
+    ap.add_argument("--repeats", type=int, default=3, help="runs of each row (3)")
     args = ap.parse_args(argv)
     from render.engines import LOOPBACK_ONLY
 
@@ -104,17 +105,21 @@ def main(argv=None) -> None:
         ray.shutdown()
         start_stop_s = time.perf_counter() - t0
 
-    base = statistics.median(rows["local (2 processes)"])
+    base_best = min(rows["local (2 processes)"])
+    base_median = statistics.median(rows["local (2 processes)"])
     load = os.getloadavg()[0]
     print(f"p3p dataset: 8 sequences x {args.frames} frames at {args.width} x {args.height}, "
-          f"clean, llvm_ad_rgb, 2 workers x 1 thread; median of {args.repeats} "
+          f"clean, llvm_ad_rgb, 2 workers x 1 thread; best and median of {args.repeats} runs "
           f"(load average {load:.2f} on {os.cpu_count()} cores)\n")
-    print(f"{'engine':30s} {'seconds':>8s} {'seq/min':>8s} {'overhead':>9s}   runs (s)")
+    print(f"{'engine':28s} {'best s':>7s} {'seq/min':>8s} {'overhead':>9s} {'median s':>9s} "
+          f"{'overhead':>9s}   runs (s)")
     for name, ts in rows.items():
-        t = statistics.median(ts)
-        over = "" if name.startswith("local") else f"{100 * (t - base) / base:+.0f} %"
-        print(f"{name:30s} {t:8.2f} {8 * 60 / t:8.1f} {over:>9s}   "
-              + " ".join(f"{x:.2f}" for x in ts))
+        best, med = min(ts), statistics.median(ts)
+        local = name.startswith("local")
+        o_best = "" if local else f"{100 * (best - base_best) / base_best:+.0f} %"
+        o_med = "" if local else f"{100 * (med - base_median) / base_median:+.0f} %"
+        print(f"{name:28s} {best:7.2f} {8 * 60 / best:8.1f} {o_best:>9s} {med:9.2f} "
+              f"{o_med:>9s}   " + " ".join(f"{x:.2f}" for x in ts))
     print(f"\nstarting and stopping a local Ray instance alone: {start_stop_s:.2f} s (paid once "
           "per command, not per sequence)")
 
