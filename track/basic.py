@@ -28,18 +28,19 @@ def newton_delta(r1, r2, r3, c1h, c2h, c3h, k, jclip):
     return dr1, dr2, dr3
 
 
-def basic_iteration(x, y, z, c1h, c2h, c3h, k, jclip=1e-50, steps=1, max_step=None):
+def basic_iteration(x, y, z, c1h, c2h, c3h, k, jclip=1e-50, steps=1, max_step=None, full=True):
     """Appendix B from the position (x, y, z); returns (x', y', z', r', c', Z').
 
     ``steps`` Newton steps are taken with the same measured cosines (the paper takes one per
     frame). ``max_step`` (None: unlimited, as in the paper) caps max_j |Delta r_j| by scaling the
     step down: near the danger cylinder J is nearly singular and an unbounded step can throw the
-    estimate arbitrarily far. z' keeps the sign of z (the camera's side of the control points' plane); Z' < 0 (the
+    estimate arbitrarily far. ``full=False`` skips the final distances and cosines (returned as
+    None) for callers that only want the position. z' keeps the sign of z (the camera's side of the control points' plane); Z' < 0 (the
     new distances admit no real point) is clamped to z' = 0 and returned so callers can flag it.
     """
     side = _ops.where(_ops.is_negative(z), -1.0, 1.0)
     r1, r2, r3 = distances(x, y, z, k)
-    for _ in range(steps):
+    for n in range(steps):
         dr1, dr2, dr3 = newton_delta(r1, r2, r3, c1h, c2h, c3h, k, jclip)
         if max_step is not None:
             big = _ops.maximum(_ops.maximum(abs(dr1), abs(dr2)), abs(dr3))
@@ -48,7 +49,10 @@ def basic_iteration(x, y, z, c1h, c2h, c3h, k, jclip=1e-50, steps=1, max_step=No
         r1, r2, r3 = r1 + dr1, r2 + dr2, r3 + dr3
         x, y, Z = position_from_distances(r1 * r1, r2 * r2, r3 * r3, k)
         z = side * _ops.sqrt0(Z)
-        # Recompute distances from the point so (r, c) describe a real position.
-        r1, r2, r3 = distances(x, y, z, k)
+        if full or n + 1 < steps:
+            # Recompute distances from the point so (r, c) describe a real position.
+            r1, r2, r3 = distances(x, y, z, k)
+    if not full:
+        return x, y, z, None, None, Z
     c1, c2, c3 = cosines(r1, r2, r3, k)
     return x, y, z, (r1, r2, r3), (c1, c2, c3), Z

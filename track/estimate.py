@@ -21,7 +21,7 @@ def describe_flags(flags: int) -> tuple[str, ...]:
     return tuple(name for bit, name in FLAG_NAMES.items() if int(flags) & bit)
 
 
-@dataclass
+@dataclass(slots=True)
 class Estimate:
     """A tracker's estimate for one frame, for one track or a batch of N tracks.
 

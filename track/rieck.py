@@ -276,7 +276,7 @@ class RieckTracker:
             self._coast_one(pred)
         else:
             nx, ny, nz, _, _, Z = basic_iteration(*start, c1, c2, c3, k, cfg.jclip,
-                                                  cfg.newton_steps, cfg.max_newton_step)
+                                                  cfg.newton_steps, cfg.max_newton_step, False)
             new = (nx, ny, nz)
             if Z < 0.0:
                 flags |= NEGATIVE_Z
@@ -418,7 +418,7 @@ class RieckTracker:
             s = start[j]
             nx, ny, nz, _, _, Z = basic_iteration(s[:, 0], s[:, 1], s[:, 2], c1[j], c2[j], c3[j],
                                                   k, cfg.jclip, cfg.newton_steps,
-                                                  cfg.max_newton_step)
+                                                  cfg.max_newton_step, False)
             res = np.stack([nx, ny, nz], axis=1)
             flags[j[Z < 0.0]] |= NEGATIVE_Z
             bad = ~(np.abs(res).sum(axis=1) < DIVERGED_AT)
