@@ -81,7 +81,7 @@ def run(scene=DEFAULT_SCENE, out_dir=None, methods=None, *, frames=None, quality
             log_sequence = None
         if log_sequence is not None:
             t = time.perf_counter()
-            res.recording = log_sequence(out, methods=methods)
+            res.recording = log_sequence(out, methods=methods, progress=progress)
             res.seconds["log"] = time.perf_counter() - t
     return res
 
