@@ -1,6 +1,6 @@
 """On frames rendered by Mitsuba (``render/``), centres match the exact projections.
 
-Slow (renders), and skipped where ``render`` or Mitsuba cannot render: run with ``-m slow``.
+Slow (renders): run with ``-m slow``.
 Presets and settings as the issue asks: 640x480, ``shaded`` quality, 16 samples per pixel.
 """
 
@@ -19,21 +19,23 @@ FRAMES = 4
 SPP = 16
 
 
-def render_or_skip(preset, out):
-    try:
-        from render import render_sequence
-    except Exception as exc:  # render/ not merged, or Mitsuba missing
-        pytest.skip(f"render.render_sequence is not available: {exc}")
-    try:
+_RENDERED = {}
+
+
+def rendered_preset(preset, tmp_path_factory):
+    """The preset rendered once per session (shaded, 16 spp, a few frames)."""
+    from render import render_sequence
+
+    if preset not in _RENDERED:
+        out = tmp_path_factory.mktemp(preset)
         render_sequence(preset, out, frames=FRAMES, quality="shaded", spp=SPP, progress=False)
-    except Exception as exc:
-        pytest.skip(f"rendering {preset} failed: {exc}")
-    return out
+        _RENDERED[preset] = out
+    return _RENDERED[preset]
 
 
 @pytest.fixture(scope="module", params=PRESETS)
 def rendered(request, tmp_path_factory):
-    return render_or_skip(request.param, tmp_path_factory.mktemp(request.param))
+    return rendered_preset(request.param, tmp_path_factory)
 
 
 def truth_of(d):
@@ -60,12 +62,8 @@ def centre_errors(rendered):
     return np.array(errors), np.array(angles)
 
 
-RESULTS = {}
-
-
 def test_rendered_centres_are_hundredths_of_a_pixel_from_the_projections(rendered):
     errors, angles = centre_errors(rendered)
-    RESULTS[rendered.name] = errors
     rms = float(np.sqrt(np.mean(np.sum(errors ** 2, axis=1))))
     print(f"{rendered.name}: {len(errors)} centres, RMS {rms:.4f} px, max "
           f"{np.linalg.norm(errors, axis=1).max():.3f} px; bearing error RMS "
@@ -76,12 +74,11 @@ def test_rendered_centres_are_hundredths_of_a_pixel_from_the_projections(rendere
     assert rms <= 0.045
 
 
-def test_over_all_presets_the_centre_rms_is_within_three_hundredths_of_a_pixel():
-    if len(RESULTS) < 2:
-        pytest.skip("needs the per-preset test to have run on two presets or more")
-    pooled = np.concatenate(list(RESULTS.values()))
+def test_over_all_presets_the_centre_rms_is_within_three_hundredths_of_a_pixel(tmp_path_factory):
+    pooled = np.concatenate([centre_errors(rendered_preset(p, tmp_path_factory))[0]
+                             for p in PRESETS])
     rms = float(np.sqrt(np.mean(np.sum(pooled ** 2, axis=1))))
-    print(f"{len(RESULTS)} presets, {len(pooled)} centres: RMS {rms:.4f} px")
+    print(f"{len(PRESETS)} presets, {len(pooled)} centres: RMS {rms:.4f} px")
     assert rms <= 0.03
 
 
