@@ -68,13 +68,17 @@ def uses_truth(tracker) -> bool:
                 or getattr(cfg, "exit_selection", None) == "oracle")
 
 
-def make_tracker(name: str, points_world):
-    """A fresh tracker for method ``name`` over the (3, 3) control points."""
+def make_tracker(name: str, points_world, camera=None):
+    """A fresh tracker for method ``name`` over the (3, 3) control points.
+
+    ``camera`` (a :class:`detect.Camera`: size, K, distortion) is passed to plugin classes whose
+    constructor has a ``camera`` parameter; the built-in trackers work on bearings alone.
+    """
     reg = _registry()
     if name in reg:
         return reg[name](points_world)
     if ":" in name:
-        return _plugin(name, points_world)
+        return _plugin(name, points_world, camera)
     raise EvalError(f"unknown method {name!r}: use one of {', '.join(sorted(reg))}, or "
                     "module:Class for your own tracker")
 
@@ -95,7 +99,7 @@ def check_methods(names) -> list[str]:
     return out
 
 
-def _plugin(name: str, points_world):
+def _plugin(name: str, points_world, camera=None):
     module_name, _, cls_name = name.partition(":")
     try:
         module = importlib.import_module(module_name)
@@ -116,6 +120,9 @@ def _plugin(name: str, points_world):
         raise EvalError(f"method {name!r}: {cls_name}.step must take (bearings_cam) and reset "
                         "must take (C_world)") from None
     try:
+        params = inspect.signature(cls).parameters
+        if "camera" in params:
+            return cls(points_world, camera=camera)
         return cls(points_world)
     except Exception as exc:  # noqa: BLE001
         raise EvalError(f"method {name!r}: {cls_name}(points_world) failed "

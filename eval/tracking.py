@@ -127,7 +127,7 @@ def tum_line(timestamp, R_world_cam, C_world) -> str:
 
 def run_method(name, frames, timestamps, camera, tags, gt, init="tag") -> list[dict]:
     """One method over every frame; a frame it cannot use, or fails on, is recorded as lost."""
-    tracker = make_tracker(name, tags.points_world)
+    tracker = make_tracker(name, tags.points_world, camera)
     truth = uses_truth(tracker)
     records, need_init = [], True
     for k, f in enumerate(frames):

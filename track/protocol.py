@@ -4,7 +4,8 @@
 class (``p3p track DIR --methods mypkg.trackers:MyTracker``)::
 
     class MyTracker:
-        def __init__(self, points_world): ...          # (3, 3) control points P1, P2, P3
+        def __init__(self, points_world, camera=None): ...  # (3, 3) control points P1..P3;
+                                                       # camera (optional): size, K, distortion
         def reset(self, C_world) -> None: ...          # (3,) initial optical centre, world frame
         def step(self, bearings_cam, C_true_world=None) -> track.Estimate: ...
 

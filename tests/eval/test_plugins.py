@@ -1,5 +1,7 @@
 """A user's own tracker, given as module:Class, runs beside the built-in ones."""
 
+import json
+
 import numpy as np
 import pytest
 
@@ -23,6 +25,14 @@ class DampedTracker:
 
     def step(self, bearings_cam, C_true_world=None) -> Estimate:
         return self._inner.step(bearings_cam)
+
+
+class WantsTheCamera(DampedTracker):
+    seen = []
+
+    def __init__(self, points_world, camera=None):
+        super().__init__(points_world)
+        WantsTheCamera.seen.append(camera)
 
 
 class FailsOnFifthFrame(DampedTracker):
@@ -108,3 +118,11 @@ def test_a_plugin_runs_through_p3p_run_into_metrics_and_recording(tmp_path):
     paths = entity_paths(res.recording)
     assert method_path(name, "camera") in paths
     assert method_path("rieck", "camera") in paths
+
+
+def test_a_plugin_that_asks_for_the_camera_gets_it(dataset_copy):
+    WantsTheCamera.seen.clear()
+    track_sequence(dataset_copy, [f"{HERE}:WantsTheCamera"], init="gt", progress=False)
+    cam = WantsTheCamera.seen[-1]
+    assert (cam.width, cam.height) == (640, 480)
+    assert np.allclose(cam.K, json.loads((dataset_copy / "camera.json").read_text())["K"])
