@@ -71,13 +71,14 @@ def _t_sum(gamma: np.ndarray, half_phi: np.ndarray) -> np.ndarray:
     return s[:, 0] * c[:, 1] * c[:, 2] + c[:, 0] * s[:, 1] * c[:, 2] + c[:, 0] * c[:, 1] * s[:, 2]
 
 
-def _rotation_for_zero_t_sum(phi: np.ndarray) -> float:
+def _rotation_for_zero_t_sum(phi: np.ndarray, t_hint=None) -> float:
     """The angle alpha of section 5.1: rotating by alpha about z makes t1 + t2 + t3 = 0.
 
     In u = tan(alpha / 2) the condition is the paper's cubic
     sum_j (t_j - u) prod_{k != j} (1 + t_k u) = 0. We solve the same equation in the angle
     gamma = alpha / 2 (period pi), which has no trouble with points at phi = pi, and among its
-    real roots take the one whose t_j are smallest (best conditioned formulas).
+    real roots take the one whose t_j are smallest (best conditioned formulas), or, with
+    ``t_hint``, the one whose (t1, t2, t3) are nearest it.
     """
     half = phi / 2.0
     grid = np.linspace(0.0, math.pi, 721)
@@ -96,7 +97,11 @@ def _rotation_for_zero_t_sum(phi: np.ndarray) -> float:
         roots.append(0.5 * (lo + hi))
     if not roots:  # a real cubic always has a real root; this only guards against round-off
         raise TrackError("could not find the rotation that gives t1 + t2 + t3 = 0")
-    best = min(roots, key=lambda g: np.max(np.abs(np.tan(half - g))))
+    if t_hint is None:
+        best = min(roots, key=lambda g: np.max(np.abs(np.tan(half - g))))
+    else:
+        hint = np.asarray(t_hint, dtype=float)
+        best = min(roots, key=lambda g: float(np.sum((np.tan(half - g) - hint) ** 2)))
     return 2.0 * best
 
 
@@ -107,6 +112,10 @@ class DangerCylinder:
     ----------
     points_world : (3, 3) array
         Rows P1, P2, P3 in world coordinates; any three non-collinear points in any plane.
+    t_hint : optional (t1, t2, t3). The condition t1 + t2 + t3 = 0 has up to three solutions
+        (rotations about z); by default the best conditioned one (smallest |t_j|) is used. Off
+        the cylinder the closed-form lock point depends on this choice, so to reproduce a
+        particular frame, such as the paper's t = (4.3, -4.0, -0.3), pass it here.
 
     Attributes
     ----------
@@ -118,7 +127,7 @@ class DangerCylinder:
     canonical : :class:`CanonicalPoints`, the paper's constants.
     """
 
-    def __init__(self, points_world):
+    def __init__(self, points_world, t_hint=None):
         P = check_control_points(points_world)
         self.points_world = P
         self.center_world, self.radius, self.axis_world = circumcircle(P)
@@ -129,7 +138,7 @@ class DangerCylinder:
         e_y0 = np.cross(e_z, e_x0)
         q = (P - self.center_world) / self.radius
         phi0 = np.arctan2(q @ e_y0, q @ e_x0)
-        alpha = _rotation_for_zero_t_sum(phi0)
+        alpha = _rotation_for_zero_t_sum(phi0, t_hint)
         ca, sa = math.cos(alpha), math.sin(alpha)
         e_x = ca * e_x0 + sa * e_y0
         e_y = np.cross(e_z, e_x)

@@ -154,17 +154,18 @@ class RieckTracker:
     ----------
     points_world : (3, 3) control points, rows P1, P2, P3 (any non-collinear points).
     config : :class:`TrackerConfig`.
+    t_hint : optional (t1, t2, t3) choosing the canonical frame (see :class:`DangerCylinder`).
 
     Use ``reset(C_world)`` with the initial optical centre, (3,) for one track or (N, 3) for N,
     then ``step(bearings_cam)`` once per frame with (3, 3) or (N, 3, 3) unit bearings.
     """
 
-    def __init__(self, points_world, config: TrackerConfig | None = None):
+    def __init__(self, points_world, config: TrackerConfig | None = None, t_hint=None):
         self.points_world = check_control_points(points_world)
         self.config = TrackerConfig() if config is None else config
         if not isinstance(self.config, TrackerConfig):
             raise TrackError(f"config must be a TrackerConfig, got {type(self.config).__name__}")
-        self.cylinder = DangerCylinder(self.points_world)
+        self.cylinder = DangerCylinder(self.points_world, t_hint)
         self._k = self.cylinder.canonical
         self._points_list = self.points_world.tolist()
         self._origin = tuple(self.cylinder.center_world.tolist())

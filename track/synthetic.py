@@ -94,7 +94,6 @@ def straight_crossing(cylinder: DangerCylinder, rng: np.random.Generator, speed_
     h = rng.uniform(*heights_R)
     radial = np.array([np.cos(phi), np.sin(phi), 0.0])
     X_can = np.array([np.cos(phi), np.sin(phi), h])
-    tangent = np.array([-np.sin(phi), np.cos(phi), 0.0])
     while True:
         d = rng.normal(size=3)
         d[2] *= 0.3
@@ -104,7 +103,6 @@ def straight_crossing(cylinder: DangerCylinder, rng: np.random.Generator, speed_
             break
     if rng.random() < 0.5:
         d = -d
-    del tangent
     step = speed_R
     n_before = int(np.ceil(start_distance_R / step))
     offset = rng.uniform(0.0, step)  # the crossing falls anywhere between two frames

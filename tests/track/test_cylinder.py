@@ -105,3 +105,24 @@ def test_canonical_round_trip_and_distance_for_any_triangle(pts, cam):
     rho = np.hypot(can[0], can[1]) * cyl.radius
     assert np.isclose(cyl.signed_distance(C), rho - cyl.radius,
                       atol=1e-9 * (1 + np.abs(C).max() + cyl.radius))
+
+
+def test_the_papers_frame_can_be_chosen():
+    from track import RieckTracker, TrackerConfig
+    from track.synthetic import PAPER_T, bearings, look_at, points_on_circle
+
+    P = points_on_circle(radius=2.0)
+    default = DangerCylinder(P)
+    paper = DangerCylinder(P, t_hint=PAPER_T)
+    assert np.allclose(paper.canonical.t, PAPER_T, atol=1e-9)
+    assert abs(sum(default.canonical.t)) < 1e-12
+    assert np.max(np.abs(default.canonical.t)) < np.max(np.abs(paper.canonical.t))
+    # Either frame tracks the same camera to the same place (exact bearings, off the cylinder).
+    C = np.array([3.5, 1.0, 4.0])
+    b = bearings(P, C, look_at(C, [0, 0, 0]))
+    for hint in (None, PAPER_T):
+        trk = RieckTracker(P, TrackerConfig(predict=False), t_hint=hint)  # camera at rest
+        trk.reset(C + 0.01)
+        for _ in range(4):
+            est = trk.step(b)
+        assert np.allclose(est.C_world, C, atol=1e-9)
