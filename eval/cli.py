@@ -192,21 +192,6 @@ def add_render_commands(sub) -> None:
     p.set_defaults(func=_cmd_scenes)
 
 
-def _one_line_errors(fn):
-    """Scene and render errors become one line on stderr and exit code 2."""
-    def run(args):
-        from render import RenderError
-        from scenes import SceneError
-
-        try:
-            return fn(args)
-        except (SceneError, RenderError) as exc:
-            print(f"p3p {args.command}: error: {exc}", file=sys.stderr)
-            return 2
-    return run
-
-
-@_one_line_errors
 def _cmd_render(args) -> int:
     import render
 
@@ -218,7 +203,6 @@ def _cmd_render(args) -> int:
     return 0
 
 
-@_one_line_errors
 def _cmd_dataset(args) -> int:
     import render
     from render.dataset import render_dataset
@@ -288,7 +272,7 @@ def add_detect_command(sub) -> None:
 
 
 def _run_detect(args) -> int:
-    from detect import DetectError, detect_sequence, read_detections
+    from detect import detect_sequence, read_detections
 
     apriltag_only = {"decimate": args.decimate, "blur": args.blur, "threads": args.threads,
                      "refine_edges": False if args.no_refine_edges else None,
@@ -298,15 +282,11 @@ def _run_detect(args) -> int:
         print("p3p detect: --decimate, --blur, --no-refine-edges, --subpixel and --threads "
               "apply to the apriltag backend only", file=sys.stderr)
         return 2
-    try:
-        out = detect_sequence(args.dir, backend=args.backend, options=options,
-                              preset=args.preset, regions=args.regions,
-                              full_every=args.full_every, progress=not args.no_progress,
-                              output=args.output)
-        frames = read_detections(args.dir, out)
-    except DetectError as exc:
-        print(f"p3p detect: {exc}", file=sys.stderr)
-        return 2
+    out = detect_sequence(args.dir, backend=args.backend, options=options,
+                          preset=args.preset, regions=args.regions,
+                          full_every=args.full_every, progress=not args.no_progress,
+                          output=args.output)
+    frames = read_detections(args.dir, out)
     usable = sum(f.usable for f in frames)
     print(f"wrote {out}: {len(frames)} frames, {usable} usable, {len(frames) - usable} not")
     return 0
@@ -337,27 +317,17 @@ def add_log_commands(sub) -> None:
 
 
 def _cmd_log(args) -> int:
-    from .errors import EvalError
     from .rerun_log import log_sequence
 
-    try:
-        out = log_sequence(args.dir, args.out, args.methods, progress=not args.no_progress)
-    except EvalError as exc:
-        print(f"p3p log: error: {exc}", file=sys.stderr)
-        return 2
+    out = log_sequence(args.dir, args.out, args.methods, progress=not args.no_progress)
     print(f"wrote {out}")
     return 0
 
 
 def _cmd_view(args) -> int:
-    from .errors import EvalError
     from .rerun_log import view_recording
 
-    try:
-        return view_recording(args.dir)
-    except EvalError as exc:
-        print(f"p3p view: error: {exc}", file=sys.stderr)
-        return 2
+    return view_recording(args.dir)
 
 
 def add_simulate_command(sub) -> None:
@@ -404,6 +374,8 @@ def _run_simulate(args) -> int:
 
 
 def main(argv: list[str] | None = None) -> int:
+    """Run one command. Every project error type becomes one line on stderr and exit code 2,
+    here and only here; unexpected exceptions keep their traceback."""
     parser = build_parser()
     args = parser.parse_args(argv)
     from detect import DetectError

@@ -21,7 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
-from scenes.geometry import quaternion_xyzw_from_matrix
+from render.groundtruth import tum_line
 
 from .errors import EvalError
 from .methods import check_methods, make_tracker, uses_truth
@@ -118,11 +118,6 @@ def _estimate_record(index, timestamp, est=None, error=None, lost_reason=None) -
         "flags": list(describe_flags(est.flags)) if isinstance(est.flags, (int, np.integer))
         else list(est.flags or ()),
     }
-
-
-def tum_line(timestamp, R_world_cam, C_world) -> str:
-    q = quaternion_xyzw_from_matrix(np.asarray(R_world_cam, float))
-    return " ".join(f"{v:.9f}" for v in (timestamp, *np.asarray(C_world, float), *q))
 
 
 def run_method(name, frames, timestamps, camera, tags, gt, init="tag") -> list[dict]:

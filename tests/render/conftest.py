@@ -49,6 +49,9 @@ def llvm_variant():
 
     choice = choose_variant()
     if choice.name == "scalar_rgb" and os.environ.get("P3P_TEST_SCALAR") != "1":
+        # Not a hidden failure: it only happens where libLLVM >= 19 is missing (./dev.sh
+        # installs it), the fallback itself is tested in test_variant.py, and the reason says
+        # how to fix the machine or run the same tests on scalar_rgb anyway.
         pytest.skip(f"rendering tests skipped: {choice.warning} (or set P3P_TEST_SCALAR=1)")
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")

@@ -12,8 +12,8 @@ from .test_sweep import IDS, SMALL_SWEEP, assert_complete
 @pytest.mark.slow
 def test_ray_engine_starts_and_stops_its_own_local_instance(tmp_path, llvm_variant):
     ray = pytest.importorskip("ray", reason="Ray is not installed (pip install '.[cluster]')")
-    if ray.is_initialized():
-        pytest.skip("a Ray instance is already running in this process")
+    if ray.is_initialized():  # left by another module's fixture: this test needs none running
+        ray.shutdown()
     sweep = tmp_path / "small.toml"
     sweep.write_text(SMALL_SWEEP)
     argv = ["dataset", "--sweep", str(sweep), "--out", str(tmp_path / "root"), "--engine", "ray",
