@@ -73,3 +73,42 @@ def position_from_distances(R1, R2, R3, k):
     Z = ((R1 + R2 + R3) / 3.0 - 1.0 - x * x - y * y
          + (2.0 / 3.0) * (x * (k.x1 + k.x2 + k.x3) + y * (k.y1 + k.y2 + k.y3)))
     return x, y, Z
+
+
+def weak_direction(x, y, z, k):
+    """The unit direction in which the cosines change least at the point (x, y, z).
+
+    The position Jacobian is J_X = J G, with J = dc/dr (zero diagonal, :func:`jacobian`) and G
+    the rows g_j = (P - P_j) / r_j of dr/dP. On the danger cylinder J_X is singular and this is
+    its null vector: moving along it changes the cosines only at second order, so one frame
+    pins the camera down along it only to about the square root of the cosine noise. Near the
+    cylinder it is the direction of J_X's smallest singular value, read off the adjugate
+    (adj(J_X) = det(J_X) J_X^-1, whose largest column points there). The sign is arbitrary.
+
+    Returns (ux, uy, uz, sigma) with sigma = |J_X u|, the rate of change of the cosines along u
+    (0 on the cylinder).
+    """
+    r1, r2, r3 = distances(x, y, z, k)
+    a12, a13, a21, a23, a31, a32 = jacobian(r1, r2, r3, k)
+    g = [((x - px) / r, (y - py) / r, z / r)
+         for px, py, r in ((k.x1, k.y1, r1), (k.x2, k.y2, r2), (k.x3, k.y3, r3))]
+    rows = ((0.0, a12, a13), (a21, 0.0, a23), (a31, a32, 0.0))
+    (m00, m01, m02), (m10, m11, m12), (m20, m21, m22) = [  # J_X = J G, row by row
+        tuple(j0 * g[0][c] + j1 * g[1][c] + j2 * g[2][c] for c in range(3)) for j0, j1, j2 in rows]
+    # the columns of adj(J_X) (adj[i][j] = cofactor[j][i])
+    cols = ((m11 * m22 - m12 * m21, m12 * m20 - m10 * m22, m10 * m21 - m11 * m20),
+            (m02 * m21 - m01 * m22, m00 * m22 - m02 * m20, m01 * m20 - m00 * m21),
+            (m01 * m12 - m02 * m11, m02 * m10 - m00 * m12, m00 * m11 - m01 * m10))
+    best = cols[0]
+    bn = best[0] ** 2 + best[1] ** 2 + best[2] ** 2
+    for c in cols[1:]:
+        n = c[0] ** 2 + c[1] ** 2 + c[2] ** 2
+        take = n > bn
+        best = tuple(_ops.where(take, ci, bi) for ci, bi in zip(c, best))
+        bn = _ops.where(take, n, bn)
+    s = 1.0 / _ops.sqrt(_ops.where(bn > 0.0, bn, 1.0))
+    ux, uy, uz = best[0] * s, best[1] * s, best[2] * s
+    e0 = m00 * ux + m01 * uy + m02 * uz
+    e1 = m10 * ux + m11 * uy + m12 * uz
+    e2 = m20 * ux + m21 * uy + m22 * uz
+    return ux, uy, uz, _ops.sqrt(e0 * e0 + e1 * e1 + e2 * e2)
