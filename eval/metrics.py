@@ -136,6 +136,42 @@ def summarise(e: MethodErrors, distance_R: np.ndarray) -> dict:
     }
 
 
+#: The report's weak-direction split looks at frames this near the cylinder (in R).
+WEAK_SPLIT_R = 0.05
+
+
+def weak_direction_split(errors: MethodErrors, gt_C_world, distance_R, cylinder,
+                         max_distance_R: float = WEAK_SPLIT_R) -> dict:
+    """How a method's error near the cylinder splits along the weak direction.
+
+    For the frames within ``max_distance_R`` of the cylinder that the method answered: the
+    median share |e . u| / |e| of the error e along the weak direction u at the true position
+    (:func:`track.cosines.weak_direction`: one frame's cosines pin the camera down along u only
+    at second order), and the median |e| / |d| over those frames at least 0.001 R from the
+    cylinder (a point locked onto the cylinder is off by about |d| / |u . n| along u, n the
+    cylinder's normal). Returns {"frames", "along_weak_median", "error_over_distance_median"}
+    with None where there are no frames.
+    """
+    from track.cosines import weak_direction
+
+    d = np.abs(np.asarray(distance_R, float))
+    ok = (d < max_distance_R) & ~np.isnan(errors.position)
+    out = {"frames": int(ok.sum()), "along_weak_median": None, "error_over_distance_median": None}
+    if not ok.any():
+        return out
+    X = cylinder.to_canonical(np.asarray(gt_C_world, float)[ok])
+    e = (cylinder.R_can_world @ (errors.C_world[ok] - np.asarray(gt_C_world, float)[ok]).T).T
+    e = e / cylinder.radius
+    u = np.stack(weak_direction(X[:, 0], X[:, 1], X[:, 2], cylinder.canonical)[:3], axis=1)
+    norm = np.linalg.norm(e, axis=1)
+    share = np.abs(np.sum(e * u, axis=1)) / np.where(norm > 0, norm, 1.0)
+    out["along_weak_median"] = float(np.median(share))
+    off = d[ok] >= 1e-3  # on the cylinder itself the ratio says nothing
+    if off.any():
+        out["error_over_distance_median"] = float(np.median(norm[off] / d[ok][off]))
+    return out
+
+
 def methods_in(dataset_dir) -> list[str]:
     d = Path(dataset_dir) / ESTIMATES
     if not d.is_dir():

@@ -6,7 +6,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .metrics import BANDS, SAME_SOLUTION_R, ghost_events
+from .metrics import BANDS, SAME_SOLUTION_R, WEAK_SPLIT_R, ghost_events, weak_direction_split
 
 PLOTS = "plots"
 
@@ -131,6 +131,20 @@ def write_report(dataset_dir, ev, cylinder, title: str | None = None) -> Path:
         cells = [f"{_fmt(m['by_cylinder_distance'][k]['position_error_median'], 1 / R)} "
                  f"({m['by_cylinder_distance'][k]['frames_lost']})" for k, _, _ in BANDS]
         lines.append(f"| {name} | " + " | ".join(cells) + " |")
+    lines += ["", "## Near the cylinder: the weak direction", "",
+              f"Frames within {WEAK_SPLIT_R:g} R of the cylinder. On the cylinder the cosines of "
+              "the bearings do not change, to first order, when the camera moves along one "
+              "direction u (the null vector of their Jacobian), so a frame fixes the camera along "
+              "u only to about the square root of the bearing noise. \"Along u\" is the median "
+              "share |e . u| / |e| of the error that lies along u; \"error / distance\" the "
+              "median error over the camera's distance from the cylinder (frames at least "
+              "0.001 R off). A point locked onto the cylinder is off by about |d| / |u . n| "
+              "along u (n the cylinder's normal).", "",
+              "| method | frames | along u | error / distance |", "|---|---|---|---|"]
+    for name, e in ev.errors.items():
+        sp = weak_direction_split(e, ev.gt.C_world, ev.distance_R, cylinder)
+        lines.append(f"| {name} | {sp['frames']} | {_fmt(sp['along_weak_median'])} | "
+                     f"{_fmt(sp['error_over_distance_median'])} |")
     lines += ["", "## Ghost events", "",
               "A ghost event is a run of 3 or more frames in which the estimate is nearer another "
               "of the frame's mathematical solutions than the true one (solutions within "

@@ -40,6 +40,8 @@ def test_every_output_file_exists_and_parses(dataset_copy):
             assert len(cols) == 8 and abs(np.linalg.norm(cols[4:]) - 1) < 1e-6
     text = report.read_text()
     assert "| rieck |" in text
+    weak = text.split("## Near the cylinder: the weak direction")[1].split("## ")[0]
+    assert "| rieck | " in weak and "| rieck-basic | " in weak
     for png in ("error_by_frame", "error_by_distance", "trajectories"):
         path = dataset_copy / "plots" / f"{png}.png"
         assert path.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
