@@ -52,6 +52,9 @@ SMALL_I1 = 1e-4
 CLUSTER = 1e-3
 #: A special case's defining conditions (r p - q = 0, B = 0, ...) hold when below this.
 CONDITION_TOL = 1e-7
+#: A radicand this little below zero is round-off and counts as 0: absolute in the square
+#: roots of the components, relative to the discriminant's terms in their quadratics in x^2.
+NEGATIVE_SLACK = 1e-12
 
 
 def invariants(p, q, r, A, B, C):
@@ -71,14 +74,14 @@ def _div(num, den):
 
 def _sqrt(v):
     """sqrt of v, NaN for clearly negative v (tiny negatives from round-off count as 0)."""
-    return np.where(v >= -1e-12, np.sqrt(np.maximum(v, 0.0)), np.nan)
+    return np.where(v >= -NEGATIVE_SLACK, np.sqrt(np.maximum(v, 0.0)), np.nan)
 
 
 def _quadratic_in_X(a2, a1, a0):
     """Both roots X of a2 X^2 + a1 X + a0 = 0 (NaN when complex), stacked on a last axis."""
     disc = a1 * a1 - 4 * a2 * a0
     scale = a1 * a1 + 4 * np.abs(a2 * a0)
-    sq = np.where(disc >= -1e-12 * scale, np.sqrt(np.maximum(disc, 0.0)), np.nan)
+    sq = np.where(disc >= -NEGATIVE_SLACK * scale, np.sqrt(np.maximum(disc, 0.0)), np.nan)
     return np.stack([_div(-a1 + sq, 2 * a2), _div(-a1 - sq, 2 * a2)], axis=-1)
 
 

@@ -40,8 +40,18 @@ PREFILTER = 1e-2
 FERRARI_CHECK = 1e-10
 #: Newton stops for a candidate whose residual is below this times x^2 + y^2 + z^2.
 ROUNDOFF = 1e-15
+#: Newton steps of the refinement, and the further steps of candidates in SLOW_RESIDUAL.
+REFINE_STEPS = 3
+SLOW_STEPS = 40
+#: Step lengths each Newton step tries in turn (a full step can overshoot a repeated root).
+BACKTRACK = (1.0, 0.5, 0.25)
 #: A quadratic factor whose discriminant is above -QUAD_TOL * scale counts as a (double) real root.
 QUAD_TOL = 1e-9
+#: An eigenvalue of the companion matrix whose imaginary part is at most this fraction of its
+#: modulus is a real root.
+COMPANION_REAL = 1e-7
+#: Stands in for a zero leading coefficient or modulus (a divisor).
+TINY = 1e-300
 
 METHODS = ("gao-chen", "grunert", "opencv-p3p", "opencv-ap3p", "poselib")
 
@@ -161,7 +171,7 @@ def real_quartic_roots(coeffs):
     real = real & np.isfinite(roots)
     # Ferrari loses the small roots when the roots spread over many orders of magnitude (the
     # depressing shift cancels them): where a root's residual says so, take the companion
-    # matrix's eigenvalues instead (a few rows in ten thousand).
+    # matrix's eigenvalues instead (for TS1's f1, about one random problem in twenty).
     with np.errstate(invalid="ignore", over="ignore"):
         w = roots
         f = (((k[..., 0] * w + k[..., 1]) * w + k[..., 2]) * w + k[..., 3]) * w + k[..., 4]
@@ -181,13 +191,13 @@ def _companion_roots(a):
     """Roots of quartics (M, 5) by the eigenvalues of the companion matrix, as
     :func:`real_quartic_roots` returns them (real parts, real mask, |imaginary parts|)."""
     M = len(a)
-    lead = np.where(a[:, 0] != 0, a[:, 0], 1e-300)
+    lead = np.where(a[:, 0] != 0, a[:, 0], TINY)
     Cm = np.zeros((M, 4, 4))
     Cm[:, 0, :] = -a[:, 1:] / lead[:, None]
     Cm[:, 1, 0] = Cm[:, 2, 1] = Cm[:, 3, 2] = 1.0
     ev = np.linalg.eigvals(Cm)
     ev = ev[np.arange(M)[:, None], np.argsort(np.abs(ev.imag), axis=1, kind="stable")]
-    real = np.abs(ev.imag) <= 1e-7 * np.maximum(np.abs(ev), 1e-300)
+    real = np.abs(ev.imag) <= COMPANION_REAL * np.maximum(np.abs(ev), TINY)
     w = np.where(real, ev.real, ev.real)
     k = a[:, None, :]
     for _ in range(2):
@@ -264,7 +274,7 @@ def _absmax3(u, v, w):
     return np.maximum(np.maximum(np.abs(u), np.abs(v)), np.abs(w))
 
 
-def refine_distances(dist, prob: Problem, iterations: int = 3):
+def refine_distances(dist, prob: Problem, iterations: int = REFINE_STEPS):
     """Newton steps on system (1) for candidate distances (N, k, 3).
 
     The Jacobian has a zero diagonal (each law of cosines misses one distance), so the step is
@@ -305,7 +315,7 @@ def refine_distances(dist, prob: Problem, iterations: int = 3):
             dx = (-f0 * j12 * j21 + j01 * j12 * f2 + j02 * f1 * j21) / det
             dy = (f0 * j12 * j20 + j02 * (j10 * f2 - f1 * j20)) / det
             dz = (-j01 * (j10 * f2 - f1 * j20) + f0 * j10 * j21) / det
-            for alpha in (1.0, 0.5, 0.25):  # backtracking: a full step can overshoot there
+            for alpha in BACKTRACK:  # backtracking: a full step can overshoot there
                 nx, ny, nz = xi - alpha * dx, yi - alpha * dy, zi - alpha * dz
                 Fn = residual(idx, nx, ny, nz)
                 better = _absmax3(*Fn) < F0
@@ -401,6 +411,10 @@ class BatchSolutions:
         return out
 
 
+#: Fields of :class:`BatchSolutions`, all (N, 4, ...) arrays.
+_FIELDS = ("R_world_cam", "C_world", "distances", "valid", "double_root", "error")
+
+
 def finish(dist, ok, prob: Problem, bearings, points, refine: bool = True,
            extra=None) -> BatchSolutions:
     """Shared back end: candidate distances (N, k, 3) in normalised units with mask (N, k) ->
@@ -418,7 +432,7 @@ def finish(dist, ok, prob: Problem, bearings, points, refine: bool = True,
         more = finish(np.concatenate([dist[rows], de], axis=1),
                       np.concatenate([ok[rows], oe], axis=1), sub, bearings[rows],
                       points[rows], refine)
-        for f in ("R_world_cam", "C_world", "distances", "valid", "double_root", "error"):
+        for f in _FIELDS:
             getattr(out, f)[rows] = getattr(more, f)
         return out
     dist = np.where(ok[..., None], dist, np.nan)
@@ -442,7 +456,7 @@ def finish(dist, ok, prob: Problem, bearings, points, refine: bool = True,
                 n_, k_ = np.nonzero(slow)
                 sub = Problem(*(getattr(prob, f)[n_] for f in
                                 ("p", "q", "r", "a2", "b2", "c2", "scale")))
-                dist[n_, k_] = refine_distances(dist[n_, k_][:, None], sub, 40)[:, 0]
+                dist[n_, k_] = refine_distances(dist[n_, k_][:, None], sub, SLOW_STEPS)[:, 0]
     ok = ok & np.all(np.isfinite(dist), -1) & np.all(dist > 0, -1)  # reality conditions (2)
     dist = np.where(ok[..., None], dist, 1.0)
     world = dist * prob.scale[:, None, None]
@@ -495,8 +509,19 @@ def finish(dist, ok, prob: Problem, bearings, points, refine: bool = True,
 # ---------------------------------------------------------------------------------------------
 # The entry point
 # ---------------------------------------------------------------------------------------------
+#: check_problem's thresholds: shortest side / longest side (coincident points), twice the
+#: triangle's area / longest side^2 (collinear points), 1 - cosine (identical bearings).
+_COINCIDE, _COLLINEAR, _IDENTICAL = 1e-12, 1e-9, 1e-15
+#: Batches from this size on are screened by compiled code before the numpy checks.
+_SCREEN_FROM = 256
+
+
 def check_problem(bearings_cam, points_world):
-    """Validate inputs; return (bearings (N, 3, 3), points (N, 3, 3), batched)."""
+    """Validate inputs; return (bearings (N, 3, 3), points (N, 3, 3), batched), C-contiguous.
+
+    Large batches first go through a compiled screen (:mod:`track._fast_checks`); the numpy
+    checks below run where it cannot vouch for every row, and raise the errors.
+    """
     B = check_bearings(bearings_cam)
     batched = B.ndim == 3
     P = np.asarray(points_world, dtype=float)
@@ -509,10 +534,17 @@ def check_problem(bearings_cam, points_world):
         if not np.all(np.isfinite(P)):
             i = int(np.argwhere(~np.isfinite(P))[0, 0])
             raise TrackError(f"points_world[{i}] contains NaN or infinite values")
+        B, P = np.ascontiguousarray(B), np.ascontiguousarray(P)
+        if len(B) >= _SCREEN_FROM:
+            from ._fast_checks import certainly_valid
+
+            if certainly_valid(B, P, _COINCIDE, _COLLINEAR, _IDENTICAL):
+                return B, P, batched
         sides = sides_of(P)
         scale = sides.max(axis=1)
         area2 = np.linalg.norm(np.cross(P[:, 1] - P[:, 0], P[:, 2] - P[:, 0]), axis=1)
-        bad = (scale == 0) | (sides.min(axis=1) <= 1e-12 * scale) | (area2 <= 1e-9 * scale**2)
+        bad = (scale == 0) | (sides.min(axis=1) <= _COINCIDE * scale) | \
+            (area2 <= _COLLINEAR * scale**2)
         if np.any(bad):
             i = int(np.argmax(bad))
             check_control_points(P[i], name=f"points_world[{i}]")  # raises with the reason
@@ -522,8 +554,8 @@ def check_problem(bearings_cam, points_world):
     # Coplanar bearings (I1 = 0: the camera in the control points' plane) are allowed (the
     # solvers then return what the limit allows); identical bearings are not.
     cos = cosines_from_bearings(B)
-    if np.any(cos >= 1.0 - 1e-15):
-        i = int(np.argwhere(cos >= 1.0 - 1e-15)[0, 0])
+    if np.any(cos >= 1.0 - _IDENTICAL):
+        i = int(np.argwhere(cos >= 1.0 - _IDENTICAL)[0, 0])
         raise TrackError(f"bearings_cam{'[%d]' % i if batched else ''}: two bearings are "
                          "identical; each control point needs its own direction")
     return np.ascontiguousarray(B), np.ascontiguousarray(P), batched
@@ -537,8 +569,9 @@ def solve_p3p(bearings_cam, points_world, method: str = "gao-chen", *, refine: b
     bearings_cam : (3, 3) or (N, 3, 3) unit bearings, rows towards P1, P2, P3, camera frame.
     points_world : (3, 3) or (N, 3, 3) control points, rows P1, P2, P3, world frame (a (3, 3)
         array is shared by all N problems).
-    method : ``"gao-chen"`` (default), ``"grunert"``, ``"opencv-p3p"``, ``"opencv-ap3p"`` or
-        ``"poselib"`` (the last three are the peers of :mod:`track.peers`).
+    method : ``"gao-chen"`` (default; compiled, :mod:`track.gao_chen_kernel`), ``"grunert"``,
+        ``"opencv-p3p"``, ``"opencv-ap3p"`` or ``"poselib"`` (the last three are the peers of
+        :mod:`track.peers`).
     refine : Newton-polish the algebraic solutions on system (1) (algebraic methods only).
 
     Returns
@@ -554,7 +587,23 @@ def solve_p3p(bearings_cam, points_world, method: str = "gao-chen", *, refine: b
     return out if batched else out.poses(0)
 
 
-def _solve(method, B, P, refine):
+def _solve(method, B, P, refine, *, compiled=True):
+    """Checked (N, 3, 3) bearings B and points P -> :class:`BatchSolutions`.
+
+    Gao & Chen runs compiled (:mod:`track.gao_chen_kernel`) unless ``compiled=False``; the rows
+    the kernel flags take the numpy path below, which is the whole solver for the other
+    methods and for ``compiled=False``.
+    """
+    if method == "gao-chen" and compiled:
+        from .gao_chen_kernel import solve_batch
+
+        out, full = solve_batch(B, P, refine)
+        rows = np.nonzero(full)[0]
+        if len(rows):
+            more = _solve(method, B[rows], P[rows], refine, compiled=False)
+            for f in _FIELDS:
+                getattr(out, f)[rows] = getattr(more, f)
+        return out
     if method in ("gao-chen", "grunert"):
         prob = Problem.from_cosines_and_sides(cosines_from_bearings(B), sides_of(P))
         if method == "gao-chen":

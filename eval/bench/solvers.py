@@ -4,11 +4,14 @@
     python -m eval.bench.solvers --n 10000 --degenerate 500
 
 First table: PoseLib's benchmark problems (:func:`eval.bench.problems.poselib_problems`).
-Gao & Chen and Grunert run batched (one call for all N; "core" is the algebra alone, before
-the shared refinement, pose and deduplication back end) and per problem from Python;
-``poselib.p3p`` and ``cv2.solveP3P`` (P3P, AP3P) are called once per problem. Time per
-problem is the median of ``--passes`` passes divided by N (per-problem calls: one pass over
-``--scalar`` problems). "found" is PoseLib's test, ||R - Rgt||_F + ||t - tgt|| < 1e-6;
+Gao & Chen runs batched (one call for all N) compiled, as ``solve_p3p`` runs it
+(:mod:`track.gao_chen_kernel`), and for reference through its numpy implementation (the rows
+the kernel flags, none of these problems today, take that path in the compiled call too);
+Grunert runs batched in numpy; both also run per problem from Python. ``poselib.p3p`` and
+``cv2.solveP3P`` (P3P, AP3P) are called once per problem. Time per problem is the median of
+``--passes`` passes divided by N (per-problem calls: one pass over ``--scalar`` problems);
+"solver us" is the batched solver alone, on inputs already checked (the rest of "us/problem"
+is ``check_problem``). "found" is PoseLib's test, ||R - Rgt||_F + ||t - tgt|| < 1e-6;
 "> 1e-6" counts returned solutions whose largest bearing error exceeds 1e-6 rad; "median" is
 the median over problems of the best solution's ||R - Rgt||_F + ||t - tgt||.
 
@@ -24,8 +27,8 @@ import numpy as np
 
 from eval.bench.problems import DEGENERATE_FAMILIES, danger_cylinder_problems, \
     degenerate_problems, ground_truth_found, poselib_problems
-from track.conventions import cosines_from_bearings
-from track.solvers import Problem, sides_of, solve_p3p
+from track.gao_chen_kernel import solve_batch
+from track.solvers import _solve, check_problem, solve_p3p
 
 ALGEBRAIC = ("gao-chen", "grunert")
 PEERS = ("poselib", "opencv-p3p", "opencv-ap3p")
@@ -39,31 +42,20 @@ def pose_errors(sol, prob):
     return np.where(sol.valid, err, np.inf).min(axis=1)
 
 
-def _core(method):
-    if method == "gao-chen":
-        from track.gao_chen import gao_chen_distances as f
-    else:
-        from track.grunert import grunert_distances as f
-    return f
-
-
-def time_batched(method, prob, passes):
-    times = []
+def time_batched(method, prob, passes, compiled=True):
+    """(solutions, seconds per problem with the input checks, without them)."""
+    total, solver = [], []
     for _ in range(passes):
         t0 = time.perf_counter()
-        sol = solve_p3p(prob.bearings, prob.points_world, method=method)
-        times.append(time.perf_counter() - t0)
-    core = []
-    P = Problem.from_cosines_and_sides(cosines_from_bearings(prob.bearings),
-                                       sides_of(prob.points_world))
-    f = _core(method)
-    with np.errstate(all="ignore"):
-        for _ in range(passes):
-            t0 = time.perf_counter()
-            f(P)
-            core.append(time.perf_counter() - t0)
+        B, P, _ = check_problem(prob.bearings, prob.points_world)
+        t1 = time.perf_counter()
+        with np.errstate(all="ignore"):
+            sol = _solve(method, B, P, True, compiled=compiled)
+        t2 = time.perf_counter()
+        total.append(t2 - t0)
+        solver.append(t2 - t1)
     n = len(prob)
-    return sol, np.median(times) / n, np.median(core) / n
+    return sol, np.median(total) / n, np.median(solver) / n
 
 
 def time_per_problem(method, prob, m):
@@ -86,9 +78,12 @@ def main(argv=None) -> int:
     prob = poselib_problems(args.n, seed=args.seed)
     rows = []
     for m in ALGEBRAIC:
-        sol, t_b, t_core = time_batched(m, prob, args.passes)
+        sol, t_b, t_solver = time_batched(m, prob, args.passes)
+        rows.append((f"{m} (batched)", t_b, t_solver, sol))
+        if m == "gao-chen":
+            sol_n, t_n, t_n_solver = time_batched(m, prob, args.passes, compiled=False)
+            rows.append((f"{m} (numpy, batched)", t_n, t_n_solver, sol_n))
         t_s = time_per_problem(m, prob, min(args.scalar, args.n))
-        rows.append((f"{m} (batched)", t_b, t_core, sol))
         rows.append((f"{m} (per problem)", t_s, None, sol))
     for m in PEERS:
         t0 = time.perf_counter()
@@ -97,15 +92,19 @@ def main(argv=None) -> int:
 
     print(f"P3P solvers on {args.n} PoseLib benchmark problems (FOV 75 deg, depths 0.1-10, "
           f"t in [-1, 1]^3), seed {args.seed}")
-    print(f"{'method':28s} {'us/problem':>10s} {'core us':>8s} {'found':>9s} {'missed':>7s} "
+    print(f"{'method':28s} {'us/problem':>10s} {'solver us':>9s} {'found':>9s} {'missed':>7s} "
           f"{'> 1e-6':>7s} {'median err':>11s} {'sols/prob':>9s}")
-    for name, t, core, sol in rows:
+    for name, t, solver, sol in rows:
         found = ground_truth_found(sol, prob)
         bad = int(np.sum(sol.valid & (sol.error > 1e-6)))
         err = pose_errors(sol, prob)
-        print(f"{name:28s} {t * 1e6:10.2f} {'' if core is None else f'{core * 1e6:8.2f}':>8s} "
+        print(f"{name:28s} {t * 1e6:10.2f} "
+              f"{'' if solver is None else f'{solver * 1e6:9.2f}':>9s} "
               f"{100 * found.mean():8.4f}% {int((~found).sum()):7d} {bad:7d} "
               f"{np.median(err):11.2e} {sol.count.mean():9.3f}")
+    B, P, _ = check_problem(prob.bearings, prob.points_world)
+    full = solve_batch(B, P)[1]
+    print(f"gao-chen compiled: {int(full.sum())} of {args.n} problems took the numpy path")
 
     if args.degenerate:
         methods = ALGEBRAIC + PEERS

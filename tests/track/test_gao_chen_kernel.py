@@ -1,0 +1,193 @@
+"""The compiled Gao & Chen (track/gao_chen_kernel.py) against the numpy path it replaces: the
+same solutions (as sets, to round-off), the same double-root flags, on random, degenerate and
+danger-cylinder problems; the rows it leaves to numpy are rare; the input screen of
+check_problem changes no error."""
+
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from eval.bench.problems import DEGENERATE_FAMILIES, danger_cylinder_problems, \
+    degenerate_problems, ground_truth_found, poselib_problems
+from track import TrackError, solve_p3p
+from track.gao_chen_kernel import solve_batch
+from track.solvers import _solve, check_problem
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+def _both(prob, refine=True):
+    """(compiled + full path, pure numpy, rows the kernel left to numpy) for Problems."""
+    B, P, _ = check_problem(prob.bearings, prob.points_world)
+    with np.errstate(all="ignore"):
+        compiled = _solve("gao-chen", B, P, refine)
+        numpy_ = _solve("gao-chen", B, P, refine, compiled=False)
+    _, full = solve_batch(B, P, refine)
+    return compiled, numpy_, full
+
+
+def rows_that_differ(a, b, tol=1e-9):
+    """(N,) bool: problems whose solution sets differ between a and b: another count, a
+    solution of a with no solution of b within tol (centre, rotation, distances) or with
+    another double-root flag; the order within a problem does not matter."""
+    d = np.linalg.norm(a.C_world[:, :, None] - b.C_world[:, None], axis=-1)
+    d = np.where(a.valid[:, :, None] & b.valid[:, None], d, np.inf)
+    j = np.argmin(d, axis=2)  # each solution of a against the nearest of b
+    take = lambda x: np.take_along_axis(x, j.reshape(j.shape + (1,) * (x.ndim - 2)), 1)
+    v = a.valid
+    far = (np.abs(a.C_world - take(b.C_world)).max(-1) > tol) | \
+        (np.abs(a.R_world_cam - take(b.R_world_cam)).max((-1, -2)) > tol) | \
+        (np.abs(a.distances - take(b.distances)).max(-1) > tol) | \
+        (a.double_root != take(b.double_root))
+    jj = np.sort(np.where(v, j, -1 - np.arange(4)), axis=1)  # one-to-one: none of b twice
+    return (a.valid.sum(1) != b.valid.sum(1)) | (v & far).any(1) | \
+        (jj[:, 1:] == jj[:, :-1]).any(1)
+
+
+def assert_well_formed(sol):
+    v = sol.valid
+    assert np.all(v[:, :-1] | ~v[:, 1:])  # valid solutions first
+    assert np.all(sol.error[v] <= 1e-9) and np.all(np.isnan(sol.error[~v]))
+    assert np.all(np.isnan(sol.R_world_cam[~v])) and np.all(np.isnan(sol.C_world[~v]))
+    assert not np.any(sol.double_root[~v])
+
+
+def assert_same_solutions(compiled, numpy_, noise_rows=0):
+    """The same solutions on all problems but at most ``noise_rows``: next to a repeated root
+    the numpy path's own answer changes when the input moves by one unit in the last place
+    (about one random problem in 20,000), and the compiled one rounds differently."""
+    assert_well_formed(compiled)
+    differ = rows_that_differ(compiled, numpy_) | rows_that_differ(numpy_, compiled)
+    assert differ.sum() <= noise_rows, np.nonzero(differ)[0]
+
+
+def test_random_problems_match_the_numpy_path_and_stay_compiled():
+    compiled, numpy_, full = _both(poselib_problems(20_000, seed=11))
+    assert_same_solutions(compiled, numpy_, noise_rows=4)
+    # No random problem needs the numpy path today (it takes the rows whose quartic the
+    # compiled companion-matrix solver fails on); about one in five takes a safeguard or a
+    # degenerate component, and one in twenty the companion matrix, inside the kernel.
+    assert full.mean() < 0.01
+
+
+def test_unrefined_solutions_match_the_numpy_path_inside_the_acceptance_test():
+    # Unrefined, a solution's bearing error is the round-off of f1's coefficients (a sum of
+    # large terms that cancel: numpy's powers and the compiled ones differ in the last bit),
+    # magnified by the quartic's conditioning; whether an error near ACCEPT_TOL passes then
+    # differs between the two paths. Solutions clearly inside it agree.
+    a, b, _ = _both(poselib_problems(3000, seed=12), refine=False)
+    assert_well_formed(a)
+    assert np.mean(np.all(a.valid == b.valid, axis=1)) > 0.95
+    d = np.linalg.norm(a.C_world[:, :, None] - b.C_world[:, None], axis=-1)
+    d = np.where(a.valid[:, :, None] & b.valid[:, None], d, np.inf)
+    for sol, nearest in ((a, d.min(axis=2)), (b, d.min(axis=1))):
+        alone = sol.valid & ~(nearest < 1e-6)
+        assert np.all(sol.error[alone] > 1e-13)
+
+
+@pytest.mark.parametrize("family", DEGENERATE_FAMILIES)
+def test_degenerate_families_match_the_numpy_path(family):
+    compiled, numpy_, full = _both(degenerate_problems(family, 150, seed=13))
+    assert_same_solutions(compiled, numpy_, noise_rows=1)
+    assert not full.any()
+
+
+def _flagged_nearest_truth(sol, prob):
+    d = np.linalg.norm(sol.C_world - prob.C_world[:, None], axis=-1)
+    return sol.double_root[np.arange(len(prob)), np.argmin(np.where(sol.valid, d, np.inf), 1)]
+
+
+@pytest.mark.parametrize("offset", [0.0, 1e-6, 1e-3])
+def test_danger_cylinder_problems_match_the_numpy_path_statistically(offset):
+    # On the cylinder the solution is a repeated root, known to about 1e-8, and two copies of
+    # it are merged only within DEDUP_TOL = 1e-7: the numpy path's own counts and flags change
+    # on 15 % (offset 1e-3) to 80 % (offset 0) of these problems when the bearings move by one
+    # unit in the last place, and poses by up to 1e-5. Compare what that noise leaves alone.
+    prob = danger_cylinder_problems(400, seed=14, offset=offset)
+    compiled, numpy_, full = _both(prob)
+    assert_well_formed(compiled)
+    assert not full.any()
+    found_c = ground_truth_found(compiled, prob, tol=1e-4)
+    found_n = ground_truth_found(numpy_, prob, tol=1e-4)
+    assert abs(found_c.mean() - found_n.mean()) <= 0.02
+    assert found_c.mean() > 0.95
+    flagged_c = _flagged_nearest_truth(compiled, prob)[found_c].mean()
+    flagged_n = _flagged_nearest_truth(numpy_, prob)[found_n].mean()
+    assert abs(flagged_c - flagged_n) <= 0.05
+    # each solution has a counterpart in the other answer (up to the repeated root's
+    # accuracy) on nearly every problem; a miss is a solution crowded out of the four slots
+    # by extra copies of the repeated root, in one answer or the other
+    d = np.linalg.norm(compiled.C_world[:, :, None] - numpy_.C_world[:, None], axis=-1)
+    d = np.where(compiled.valid[:, :, None] & numpy_.valid[:, None], d, np.inf)
+    alone = (compiled.valid & ~(d.min(2) < 1e-4)).any(1) | \
+        (numpy_.valid & ~(d.min(1) < 1e-4)).any(1)
+    assert alone.mean() <= 0.12
+
+
+def test_importing_track_compiles_nothing():
+    code = "import sys, track; print('numba' in sys.modules)"
+    out = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True,
+                         text=True, check=True, timeout=60)
+    assert out.stdout.strip() == "False"
+
+
+@pytest.mark.parametrize("bad,match", [
+    ("collinear", r"points_world\[300\]: the control points are collinear"),
+    ("coincide", r"points_world\[300\]: two control points coincide"),
+    ("identical", r"bearings_cam\[300\]: two bearings are identical"),
+])
+def test_large_batches_report_bad_rows_as_before(bad, match):
+    prob = poselib_problems(400, seed=15)
+    B, P = prob.bearings.copy(), prob.points_world.copy()
+    if bad == "collinear":
+        P[300, 2] = 2 * P[300, 1] - P[300, 0]
+    elif bad == "coincide":
+        P[300, 2] = P[300, 1]
+    else:
+        B[300, 2] = B[300, 1]
+    with pytest.raises(TrackError, match=match):
+        solve_p3p(B, P)
+
+
+def test_the_kernel_reads_each_tolerance_where_it_expects_it():
+    import track.gao_chen as gc
+    import track.gao_chen_kernel as k
+    import track.solvers as sv
+    t = k._tolerances()
+    expected = {
+        k._ACCEPT: sv.ACCEPT_TOL, k._DEDUP: sv.DEDUP_TOL, k._SLOW_LO: sv.SLOW_RESIDUAL[0],
+        k._SLOW_HI: sv.SLOW_RESIDUAL[1], k._PREFILTER: sv.PREFILTER,
+        k._FERRARI: sv.FERRARI_CHECK, k._ROUNDOFF: sv.ROUNDOFF, k._QUAD: sv.QUAD_TOL,
+        k._COMPANION_REAL: sv.COMPANION_REAL, k._TINY: sv.TINY,
+        k._DEGENERATE: gc.DEGENERATE_TOL, k._ILL: gc.ILL_CONDITIONED,
+        k._NEAR_REAL: gc.NEAR_REAL, k._NEAR_REAL_SMALL: gc.NEAR_REAL_SMALL_I1,
+        k._SMALL_I1: gc.SMALL_I1, k._CLUSTER: gc.CLUSTER, k._CONDITION: gc.CONDITION_TOL,
+        k._SLACK: gc.NEGATIVE_SLACK,
+    }
+    assert len(t) == len(expected)
+    assert all(t[i] == v for i, v in expected.items())
+
+
+def test_flagged_rows_take_the_numpy_path(monkeypatch):
+    import track.gao_chen_kernel as k
+    real = k.solve_batch
+
+    def flag_every_seventh(B, P, refine=True):
+        out, full = real(B, P, refine)
+        full[::7] = True
+        out.R_world_cam[::7] = 0.0  # what the kernel leaves there must not survive
+        out.valid[::7] = False
+        return out, full
+
+    prob = poselib_problems(700, seed=16)
+    B, P, _ = check_problem(prob.bearings, prob.points_world)
+    with np.errstate(all="ignore"):
+        numpy_ = _solve("gao-chen", B, P, True, compiled=False)
+        monkeypatch.setattr(k, "solve_batch", flag_every_seventh)
+        mixed = _solve("gao-chen", B, P, True)
+    for f in ("R_world_cam", "C_world", "distances", "valid", "double_root", "error"):
+        assert np.array_equal(getattr(mixed, f)[::7], getattr(numpy_, f)[::7], equal_nan=True)
+    assert not rows_that_differ(mixed, numpy_).any()
