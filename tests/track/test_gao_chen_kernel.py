@@ -103,9 +103,12 @@ def _flagged_nearest_truth(sol, prob):
 @pytest.mark.parametrize("offset", [0.0, 1e-6, 1e-3])
 def test_danger_cylinder_problems_match_the_numpy_path_statistically(offset):
     # On the cylinder the solution is a repeated root, known to about 1e-8, and two copies of
-    # it are merged only within DEDUP_TOL = 1e-7: the numpy path's own counts and flags change
-    # on 15 % (offset 1e-3) to 80 % (offset 0) of these problems when the bearings move by one
-    # unit in the last place, and poses by up to 1e-5. Compare what that noise leaves alone.
+    # it are merged only within DEDUP_TOL = 1e-7, so round-off decides how many copies are
+    # returned (and may crowd another solution out of the four slots): the numpy path's own
+    # answer (counts, flags, poses to 1e-9) changes on 10 % (offset 1e-3) to over 75 %
+    # (offsets 0 and 1e-6) of these problems when the bearings move by one unit in the last
+    # place, and on up to 3 % a solution moves by more than 1e-4. Compare what that noise
+    # leaves alone.
     prob = danger_cylinder_problems(400, seed=14, offset=offset)
     compiled, numpy_, full = _both(prob)
     assert_well_formed(compiled)
@@ -116,7 +119,7 @@ def test_danger_cylinder_problems_match_the_numpy_path_statistically(offset):
     assert found_c.mean() > 0.95
     flagged_c = _flagged_nearest_truth(compiled, prob)[found_c].mean()
     flagged_n = _flagged_nearest_truth(numpy_, prob)[found_n].mean()
-    assert abs(flagged_c - flagged_n) <= 0.05
+    assert abs(flagged_c - flagged_n) <= 0.06
     # each solution has a counterpart in the other answer (up to the repeated root's
     # accuracy) on nearly every problem; a miss is a solution crowded out of the four slots
     # by extra copies of the repeated root, in one answer or the other
@@ -124,7 +127,7 @@ def test_danger_cylinder_problems_match_the_numpy_path_statistically(offset):
     d = np.where(compiled.valid[:, :, None] & numpy_.valid[:, None], d, np.inf)
     alone = (compiled.valid & ~(d.min(2) < 1e-4)).any(1) | \
         (numpy_.valid & ~(d.min(1) < 1e-4)).any(1)
-    assert alone.mean() <= 0.12
+    assert alone.mean() <= 0.06
 
 
 def test_importing_track_compiles_nothing():
