@@ -989,3 +989,15 @@ def solve_batch(bearings, points, refine: bool = True):
              np.array([_sv.REFINE_STEPS, _sv.SLOW_STEPS], np.int64),
              np.array(_sv.BACKTRACK, np.float64)), (R, C, D, V, DR, E, full))
     return _sv.BatchSolutions(R, C, D, V, DR, E), full
+
+
+def warm_up() -> None:
+    """Compile (or load from the disk cache) the kernel and the input screen: set-up calls this
+    once, so that the first run does not pay the compilation."""
+    from .solvers import _SCREEN_FROM, solve_p3p
+    from .synthetic import bearings, look_at, points_on_circle
+
+    P = points_on_circle()
+    C = np.array([0.3, -0.2, 2.0])
+    B = bearings(P, C, look_at(C, P.mean(axis=0)))
+    solve_p3p(np.broadcast_to(B, (_SCREEN_FROM, 3, 3)), P)
