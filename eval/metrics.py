@@ -4,10 +4,11 @@ Per frame and method: position error (world units), rotation error (degrees), th
 distance to the danger cylinder, and which of the frame's mathematical solutions the estimate is
 nearest to. The solutions come from the algebraic solver (Gao & Chen) on the exact bearings of the
 ground-truth pose; the true one is the one nearest the ground truth. A ghost event is a run of
-3 frames or more in which the estimate is nearer another solution than the true one. Solutions
-within SAME_SOLUTION_R (0.01 R) of the true one count as the true one: on and next to the
-cylinder the true solution and its ghost merge into one double root, and which of two nearly
-equal points is nearer is then noise, not a jump.
+3 frames or more in which the estimate is nearer another solution than the true one, by more
+than SAME_SOLUTION_R (0.01 R). Solutions within SAME_SOLUTION_R of the true one count as the
+true one: on and next to the cylinder the true solution and its ghost merge into one double
+root, and which of two nearly equal points is nearer is then noise, not a jump; the margin
+keeps an estimate that lies between the two (a point locked onto the cylinder) from counting.
 """
 
 from __future__ import annotations
@@ -103,9 +104,17 @@ def method_errors(name, records, gt, sols, true_idx, radius) -> MethodErrors:
     sol = np.full(F, -1)
     for k in np.nonzero(~np.isnan(C[:, 0]))[0]:
         sol[k] = int(np.argmin(np.linalg.norm(sols[k] - C[k], axis=1)))
-    apart = np.array([sol[k] >= 0 and np.linalg.norm(sols[k][sol[k]] - sols[k][true_idx[k]])
-                      > SAME_SOLUTION_R * radius for k in range(F)])
-    on_ghost = (sol >= 0) & (sol != true_idx) & apart
+    # On the ghost: nearer another solution than the true one, that solution apart from the
+    # true one, and the estimate nearer it by a margin. Without the margin, an estimate locked
+    # onto the cylinder between the two (each about 1.4 |d| away when the camera is |d| off
+    # the cylinder) would count as on the ghost whenever noise moves it a little towards it.
+    margin = SAME_SOLUTION_R * radius
+    on_ghost = np.zeros(F, bool)
+    for k in np.nonzero((sol >= 0) & (sol != true_idx))[0]:
+        to_true = np.linalg.norm(C[k] - sols[k][true_idx[k]])
+        to_other = np.linalg.norm(C[k] - sols[k][sol[k]])
+        apart = np.linalg.norm(sols[k][sol[k]] - sols[k][true_idx[k]]) > margin
+        on_ghost[k] = apart and to_true - to_other > margin
     return MethodErrors(name, pos, rot, locked, lost, sol, on_ghost, C)
 
 

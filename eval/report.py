@@ -147,9 +147,11 @@ def write_report(dataset_dir, ev, cylinder, title: str | None = None) -> Path:
                      f"{_fmt(sp['error_over_distance_median'])} |")
     lines += ["", "## Ghost events", "",
               "A ghost event is a run of 3 or more frames in which the estimate is nearer another "
-              "of the frame's mathematical solutions than the true one (solutions within "
-              f"{SAME_SOLUTION_R:g} R of the true one count as the true one: at the cylinder the "
-              "two merge).", ""]
+              "of the frame's mathematical solutions than the true one, by more than "
+              f"{SAME_SOLUTION_R:g} R (solutions within {SAME_SOLUTION_R:g} R of the true one "
+              "count as the true one: at the cylinder the two merge; the margin keeps an "
+              "estimate between the two, such as a point locked onto the cylinder, from "
+              "counting).", ""]
     any_ghost = False
     for name, e in ev.errors.items():
         for a, b in ghost_events(e.on_ghost):

@@ -16,7 +16,11 @@ What this implementation adds to the paper, each switchable in :class:`TrackerCo
   estimates, but learns only from basic-iteration estimates outside the CLOSE band, where P3P
   is well conditioned; inside the band and while locked it coasts at constant velocity. Noisy
   estimates near the cylinder (where even the best algebraic solution is poor) therefore never
-  reach the velocity. With noise-free constant-velocity motion it predicts exactly.
+  reach the velocity. With noise-free constant-velocity motion it predicts exactly. Its first
+  velocity comes from two consecutive such estimates (not from one after a reset, a lock or an
+  exit), and when the prediction has coasted farther than ``max_exit_jump`` from the last
+  estimate (a velocity learned from wrong estimates, or a long stay near the cylinder) the
+  model restarts from that estimate.
 - ``exit_selection``, the choice the paper leaves open. ``"motion"``: the candidate nearer the
   motion model's prediction for the frame. A straight crossing, a gently curved one and a
   grazing pass (the prediction coasts along the tangent line and stays on the side the camera
@@ -138,13 +142,15 @@ class TrackerConfig:
 class _Track:
     """State of one track, in canonical coordinates (float 3-tuples)."""
 
-    __slots__ = ("pos", "locked", "smooth", "vel")
+    __slots__ = ("pos", "locked", "smooth", "vel", "frame", "learned_at")
 
     def __init__(self, pos):
         self.pos = pos          # the last estimate
         self.locked = False
         self.smooth = pos       # the motion model's position for the last frame
         self.vel = None         # its velocity per frame; None until two estimates
+        self.frame = 0          # frames stepped since the reset
+        self.learned_at = -2    # the last frame whose estimate the motion model learned from
 
 
 class RieckTracker:
@@ -194,7 +200,8 @@ class RieckTracker:
             n = len(C)
             self._one = None
             self._batch = dict(pos=can.copy(), locked=np.zeros(n, bool), smooth=can.copy(),
-                               vel=np.zeros((n, 3)), have_vel=np.zeros(n, bool))
+                               vel=np.zeros((n, 3)), have_vel=np.zeros(n, bool), frame=0,
+                               learned_at=np.full(n, -2))
         else:
             self._batch = None
             self._one = _Track(tuple(can.tolist()))
@@ -236,6 +243,7 @@ class RieckTracker:
     def _step_one(self, bearings_cam, C_true_world) -> Estimate:
         cfg, k, st = self.config, self._k, self._one
         b = self._bearings_one(bearings_cam)
+        st.frame += 1
         (b1x, b1y, b1z), (b2x, b2y, b2z), (b3x, b3y, b3z) = b
         c1 = b2x * b3x + b2y * b3y + b2z * b3z
         c2 = b3x * b1x + b3y * b1y + b3z * b1z
@@ -248,6 +256,11 @@ class RieckTracker:
             sx, sy, sz = st.smooth
             vx, vy, vz = st.vel
             pred = (sx + vx, sy + vy, sz + vz)
+            drift2 = (pred[0] - x) ** 2 + (pred[1] - y) ** 2 + (pred[2] - z) ** 2
+            if drift2 > cfg.max_exit_jump ** 2:
+                # coasted away from the estimates (a velocity learned from wrong ones, or a
+                # long stay near the cylinder): the model restarts from the last estimate
+                st.vel, st.smooth, pred = None, st.pos, st.pos
         else:
             pred = st.pos
         start = pred if cfg.predict else st.pos
@@ -325,9 +338,15 @@ class RieckTracker:
         """Alpha-beta update of the motion model with a well-conditioned estimate."""
         st, cfg = self._one, self.config
         if st.vel is None:
-            st.vel = (new[0] - st.pos[0], new[1] - st.pos[1], new[2] - st.pos[2])
+            # the first velocity from two consecutive well-conditioned estimates, not from a
+            # guess after a lock or an exit (a wrong one would send the prediction anywhere)
+            if st.learned_at == st.frame - 1:
+                sx, sy, sz = st.smooth
+                st.vel = (new[0] - sx, new[1] - sy, new[2] - sz)
             st.smooth = new
+            st.learned_at = st.frame
             return
+        st.learned_at = st.frame
         a, b = cfg.motion_alpha, cfg.motion_beta
         r0, r1, r2 = new[0] - pred[0], new[1] - pred[1], new[2] - pred[2]
         st.smooth = (pred[0] + a * r0, pred[1] + a * r1, pred[2] + a * r2)
@@ -369,6 +388,11 @@ class RieckTracker:
         in_plane = eta_squared(c1, c2, c3) < ETA2_MIN
         have = st["have_vel"]
         pred = np.where(have[:, None], st["smooth"] + st["vel"], pos)
+        away = have & (np.sum((pred - pos) ** 2, axis=1) > cfg.max_exit_jump ** 2)
+        if np.any(away):  # coasted away from the estimates: restart from the last estimate
+            have = have & ~away
+            st["smooth"][away] = pos[away]
+            pred[away] = pos[away]
         start = pred if cfg.predict else pos
         d_now = np.hypot(pos[:, 0], pos[:, 1]) - 1.0
         d_pred = np.hypot(start[:, 0], start[:, 1]) - 1.0
@@ -429,10 +453,14 @@ class RieckTracker:
             event[j[near[j]]] = _EVENTS.index("lock-rejected")
             learn[j[~near[j]]] = True
 
-        # Motion model: learn from basic-iteration estimates outside the band, else coast.
-        first = learn & ~have
-        st["vel"][first] = new[first] - pos[first]
-        st["smooth"][first] = new[first]
+        # Motion model: learn from basic-iteration estimates outside the band, else coast; the
+        # first velocity from two consecutive such estimates.
+        st["frame"] += 1
+        begin = learn & ~have
+        first = begin & (st["learned_at"] == st["frame"] - 1)
+        st["vel"][first] = new[first] - st["smooth"][first]
+        st["smooth"][begin] = new[begin]
+        st["learned_at"][learn] = st["frame"]
         more = learn & have
         r = new[more] - pred[more]
         st["smooth"][more] = pred[more] + cfg.motion_alpha * r

@@ -185,3 +185,52 @@ def test_with_detection_noise_the_full_tracker_beats_the_paper_and_basic_iterati
     basic = noisy(TrackerConfig(lock=False))
     assert full >= 0.9
     assert full > paper + 0.05 and full > basic + 0.05
+
+
+def _noisy_static_frames(points, C, n, noise_rad, seed):
+    rng = np.random.default_rng(seed)
+    R = look_at(C, points.mean(axis=0))
+    B = np.broadcast_to(bearings(points, C, R), (n, 3, 3)) + rng.normal(scale=noise_rad,
+                                                                        size=(n, 3, 3))
+    return B / np.linalg.norm(B, axis=-1, keepdims=True)
+
+
+def test_the_first_velocity_comes_from_two_consecutive_well_conditioned_estimates():
+    cyl = DangerCylinder(PAPER)
+    C = cyl.to_world(np.array([1.4, 0.3, 1.5]))  # far from the cylinder
+    B = _noisy_static_frames(PAPER, C, 3, 0.0, 0)
+    trk = RieckTracker(PAPER)
+    trk.reset(C + 1e-7)
+    trk.step(B[0])
+    assert trk._one.vel is None  # one estimate (after a reset, a lock or an exit) is not enough
+    trk.step(B[1])
+    assert trk._one.vel is not None and np.allclose(trk._one.vel, 0.0, atol=1e-9)
+    batch = RieckTracker(PAPER)
+    batch.reset(np.stack([C + 1e-7, C - 1e-7]))
+    batch.step(np.stack([B[0], B[0]]))
+    assert not batch._batch["have_vel"].any()
+    batch.step(np.stack([B[1], B[1]]))
+    assert batch._batch["have_vel"].all() and np.allclose(batch._batch["vel"], 0.0, atol=1e-9)
+
+
+@pytest.mark.parametrize("batched", [False, True])
+def test_a_wrong_velocity_cannot_carry_the_track_away_near_the_cylinder(batched):
+    """A camera staying 0.02 R off the cylinder (inside the CLOSE band, so the motion model only
+    coasts) with a velocity learned from wrong estimates: the prediction drifts away, and once it
+    is more than max_exit_jump from the estimates the model restarts instead of starting
+    basic-iteration far away (where it converges to another solution)."""
+    cyl = DangerCylinder(PAPER)
+    X = np.array([1.02 * np.cos(0.7), 1.02 * np.sin(0.7), 1.2])
+    C = cyl.to_world(X)
+    B = _noisy_static_frames(PAPER, C, 300, 5e-5, 1)
+    trk = RieckTracker(PAPER)
+    if batched:
+        trk.reset(C[None])
+        trk._batch["vel"][:] = (0.2, 0.0, 0.0)  # canonical units: R per frame
+        trk._batch["have_vel"][:] = True
+        errs = [np.linalg.norm(trk.step(b[None]).C_world[0] - C) for b in B]
+    else:
+        trk.reset(C)
+        trk._one.vel, trk._one.smooth = (0.2, 0.0, 0.0), tuple(X)
+        errs = [np.linalg.norm(trk.step(b).C_world - C) for b in B]
+    assert max(errs) / cyl.radius < 0.2  # 0.09 R: the lock near the cylinder, no jump
