@@ -54,3 +54,30 @@ def test_the_split_ignores_far_and_lost_frames():
     d[:] = 0.3
     split = weak_direction_split(e, gt, d, cyl)
     assert split == {"frames": 0, "along_weak_median": None, "error_over_distance_median": None}
+
+
+def test_an_estimate_between_the_true_solution_and_its_ghost_is_not_on_the_ghost():
+    from eval.metrics import method_errors
+    from eval.sequence import GroundTruth
+
+    radius, n = 2.0, 6
+    true = np.zeros((n, 3))
+    ghost = np.tile([0.03 * radius, 0.0, 0.0], (n, 1))  # 0.03 R apart: distinct solutions
+    gt = GroundTruth(np.arange(n), np.arange(n) / 30.0, true, np.tile(np.eye(3), (n, 1, 1)),
+                     np.zeros(n))
+    sols = [np.stack([t, g]) for t, g in zip(true, ghost)]
+
+    def errors(C):
+        recs = [{"C_world": c.tolist(), "R_world_cam": np.eye(3).tolist(), "state": "locked",
+                 "event": "lock"} for c in C]
+        return method_errors("m", recs, gt, sols, np.zeros(n, int), radius)
+
+    # slightly nearer the ghost, but between the two (a point locked onto the cylinder)
+    assert not errors(0.55 * ghost).on_ghost.any()
+    # on the ghost
+    assert errors(ghost + 0.001).on_ghost.all()
+    # two solutions closer than 0.01 R are one
+    near = [np.stack([t, t + [0.005 * radius, 0, 0]]) for t in true]
+    recs = [{"C_world": [0.005 * radius, 0, 0], "R_world_cam": np.eye(3).tolist(),
+             "state": "unlocked", "event": "basic"}] * n
+    assert not method_errors("m", recs, gt, near, np.zeros(n, int), radius).on_ghost.any()
