@@ -13,8 +13,11 @@ One step per frame, from the measured cosines c^_j of the new bearings:
 What this implementation adds to the paper, each switchable in :class:`TrackerConfig`:
 
 - A motion model. An alpha-beta filter (``motion_alpha``, ``motion_beta``) follows the
-  estimates, but learns only from basic-iteration estimates outside the CLOSE band, where P3P
-  is well conditioned; inside the band and while locked it coasts at constant velocity. Noisy
+  estimates, but learns only from basic-iteration estimates outside the CLOSE band and farther
+  than ``learn_distance`` (0.045 R) from the cylinder, where P3P is well conditioned (just
+  outside the band one frame's estimate is still off by a few hundredths of R along the weak
+  direction, and a velocity from two of them sends a resting camera's prediction away); inside
+  and while locked it coasts at constant velocity. Noisy
   estimates near the cylinder (where even the best algebraic solution is poor) therefore never
   reach the velocity. With noise-free constant-velocity motion it predicts exactly. Its first
   velocity comes from two consecutive such estimates (not from one after a reset, a lock or an
@@ -24,7 +27,8 @@ What this implementation adds to the paper, each switchable in :class:`TrackerCo
 - ``exit_selection``, the choice the paper leaves open. ``"motion"``: the candidate nearer the
   motion model's prediction for the frame. A straight crossing, a gently curved one and a
   grazing pass (the prediction coasts along the tangent line and stays on the side the camera
-  leaves towards) all choose right. ``"oracle"``: the candidate nearer the true position,
+  leaves towards) all choose right. Before the model has a velocity, the candidate nearer the
+  last estimate it learned from (or the reset position): the side the track came from. ``"oracle"``: the candidate nearer the true position,
   passed to :meth:`RieckTracker.step` as ``C_true_world`` (the paper's Figure 9, for studies).
 - ``predict`` (default on): basic-iteration starts from the prediction rather than the last
   estimate, and the CLOSE test looks at both. A camera that moves more than the CLOSE band's
@@ -104,7 +108,8 @@ class TrackerConfig:
     jclip : JCLIP: |J| of Appendix B is kept at least this large.
     exit_selection : ``"motion"`` or ``"oracle"``.
     predict, exit_distance, max_exit_jump, max_newton_step, motion_alpha, motion_beta,
-    newton_steps, exit_refine_steps, lock_refine_steps : see :mod:`track.rieck`.
+    learn_distance, newton_steps, exit_refine_steps, lock_refine_steps : see
+    :mod:`track.rieck`.
     """
 
     lock: bool = True
@@ -121,9 +126,10 @@ class TrackerConfig:
     newton_steps: int = 1
     exit_refine_steps: int = 1
     lock_refine_steps: int = 1
+    learn_distance: float = 0.045
 
     def __post_init__(self):
-        for name in ("close", "costol", "jclip", "max_exit_jump"):
+        for name in ("close", "costol", "jclip", "max_exit_jump", "learn_distance"):
             _positive(name, getattr(self, name))
         for name in ("exit_distance", "max_newton_step"):
             if getattr(self, name) is not None:
@@ -284,7 +290,10 @@ class RieckTracker:
                 return self._estimate_one(st.pos, b, "lock", 0, None)
             st.locked = False
         if near and was_locked:
-            new, flags, candidates = self._exit_one(plus, minus, (x, y, z), (c1, c2, c3), pred,
+            # without a velocity, the side the track came from: the last estimate the motion
+            # model learned (or the reset position), not the point on the cylinder
+            toward = pred if st.vel is not None else st.smooth
+            new, flags, candidates = self._exit_one(plus, minus, (x, y, z), (c1, c2, c3), toward,
                                                     C_true_world)
             event = "exit"
             self._coast_one(pred)
@@ -301,7 +310,10 @@ class RieckTracker:
                 self._coast_one(pred)
             else:
                 event = "basic"
-                self._learn_one(new, pred)
+                if abs(math.hypot(nx, ny) - 1.0) > cfg.learn_distance:
+                    self._learn_one(new, pred)
+                else:
+                    self._coast_one(pred)
         st.pos = new
         return self._estimate_one(new, b, event, flags, candidates)
 
@@ -429,8 +441,9 @@ class RieckTracker:
             if j.size:
                 plus = tuple(p[leave] for p in plus)
                 minus = tuple(p[leave] for p in minus)
+                toward = np.where(have[:, None], pred, st["smooth"])  # as in _step_one
                 new[j], flags[j], (pp, mm) = self._exit_batch(j, plus, minus, pos, (c1, c2, c3),
-                                                              pred, C_true_world)
+                                                              toward, C_true_world)
                 event[j] = _EVENTS.index("exit")
                 candidates = np.full((n, 2, 3), np.nan)
                 candidates[j, 0] = self.cylinder.to_world(pp)
@@ -451,7 +464,8 @@ class RieckTracker:
             flags[j[bad]] |= DIVERGED
             new[j] = res
             event[j[near[j]]] = _EVENTS.index("lock-rejected")
-            learn[j[~near[j]]] = True
+            far = ~near[j] & (np.abs(np.hypot(res[:, 0], res[:, 1]) - 1.0) > cfg.learn_distance)
+            learn[j[far]] = True
 
         # Motion model: learn from basic-iteration estimates outside the band, else coast; the
         # first velocity from two consecutive such estimates.

@@ -234,3 +234,22 @@ def test_a_wrong_velocity_cannot_carry_the_track_away_near_the_cylinder(batched)
         trk._one.vel, trk._one.smooth = (0.2, 0.0, 0.0), tuple(X)
         errs = [np.linalg.norm(trk.step(b).C_world - C) for b in B]
     assert max(errs) / cyl.radius < 0.2  # 0.09 R: the lock near the cylinder, no jump
+
+
+@pytest.mark.parametrize("batched", [False, True])
+def test_a_camera_resting_just_outside_the_cylinder_stays_on_the_true_solution(batched):
+    """0.02 R outside the cylinder, 2.5 R above the points' plane, bearing noise 3e-5 rad: the
+    track locks, leaves and locks again; estimates just outside the band must not teach the
+    motion model a velocity that sends the exit to the ghost."""
+    cyl = DangerCylinder(PAPER)
+    X = np.array([1.02 * np.cos(0.7), 1.02 * np.sin(0.7), 2.5])
+    C = cyl.to_world(X)
+    B = _noisy_static_frames(PAPER, C, 300, 3e-5, 1)
+    trk = RieckTracker(PAPER)
+    if batched:
+        trk.reset(C[None])
+        errs = [np.linalg.norm(trk.step(b[None]).C_world[0] - C) for b in B]
+    else:
+        trk.reset(C)
+        errs = [np.linalg.norm(trk.step(b).C_world - C) for b in B]
+    assert max(errs) / cyl.radius < 0.15  # 0.09 R; a jump to the ghost is 0.25 R or more
