@@ -17,9 +17,12 @@ copy of them):
   I2 = 0, I3 = 0, I4 = 0 (TS2 .. TS12) where |I_i| < DEGENERATE_TOL, as
   :func:`track.gao_chen.gao_chen_distances` adds them (about one random problem in five);
 * the back end of :func:`track.solvers.finish`: PREFILTER for the problems with extra
-  candidates, Newton refinement (with the SLOW_RESIDUAL steps), reality conditions (2), poses
+  candidates, Newton refinement (with the SLOW_RESIDUAL steps), the polish of the candidates
+  next to a repeated root (:func:`track.solvers.polish_distances`, in double-double with the
+  functions of :mod:`track.precise`, compiled as they are), reality conditions (2), poses
   from the orthonormal frames of the two triangles, bearing errors, acceptance, ordering by
-  error, deduplication within DEDUP_TOL with the ``double_root`` flag, padding to
+  error, deduplication within DEDUP_TOL (PRECISE_DEDUP_TOL between polished roots) with the
+  ``double_root`` flag, the pairwise merge of candidates beyond MAX_SOLUTIONS, padding to
   MAX_SOLUTIONS with NaN.
 
 Which problems take the full (numpy) path: those the kernel flags, where the compiled
@@ -41,9 +44,9 @@ compilation and its OpenMP layer is not fork-safe.
 Compilation is lazy (importing this module compiles nothing) and cached on disk
 (``cache=True``, in ``track/__pycache__``): the first call on a machine compiles for about
 ten seconds, later processes load the cache in a fraction of a second. Numba keys that cache
-on this file alone: after editing the generated coefficients or
-:func:`track.grunert.grunert_quartic`, touch this file (or clear the cache) so that the kernel
-is rebuilt; the equivalence tests fail on a stale kernel.
+on this file alone: after editing the generated coefficients,
+:func:`track.grunert.grunert_quartic` or :mod:`track.precise`, touch this file (or clear the
+cache) so that the kernel is rebuilt; the equivalence tests fail on a stale kernel.
 """
 
 from __future__ import annotations
@@ -51,12 +54,14 @@ from __future__ import annotations
 import math
 import os
 import threading
+import types
 from concurrent.futures import ThreadPoolExecutor
 
 import numba
 import numpy as np
 
 from . import gao_chen as _gc
+from . import precise as _pc
 from . import solvers as _sv
 from ._gao_chen_generated import ts1_f1, ts1_y_linear, ts1_z_linear
 from .grunert import grunert_quartic
@@ -72,10 +77,34 @@ _y_linear = numba.njit(**_OPTS)(ts1_y_linear)
 _z_linear = numba.njit(**_OPTS)(ts1_z_linear)
 _grunert_quartic = numba.njit(**_OPTS)(grunert_quartic)
 
+
+def _jit_module(module, names):
+    """numba versions of a module's plain-arithmetic functions, each calling the numba versions
+    of the others (they share a copy of the module's globals in which the names are replaced)."""
+    glb = dict(vars(module))
+    for name in names:
+        fn = getattr(module, name)
+        glb[name] = numba.njit(**_OPTS)(types.FunctionType(fn.__code__, glb, name,
+                                                           fn.__defaults__))
+    return glb
+
+
+# track.precise, compiled: the same formulas (and bits) as the numpy path's
+_PRECISE = _jit_module(_pc, (
+    "two_sum", "fast_two_sum", "split", "two_prod", "dd_add", "dd_mul", "dd_div", "dd_sqrt",
+    "dd_dot", "dd_cosine", "_dd_add_square", "dd_squared_distance", "_law", "dd_residual",
+    "half_jacobian", "newton_correction", "singularity"))
+_dd_cosine = _PRECISE["dd_cosine"]
+_dd_squared_distance = _PRECISE["dd_squared_distance"]
+_dd_residual = _PRECISE["dd_residual"]
+_half_jacobian = _PRECISE["half_jacobian"]
+_newton_correction = _PRECISE["newton_correction"]
+_singularity = _PRECISE["singularity"]
+
 # Positions in the tolerance vector of :func:`_tolerances`.
 (_ACCEPT, _DEDUP, _SLOW_LO, _SLOW_HI, _PREFILTER, _FERRARI, _ROUNDOFF, _QUAD, _COMPANION_REAL,
  _TINY, _DEGENERATE, _ILL, _NEAR_REAL, _NEAR_REAL_SMALL, _SMALL_I1, _CLUSTER, _CONDITION,
- _SLACK) = range(18)
+ _SLACK, _NEAR_SINGULAR, _POLISH_TOL, _PRECISE_DEDUP) = range(21)
 
 #: Candidates of one problem at most: TS1 (4), its quadratics (16), TS1 permuted twice with
 #: their quadratics (2 x 20), Grunert (4), three degenerate components (3 x 19).
@@ -96,7 +125,8 @@ def _tolerances():
         _sv.FERRARI_CHECK, _sv.ROUNDOFF, _sv.QUAD_TOL, _sv.COMPANION_REAL, _sv.TINY,
         _gc.DEGENERATE_TOL, _gc.ILL_CONDITIONED,
         _gc.NEAR_REAL, _gc.NEAR_REAL_SMALL_I1, _gc.SMALL_I1, _gc.CLUSTER, _gc.CONDITION_TOL,
-        _gc.NEGATIVE_SLACK], dtype=np.float64)
+        _gc.NEGATIVE_SLACK, _sv.NEAR_SINGULAR, _sv.POLISH_TOL, _sv.PRECISE_DEDUP_TOL],
+        dtype=np.float64)
 
 
 def _permutations():
@@ -707,6 +737,45 @@ def _refine(x, y, z, p, q, r, a2, b2, c2, steps, roundoff, backtrack):
 
 
 @numba.njit(**_OPTS)
+def _precise_parameters(b, P, scale, pp):
+    """:func:`track.solvers.precise_parameters` for one problem, into pp (12,)."""
+    k = 0
+    for i, j in ((1, 2), (2, 0), (0, 1)):
+        pp[k], pp[k + 1] = _dd_cosine(b[i, 0], b[i, 1], b[i, 2], b[j, 0], b[j, 1], b[j, 2])
+        k += 2
+    for i, j in ((1, 2), (2, 0), (0, 1)):
+        pp[k], pp[k + 1] = _dd_squared_distance(P[i, 0], P[i, 1], P[i, 2], P[j, 0], P[j, 1],
+                                                P[j, 2], scale)
+        k += 2
+
+
+@numba.njit(**_OPTS)
+def _polish(x, y, z, pp, steps, tol, backtrack):
+    """:func:`track.solvers.polish_distances` for one candidate: (x, y, z, converged)."""
+    F0, F1, F2 = _dd_residual(x, y, z, pp[0], pp[1], pp[2], pp[3], pp[4], pp[5], pp[6], pp[7],
+                              pp[8], pp[9], pp[10], pp[11])
+    for _ in range(steps):
+        j01, j02, j10, j12, j20, j21, det = _half_jacobian(x, y, z, pp[0], pp[2], pp[4])
+        dx, dy, dz = _newton_correction(j01, j02, j10, j12, j20, j21, det, F0, F1, F2)
+        ns = _absmax3(dx, dy, dz)
+        if ns <= tol * _absmax3(x, y, z):
+            return x, y, z, True
+        taken = False
+        for alpha in backtrack:
+            nx, ny, nz = x - alpha * dx, y - alpha * dy, z - alpha * dz
+            G0, G1, G2 = _dd_residual(nx, ny, nz, pp[0], pp[1], pp[2], pp[3], pp[4], pp[5],
+                                      pp[6], pp[7], pp[8], pp[9], pp[10], pp[11])
+            ex, ey, ez = _newton_correction(j01, j02, j10, j12, j20, j21, det, G0, G1, G2)
+            if _absmax3(ex, ey, ez) <= (1 - alpha / 4) * ns:
+                x, y, z, F0, F1, F2 = nx, ny, nz, G0, G1, G2
+                taken = True
+                break
+        if not taken:
+            break
+    return x, y, z, False
+
+
+@numba.njit(**_OPTS)
 def _unit(u0, u1, u2):
     n = math.sqrt(u0 * u0 + u1 * u1 + u2 * u2)
     return u0 / n, u1 / n, u2 / n
@@ -760,12 +829,13 @@ def _pose_error(d0, d1, d2, b, P, Fw, R, C):
 
 @numba.njit(**_OPTS)
 def _finish(cand, n, wide, prm, b, P, refine, tol, steps, backtrack, work, Rb, Cb, order,
-            flags, oR, oC, oD, oV, oDR, oE):
+            flags, pp, oR, oC, oD, oV, oDR, oE):
     """:func:`track.solvers.finish` for one problem's n finite candidates cand (n, 3)
     (normalised units, numpy's column order); ``wide``: numpy finishes the row with more than
     MAX_SOLUTIONS columns (then PREFILTER applies). Writes the padded outputs."""
     p, q, r, a2, b2, c2, scale = prm
     Fw = _frame(P[0], P[1], P[2])
+    have_pp = False
     m = 0
     for k in range(n):
         x, y, z = cand[k, 0], cand[k, 1], cand[k, 2]
@@ -773,6 +843,7 @@ def _finish(cand, n, wide, prm, b, P, refine, tol, steps, backtrack, work, Rb, C
             F0, F1, F2 = _residual(x, y, z, p, q, r, a2, b2, c2)
             if not _absmax3(F0, F1, F2) < tol[_PREFILTER] * (x * x + y * y + z * z):
                 continue
+        precise = False
         if refine:
             x, y, z = _refine(x, y, z, p, q, r, a2, b2, c2, steps[0], tol[_ROUNDOFF],
                               backtrack)
@@ -781,12 +852,20 @@ def _finish(cand, n, wide, prm, b, P, refine, tol, steps, backtrack, work, Rb, C
             if F > tol[_SLOW_LO] and F < tol[_SLOW_HI]:
                 x, y, z = _refine(x, y, z, p, q, r, a2, b2, c2, steps[1], tol[_ROUNDOFF],
                                   backtrack)
+                F0, F1, F2 = _residual(x, y, z, p, q, r, a2, b2, c2)
+                F = _absmax3(F0, F1, F2)
+            if F < tol[_SLOW_HI] and _singularity(x, y, z, p, q, r) <= tol[_NEAR_SINGULAR]:
+                if not have_pp:
+                    _precise_parameters(b, P, scale, pp)
+                    have_pp = True
+                x, y, z, precise = _polish(x, y, z, pp, steps[2], tol[_POLISH_TOL], backtrack)
         if not (_finite3(x, y, z) and x > 0 and y > 0 and z > 0):  # reality conditions (2)
             continue
         err = _pose_error(x * scale, y * scale, z * scale, b, P, Fw, Rb[m], Cb[m])
         if not (math.isfinite(err) and err <= tol[_ACCEPT]):
             continue
         work[m, 0], work[m, 1], work[m, 2], work[m, 3] = x, y, z, err
+        work[m, 4] = 1.0 if precise else 0.0
         # stable insertion by error
         i = m
         while i > 0 and work[order[i - 1], 3] > err:
@@ -795,6 +874,8 @@ def _finish(cand, n, wide, prm, b, P, refine, tol, steps, backtrack, work, Rb, C
         order[i] = m
         m += 1
     # deduplicate in order of error: flags bit 1 = repeats a better one, bit 2 = double root
+    # (track.solvers._copies)
+    live = 0
     for jj in range(m):
         j = order[jj]
         flags[j] = 0
@@ -802,10 +883,45 @@ def _finish(cand, n, wide, prm, b, P, refine, tol, steps, backtrack, work, Rb, C
             i = order[ii]
             if flags[i] & 1:
                 continue
-            if _nanmax(_nanmax(abs(work[i, 0] - work[j, 0]), abs(work[i, 1] - work[j, 1])),
-                       abs(work[i, 2] - work[j, 2])) <= tol[_DEDUP]:
-                flags[j] |= 1
+            diff = _absmax3(work[i, 0] - work[j, 0], work[i, 1] - work[j, 1],
+                            work[i, 2] - work[j, 2])
+            if diff <= tol[_DEDUP]:
+                size = _nanmax(_absmax3(work[i, 0], work[i, 1], work[i, 2]),
+                               _absmax3(work[j, 0], work[j, 1], work[j, 2]))
+                if not (work[i, 4] != 0 and work[j, 4] != 0) or \
+                        diff <= tol[_PRECISE_DEDUP] * size:
+                    flags[j] |= 1
+                else:
+                    flags[j] |= 2
                 flags[i] |= 2
+        if not flags[j] & 1:
+            live += 1
+    # more than MAX_SOLUTIONS left: merge pairs as track.solvers.finish (_closest_pair)
+    while live > oV.shape[0]:
+        stalled = False
+        for ii in range(m):
+            i = order[ii]
+            if not flags[i] & 1 and work[i, 4] == 0:
+                stalled = True
+        best = math.inf
+        a = bb = -1
+        for ii in range(m):
+            i = order[ii]
+            if flags[i] & 1:
+                continue
+            for kk in range(ii + 1, m):
+                k = order[kk]
+                if flags[k] & 1 or (stalled and work[i, 4] != 0 and work[k, 4] != 0):
+                    continue
+                d = _absmax3(work[i, 0] - work[k, 0], work[i, 1] - work[k, 1],
+                             work[i, 2] - work[k, 2])
+                if d < best or a < 0:
+                    best, a, bb = d, i, k
+        if work[bb, 4] != 0 and work[a, 4] == 0:
+            a, bb = bb, a
+        flags[bb] |= 1
+        flags[a] |= 2
+        live -= 1
     slot = 0
     for jj in range(m):
         j = order[jj]
@@ -842,7 +958,7 @@ def _solve_row(i, bearings, points, refine, tol, perms, steps, backtrack, s, R, 
     E (views are taken here, without reference counting)."""
     b, P = bearings[i], points[i]
     oR, oC, oD, oV, oDR, oE = R[i], C[i], D[i], V[i], DR[i], E[i]
-    H, ev, w, real, imag, d, ok, e, eok, cand, work, Rb, Cb, order, flags = s
+    H, ev, w, real, imag, d, ok, e, eok, cand, work, Rb, Cb, order, flags, dd = s
     # Problem.from_cosines_and_sides: p = b2.b3, q = b3.b1, r = b1.b2; sides normalised
     p = b[1, 0] * b[2, 0] + b[1, 1] * b[2, 1] + b[1, 2] * b[2, 2]
     q = b[2, 0] * b[0, 0] + b[2, 1] * b[0, 1] + b[2, 2] * b[0, 2]
@@ -905,7 +1021,7 @@ def _solve_row(i, bearings, points, refine, tol, perms, steps, backtrack, s, R, 
                               par[pp[5]], tol, pp[6:], cand, n)
     wide = weak or deg[0] or deg[1] or deg[2]
     _finish(cand, n, wide, prm, b, P, refine, tol, steps, backtrack, work, Rb, Cb, order,
-            flags, oR, oC, oD, oV, oDR, oE)
+            flags, dd, oR, oC, oD, oV, oDR, oE)
     return False
 
 
@@ -921,8 +1037,8 @@ def _scratch():
     nc = _MAX_CANDIDATES
     return (np.empty((4, 4)), np.empty((2, 4)), np.empty(4), np.empty(4, np.bool_), np.empty(4),
             np.empty((4, 3)), np.empty(4, np.bool_), np.empty((16, 3)), np.empty(16, np.bool_),
-            np.empty((nc, 3)), np.empty((nc, 4)), np.empty((nc, 3, 3)), np.empty((nc, 3)),
-            np.empty(nc, np.int64), np.empty(nc, np.int8))
+            np.empty((nc, 3)), np.empty((nc, 5)), np.empty((nc, 3, 3)), np.empty((nc, 3)),
+            np.empty(nc, np.int64), np.empty(nc, np.int8), np.empty(12))
 
 
 _pool = None
@@ -986,7 +1102,7 @@ def solve_batch(bearings, points, refine: bool = True):
     E = np.empty((n, k))
     full = np.empty(n, bool)
     _run(n, (bearings, points, bool(refine), _tolerances(), _permutations(),
-             np.array([_sv.REFINE_STEPS, _sv.SLOW_STEPS], np.int64),
+             np.array([_sv.REFINE_STEPS, _sv.SLOW_STEPS, _sv.POLISH_STEPS], np.int64),
              np.array(_sv.BACKTRACK, np.float64)), (R, C, D, V, DR, E, full))
     return _sv.BatchSolutions(R, C, D, V, DR, E), full
 

@@ -27,6 +27,12 @@ MAX_SOLUTIONS = 4
 #: Two solutions whose distances agree to this (relative to the triangle's size) are one
 #: (a repeated root: the camera is on the danger cylinder); the survivor is flagged.
 DEDUP_TOL = 1e-7
+#: ... unless both are roots of the inputs as given to the working precision
+#: (:func:`polish_distances`): those are one only within this fraction of their distances, and
+#: two distinct ones closer than DEDUP_TOL are both kept and flagged (next to the cylinder the
+#: pose moves much more than the distances: roots 1e-8 apart in distances can be 1e-6 apart in
+#: pose, and one of them the true one).
+PRECISE_DEDUP_TOL = 1e-12
 #: Candidates whose largest bearing error (radians) exceeds this after refinement are dropped.
 ACCEPT_TOL = 1e-9
 #: Candidates whose residual of system (1) (normalised) lies in this range after the first
@@ -43,6 +49,16 @@ ROUNDOFF = 1e-15
 #: Newton steps of the refinement, and the further steps of candidates in SLOW_RESIDUAL.
 REFINE_STEPS = 3
 SLOW_STEPS = 40
+#: Candidates whose Jacobian of system (1) is this close to singular after refinement (its
+#: smallest singular value relative to the distances, :func:`track.precise.singularity`) are
+#: polished by :func:`polish_distances`: there the rounding of the parameters (1e-16) moves a
+#: solution by 1e-12 of the distances or more, and more where the solutions merge (about the
+#: square root of it); about one random problem in 250, most danger-cylinder ones.
+NEAR_SINGULAR = 1e-4
+#: Newton steps of the polish at most, and its stop: a correction below this fraction of the
+#: largest distance.
+POLISH_STEPS = 40
+POLISH_TOL = 1e-15
 #: Step lengths each Newton step tries in turn (a full step can overshoot a repeated root).
 BACKTRACK = (1.0, 0.5, 0.25)
 #: A quadratic factor whose discriminant is above -QUAD_TOL * scale counts as a (double) real root.
@@ -328,6 +344,92 @@ def refine_distances(dist, prob: Problem, iterations: int = REFINE_STEPS):
     return np.stack([x.reshape(shape), y.reshape(shape), z.reshape(shape)], axis=-1)
 
 
+def precise_parameters(bearings, points, scale):
+    """p, q, r, a^2, b^2, c^2 of M problems as pairs hi + lo to about 32 digits
+    (:mod:`track.precise`): the cosines of the angles between the given bearings (M, 3, 3) and
+    the squared distances between the given points (M, 3, 3) over scale^2 (M,), the scale of
+    :class:`Problem`. Returns 12 arrays (M,): ph, pl, qh, ql, rh, rl, a2h, a2l, b2h, b2l, c2h,
+    c2l."""
+    from .precise import dd_cosine, dd_squared_distance
+
+    b, P = bearings, points
+    out = []
+    for i, j in ((1, 2), (2, 0), (0, 1)):
+        out += dd_cosine(b[:, i, 0], b[:, i, 1], b[:, i, 2], b[:, j, 0], b[:, j, 1], b[:, j, 2])
+    for i, j in ((1, 2), (2, 0), (0, 1)):
+        out += dd_squared_distance(P[:, i, 0], P[:, i, 1], P[:, i, 2], P[:, j, 0], P[:, j, 1],
+                                   P[:, j, 2], scale)
+    return tuple(out)
+
+
+def near_singular(dist, prob: Problem):
+    """(N, k) bool: candidates (N, k, 3) where system (1)'s Jacobian is nearly singular (next
+    to a repeated root): sigma_min(J) / |(x, y, z)| <= NEAR_SINGULAR, with sigma_min(J)
+    estimated as |det J| / ||adj J||_F (within a factor sqrt(3))."""
+    from .precise import singularity
+
+    p, q, r = (v[:, None] for v in (prob.p, prob.q, prob.r))
+    return singularity(dist[..., 0], dist[..., 1], dist[..., 2], p, q, r) <= NEAR_SINGULAR
+
+
+def polish_distances(dist, prm, steps: int = POLISH_STEPS):
+    """Newton steps on system (1) for candidates (M, 3) next to a repeated root, against the
+    precise parameters ``prm`` of :func:`precise_parameters` (one problem per candidate).
+
+    Two things differ from :func:`refine_distances`, both because the Jacobian is nearly
+    singular there. The residuals are computed in double-double (:mod:`track.precise`), so the
+    steps converge to the solution of the inputs as given, not of their rounded parameters.
+    A step is kept by Deuflhard's natural monotonicity test, ||J^-1 F(x - a s)|| <=
+    (1 - a / 4) ||s|| for the Newton correction s = J^-1 F(x) with the Jacobian J at x, not
+    where it lowers the residual: next to a near-double root the Newton step is long along the
+    weak direction and lands with a residual (quadratic in the step) that can be far larger
+    than the one it started from, though the point is much closer to the root; the residual
+    test then rejects every step length and Newton stops 1e-4 away. Steps stop when the
+    correction is below POLISH_TOL of the distances, when no step length passes, or after
+    ``steps``. Returns the distances (M, 3) and (M,) bool, which candidates stopped on the
+    correction (a root to about POLISH_TOL; the others stalled, e.g. on a complex pair that
+    round-off made of a repeated root, or ran out of steps).
+    """
+    from .precise import dd_residual, half_jacobian, newton_correction
+
+    x, y, z = (dist[:, i].copy() for i in range(3))
+    idx = np.arange(len(x))
+    converged = np.zeros(len(x), bool)
+    with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
+        F = dd_residual(x, y, z, *prm)
+        for _ in range(steps):
+            xi, yi, zi = x[idx], y[idx], z[idx]
+            J = half_jacobian(xi, yi, zi, prm[0][idx], prm[2][idx], prm[4][idx])
+            s = newton_correction(*J, *F)
+            ns = _absmax3(*s)
+            small = ns <= POLISH_TOL * _absmax3(xi, yi, zi)
+            converged[idx[small]] = True
+            act = np.nonzero(~small)[0]
+            if not len(act):
+                break
+            idx, ns = idx[act], ns[act]
+            xi, yi, zi = xi[act], yi[act], zi[act]
+            J = tuple(j[act] for j in J)
+            s = tuple(v[act] for v in s)
+            sub = tuple(v[idx] for v in prm)
+            moved = np.zeros(len(idx), bool)
+            Fk = tuple(f[act] for f in F)
+            for alpha in BACKTRACK:
+                nx, ny, nz = xi - alpha * s[0], yi - alpha * s[1], zi - alpha * s[2]
+                Fn = dd_residual(nx, ny, nz, *sub)
+                ok = ~moved & (_absmax3(*newton_correction(*J, *Fn)) <= (1 - alpha / 4) * ns)
+                xi, yi, zi = (np.where(ok, u, v) for u, v in ((nx, xi), (ny, yi), (nz, zi)))
+                Fk = tuple(np.where(ok, u, v) for u, v in zip(Fn, Fk))
+                moved |= ok
+                if moved.all():
+                    break
+            x[idx], y[idx], z[idx] = xi, yi, zi
+            idx, F = idx[moved], tuple(f[moved] for f in Fk)
+            if not len(idx):
+                break
+    return np.stack([x, y, z], axis=-1), converged
+
+
 def _cross(u, v):
     return np.stack([u[..., 1] * v[..., 2] - u[..., 2] * v[..., 1],
                      u[..., 2] * v[..., 0] - u[..., 0] * v[..., 2],
@@ -415,23 +517,60 @@ class BatchSolutions:
 _FIELDS = ("R_world_cam", "C_world", "distances", "valid", "double_root", "error")
 
 
+def _copies(di, dj, pi, pj):
+    """Candidates (M, 3) di (the better one) and dj with ``precise`` flags pi, pj (M,): (same,
+    near), both (M,) bool. ``same``: dj repeats di, their distances agree within DEDUP_TOL, or
+    within PRECISE_DEDUP_TOL of the distances where both are polished roots
+    (:func:`polish_distances`). ``near``: within DEDUP_TOL but not the same, two distinct
+    roots of a nearly repeated root (the pose moves much more than the distances there: 1e-8
+    apart in distances can be 1e-6 apart in pose)."""
+    diff = np.abs(di - dj).max(-1)
+    close = diff <= DEDUP_TOL
+    polished = close & pi & pj
+    if not polished.any():  # the common case: no polished pair to look at more closely
+        return close, polished
+    size = np.maximum(np.abs(di).max(-1), np.abs(dj).max(-1))
+    same = close & (~polished | (diff <= PRECISE_DEDUP_TOL * size))
+    return same, close & ~same
+
+
+def _closest_pair(dist, precise, live):
+    """(a, b): the pair of columns in ``live`` (in order of error) of dist (k, 3) to merge, the
+    first closest pair (max norm of the distances) in that order, a before b; while some of
+    them are not polished roots (``precise`` (k,)), only pairs with such a one count."""
+    stalled = not all(precise[a] for a in live)
+    best, pair = np.inf, None
+    for ii, a in enumerate(live):
+        for b in live[ii + 1:]:
+            if stalled and precise[a] and precise[b]:
+                continue
+            d = np.abs(dist[a] - dist[b]).max()
+            if d < best or pair is None:
+                best, pair = d, (a, b)
+    return pair
+
+
 def finish(dist, ok, prob: Problem, bearings, points, refine: bool = True,
-           extra=None) -> BatchSolutions:
+           extra=None, polish: bool = False) -> BatchSolutions:
     """Shared back end: candidate distances (N, k, 3) in normalised units with mask (N, k) ->
-    reality conditions (2), refinement, poses, acceptance, deduplication, padding to 4.
+    refinement (with the polish of :func:`polish_distances` next to a repeated root), reality
+    conditions (2), poses, acceptance, deduplication (:func:`_copies`; more than four left are
+    merged pairwise, :func:`_closest_pair`), padding to 4.
 
     ``extra = (rows, dist_e, ok_e)`` adds candidates (len(rows), k_e, 3) for a few rows only
     (degenerate components, ill-conditioned roots): those rows are finished again with all
-    their candidates, so the common rows pay nothing for the rare ones.
+    their candidates, so the common rows pay nothing for the rare ones. ``polish`` (with
+    ``refine``): the polish of :func:`polish_distances` next to a repeated root (Gao & Chen;
+    Grunert, the paper's baseline, keeps the refinement alone).
     """
     if extra is not None and len(extra[0]):
         rows, de, oe = extra
-        out = finish(dist, ok, prob, bearings, points, refine)
+        out = finish(dist, ok, prob, bearings, points, refine, polish=polish)
         sub = Problem(*(getattr(prob, f)[rows] for f in
                         ("p", "q", "r", "a2", "b2", "c2", "scale")))
         more = finish(np.concatenate([dist[rows], de], axis=1),
                       np.concatenate([ok[rows], oe], axis=1), sub, bearings[rows],
-                      points[rows], refine)
+                      points[rows], refine, polish=polish)
         for f in _FIELDS:
             getattr(out, f)[rows] = getattr(more, f)
         return out
@@ -445,6 +584,7 @@ def finish(dist, ok, prob: Problem, bearings, points, refine: bool = True,
         order = np.argsort(~ok, axis=1, kind="stable")[:, :max(int(ok.sum(1).max()), 1)]
         dist = np.take_along_axis(dist, order[..., None], 1)
         ok = np.take_along_axis(ok, order, 1)
+    precise = np.zeros_like(ok)  # polished to a root of the inputs as given
     if refine:
         with np.errstate(invalid="ignore"):
             dist = refine_distances(dist, prob)
@@ -457,6 +597,16 @@ def finish(dist, ok, prob: Problem, bearings, points, refine: bool = True,
                 sub = Problem(*(getattr(prob, f)[n_] for f in
                                 ("p", "q", "r", "a2", "b2", "c2", "scale")))
                 dist[n_, k_] = refine_distances(dist[n_, k_][:, None], sub, SLOW_STEPS)[:, 0]
+                F[n_, k_] = np.abs(law_of_cosines_residual(dist[n_, k_][:, None],
+                                                           sub)).max(-1)[:, 0]
+            # Next to a repeated root the rounded parameters decide where Newton ends: polish
+            # against the inputs themselves (about one random problem in 250).
+            near = ok & (F < SLOW_RESIDUAL[1])
+            near = near & near_singular(dist, prob) if polish else near & False
+            if np.any(near):
+                n_, k_ = np.nonzero(near)
+                prm = precise_parameters(bearings[n_], points[n_], prob.scale[n_])
+                dist[n_, k_], precise[n_, k_] = polish_distances(dist[n_, k_], prm)
     ok = ok & np.all(np.isfinite(dist), -1) & np.all(dist > 0, -1)  # reality conditions (2)
     dist = np.where(ok[..., None], dist, 1.0)
     world = dist * prob.scale[:, None, None]
@@ -467,27 +617,53 @@ def finish(dist, ok, prob: Problem, bearings, points, refine: bool = True,
     # deduplicate: sort candidates by error, drop one that repeats a better one
     order = np.argsort(err, axis=1, kind="stable")
     take = lambda a: np.take_along_axis(a, order.reshape(order.shape + (1,) * (a.ndim - 2)), 1)
-    dist, ok, err, R, C = take(dist), take(ok), take(err), take(R), take(C)
+    dist, ok, err, R, C, precise = (take(a) for a in (dist, ok, err, R, C, precise))
     # rejected candidates sort last (error inf): only the accepted columns need comparing
     k = max(int(ok.sum(axis=1).max(initial=0)), 1)
     dist, ok, err, R, C = dist[:, :k], ok[:, :k], err[:, :k], R[:, :k], C[:, :k]
+    precise = precise[:, :k]
     dup = np.zeros_like(ok)
     double = np.zeros_like(ok)
     for j in range(1, k):
-        rows = np.nonzero(ok[:, j])[0]
-        if k > MAX_SOLUTIONS:  # compare only the rows that have a candidate in column j
+        if k <= MAX_SOLUTIONS:  # few columns: compare whole columns
             for i in range(j):
-                rr = rows[ok[rows, i] & ~dup[rows, i]]
-                same = np.abs(dist[rr, i] - dist[rr, j]).max(-1) <= DEDUP_TOL
-                dup[rr[same], j] = True
-                double[rr[same], i] = True
+                same, near = _copies(dist[:, i], dist[:, j], precise[:, i], precise[:, j])
+                both = ok[:, i] & ok[:, j] & ~dup[:, i]
+                same, near = same & both, near & both
+                dup[:, j] |= same
+                double[:, i] |= same | near
+                double[:, j] |= near
             continue
+        rows = np.nonzero(ok[:, j])[0]  # compare only the rows with a candidate in column j
         for i in range(j):
-            same = ok[:, i] & ok[:, j] & ~dup[:, i] & \
-                (np.abs(dist[:, i] - dist[:, j]).max(-1) <= DEDUP_TOL)
-            dup[:, j] |= same
-            double[:, i] |= same
+            rr = rows[ok[rows, i] & ~dup[rows, i]]
+            rr = rr[np.abs(dist[rr, i] - dist[rr, j]).max(-1) <= DEDUP_TOL]
+            if not len(rr):
+                continue
+            same, near = _copies(dist[rr, i], dist[rr, j], precise[rr, i], precise[rr, j])
+            dup[rr[same], j] = True
+            double[rr[same | near], i] = True
+            double[rr[near], j] = True
     ok = ok & ~dup
+    # More than MAX_SOLUTIONS left: some are copies of one another (P3P has at most four
+    # solutions) known too poorly to be merged above. Next to a repeated root, a candidate whose
+    # polish stalled (on a complex pair that round-off made of the repeated root, or between
+    # two roots 1e-7 .. 1e-3 apart) is known to about the square root of the working precision,
+    # or is no root at all; the polished ones are roots of the inputs as given, four at most.
+    # So rather than dropping the worst-ranked, which may be a solution of its own, merge the
+    # closest pair with a stalled candidate in it until four remain (the closest pair of
+    # polished roots if only those are left), keeping the polished root of the two if one is
+    # (bearing errors at round-off, 1e-16, do not rank candidates), else the one with the
+    # smaller bearing error, and flag it double_root.
+    for n_ in np.nonzero(ok.sum(axis=1) > MAX_SOLUTIONS)[0]:
+        live = list(np.nonzero(ok[n_])[0])  # columns in order of error
+        while len(live) > MAX_SOLUTIONS:
+            a, b = _closest_pair(dist[n_], precise[n_], live)
+            if precise[n_, b] and not precise[n_, a]:
+                a, b = b, a
+            ok[n_, b] = False
+            double[n_, a] = True
+            live.remove(b)
     # compact valid ones to the front, keep at most 4
     order = np.argsort(~ok, axis=1, kind="stable")[:, :MAX_SOLUTIONS]
     if order.shape[1] < MAX_SOLUTIONS:
@@ -611,7 +787,8 @@ def _solve(method, B, P, refine, *, compiled=True):
         else:
             from .grunert import grunert_distances as solve
         dist, ok, extra = solve(prob)
-        out = finish(dist, ok, prob, B, P, refine=refine, extra=extra)
+        out = finish(dist, ok, prob, B, P, refine=refine, extra=extra,
+                     polish=method == "gao-chen")
     else:
         from .peers import solve_peer
         out = solve_peer(method, B, P)

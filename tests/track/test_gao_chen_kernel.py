@@ -29,10 +29,11 @@ def _both(prob, refine=True):
     return compiled, numpy_, full
 
 
-def rows_that_differ(a, b, tol=1e-9):
+def rows_that_differ(a, b, tol=1e-9, flags=True):
     """(N,) bool: problems whose solution sets differ between a and b: another count, a
     solution of a with no solution of b within tol (centre, rotation, distances) or with
-    another double-root flag; the order within a problem does not matter."""
+    another double-root flag (unless not ``flags``); the order within a problem does not
+    matter."""
     d = np.linalg.norm(a.C_world[:, :, None] - b.C_world[:, None], axis=-1)
     d = np.where(a.valid[:, :, None] & b.valid[:, None], d, np.inf)
     j = np.argmin(d, axis=2)  # each solution of a against the nearest of b
@@ -41,7 +42,7 @@ def rows_that_differ(a, b, tol=1e-9):
     far = (np.abs(a.C_world - take(b.C_world)).max(-1) > tol) | \
         (np.abs(a.R_world_cam - take(b.R_world_cam)).max((-1, -2)) > tol) | \
         (np.abs(a.distances - take(b.distances)).max(-1) > tol) | \
-        (a.double_root != take(b.double_root))
+        ((a.double_root != take(b.double_root)) & flags)
     jj = np.sort(np.where(v, j, -1 - np.arange(4)), axis=1)  # one-to-one: none of b twice
     return (a.valid.sum(1) != b.valid.sum(1)) | (v & far).any(1) | \
         (jj[:, 1:] == jj[:, :-1]).any(1)
@@ -100,34 +101,39 @@ def _flagged_nearest_truth(sol, prob):
     return sol.double_root[np.arange(len(prob)), np.argmin(np.where(sol.valid, d, np.inf), 1)]
 
 
-@pytest.mark.parametrize("offset", [0.0, 1e-6, 1e-3])
-def test_danger_cylinder_problems_match_the_numpy_path_statistically(offset):
-    # On the cylinder the solution is a repeated root, known to about 1e-8, and two copies of
-    # it are merged only within DEDUP_TOL = 1e-7, so round-off decides how many copies are
-    # returned (and may crowd another solution out of the four slots): the numpy path's own
-    # answer (counts, flags, poses to 1e-9) changes on 10 % (offset 1e-3) to over 75 %
-    # (offsets 0 and 1e-6) of these problems when the bearings move by one unit in the last
-    # place, and on up to 3 % a solution moves by more than 1e-4. Compare what that noise
-    # leaves alone.
+@pytest.mark.parametrize("offset,differ", [(0.0, None), (1e-6, 0.06), (1e-3, 0.01)])
+def test_danger_cylinder_problems_match_the_numpy_path_statistically(offset, differ):
+    # Next to the cylinder both paths polish the solutions against the inputs as given
+    # (track.precise): they agree to 1e-9 where the solutions are resolved. On the cylinder the
+    # repeated root is split by the inputs' own rounding (into two real roots or a complex
+    # pair, known to about 1e-8, a stalled candidate between them) and the paths round
+    # differently: the numpy path's own answer changes to 1e-9 on 88 % (offset 0), 27 % (1e-6)
+    # and 0.5 % (1e-3) of these problems when one bearing moves by one unit in the last place,
+    # and its count on 15 %, 0.5 % and none. Compare what that noise leaves alone.
     prob = danger_cylinder_problems(400, seed=14, offset=offset)
     compiled, numpy_, full = _both(prob)
     assert_well_formed(compiled)
     assert not full.any()
     found_c = ground_truth_found(compiled, prob, tol=1e-4)
     found_n = ground_truth_found(numpy_, prob, tol=1e-4)
-    assert abs(found_c.mean() - found_n.mean()) <= 0.02
-    assert found_c.mean() > 0.95
+    assert abs(found_c.mean() - found_n.mean()) <= 0.01
+    assert found_c.mean() > 0.99
     flagged_c = _flagged_nearest_truth(compiled, prob)[found_c].mean()
     flagged_n = _flagged_nearest_truth(numpy_, prob)[found_n].mean()
-    assert abs(flagged_c - flagged_n) <= 0.06
+    assert abs(flagged_c - flagged_n) <= 0.03
     # each solution has a counterpart in the other answer (up to the repeated root's
-    # accuracy) on nearly every problem; a miss is a solution crowded out of the four slots
-    # by extra copies of the repeated root, in one answer or the other
+    # accuracy) on nearly every problem
     d = np.linalg.norm(compiled.C_world[:, :, None] - numpy_.C_world[:, None], axis=-1)
     d = np.where(compiled.valid[:, :, None] & numpy_.valid[:, None], d, np.inf)
     alone = (compiled.valid & ~(d.min(2) < 1e-4)).any(1) | \
         (numpy_.valid & ~(d.min(1) < 1e-4)).any(1)
-    assert alone.mean() <= 0.06
+    assert alone.mean() <= 0.01
+    # off the cylinder the solutions themselves agree to 1e-9 (the double-root flags, which
+    # say whether another candidate came within DEDUP_TOL, can differ)
+    if differ is not None:
+        rows = rows_that_differ(compiled, numpy_, flags=False) | \
+            rows_that_differ(numpy_, compiled, flags=False)
+        assert rows.mean() <= differ
 
 
 def test_importing_track_compiles_nothing():
@@ -168,7 +174,8 @@ def test_the_kernel_reads_each_tolerance_where_it_expects_it():
         k._DEGENERATE: gc.DEGENERATE_TOL, k._ILL: gc.ILL_CONDITIONED,
         k._NEAR_REAL: gc.NEAR_REAL, k._NEAR_REAL_SMALL: gc.NEAR_REAL_SMALL_I1,
         k._SMALL_I1: gc.SMALL_I1, k._CLUSTER: gc.CLUSTER, k._CONDITION: gc.CONDITION_TOL,
-        k._SLACK: gc.NEGATIVE_SLACK,
+        k._SLACK: gc.NEGATIVE_SLACK, k._NEAR_SINGULAR: sv.NEAR_SINGULAR,
+        k._POLISH_TOL: sv.POLISH_TOL, k._PRECISE_DEDUP: sv.PRECISE_DEDUP_TOL,
     }
     assert len(t) == len(expected)
     assert all(t[i] == v for i, v in expected.items())

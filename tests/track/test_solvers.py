@@ -7,7 +7,9 @@ import pytest
 from eval.bench.problems import danger_cylinder_problems, ground_truth_found, poselib_problems
 from track import Pose, TrackError, solve_p3p
 from track.grunert import grunert_quartic
-from track.solvers import Problem, real_quartic_roots, sides_of
+import track.solvers as sv
+from track.solvers import DEDUP_TOL, PRECISE_DEDUP_TOL, Problem, _solve, check_problem, \
+    real_quartic_roots, sides_of
 from track.conventions import cosines_from_bearings
 
 
@@ -91,12 +93,77 @@ def test_on_the_danger_cylinder_the_double_root_is_returned_once_with_a_flag():
     nearest = np.argmin(d, axis=1)
     flagged = sol.double_root[np.arange(len(prob)), nearest]
     assert flagged[found].mean() > 0.9
-    # and never twice: distinct solutions are at least the dedup tolerance apart
+    # and never twice: copies merge into one solution. Two solutions closer than the dedup
+    # tolerance are distinct roots of the inputs as given (round-off in the bearings splits
+    # the repeated root into two real ones or a complex pair; the polish resolves the two, which
+    # can be 1e-6 apart in pose though 1e-8 in distances), and both are flagged.
+    scale = sides_of(prob.points_world).max(axis=1)
+    close_pairs = 0
     for i in range(len(prob)):
-        C = sol.C_world[i][sol.valid[i]]
-        if len(C) > 1:
-            gaps = np.linalg.norm(C[:, None] - C[None], axis=-1) + np.eye(len(C))
-            assert gaps.min() > 1e-7
+        v = sol.valid[i]
+        D = sol.distances[i][v] / scale[i]
+        if len(D) > 1:
+            gaps = np.abs(D[:, None] - D[None]).max(-1) + np.eye(len(D))
+            assert gaps.min() > PRECISE_DEDUP_TOL * np.abs(D).max()
+            close = (gaps <= DEDUP_TOL).any(axis=1)
+            assert np.all(sol.double_root[i][v][close])
+            close_pairs += close.sum() // 2
+    assert close_pairs < 0.6 * len(prob)
+
+
+def _crowded(prob, compiled, slots=8):
+    """(solutions with four slots, with ``slots``) by the compiled or the numpy path."""
+    B, P, _ = check_problem(prob.bearings, prob.points_world)
+    with np.errstate(all="ignore"):
+        four = _solve("gao-chen", B, P, True, compiled=compiled)
+        sv.MAX_SOLUTIONS = slots
+        try:
+            more = _solve("gao-chen", B, P, True, compiled=compiled)
+        finally:
+            sv.MAX_SOLUTIONS = 4
+    return four, more
+
+
+@pytest.mark.parametrize("compiled", [True, False])
+@pytest.mark.parametrize("offset", [0.0, 1e-6])
+def test_next_to_the_cylinder_more_than_four_candidates_merge_pairwise(compiled, offset):
+    # Next to a repeated root more than four candidates can survive deduplication (a copy of
+    # the repeated root that is known too poorly to be merged, or one stalled between two
+    # roots); P3P has at most four solutions, so the extras are merged into their nearest
+    # neighbours, not the worst-ranked dropped (which was, on about one problem in a hundred,
+    # a solution far from the others: the true one, say).
+    prob = danger_cylinder_problems(300, seed=20, offset=offset)
+    four, more = _crowded(prob, compiled)
+    scale = sides_of(prob.points_world).max(axis=1)
+    crowded = np.nonzero(more.count > 4)[0]
+    assert np.all(four.count <= 4) and np.all(four.count[crowded] == 4)
+    for i in crowded:
+        a = more.distances[i][more.valid[i]] / scale[i]
+        b = four.distances[i][four.valid[i]] / scale[i]
+        # each of the four is one of the candidates, and every candidate has a neighbour
+        # among them
+        assert np.all(np.abs(b[:, None] - a[None]).max(-1).min(1) == 0)
+        assert np.abs(a[:, None] - b[None]).max(-1).min(1).max() < 1e-3
+    # a problem with four slots or fewer is not touched
+    rest = np.nonzero(more.count <= 4)[0]
+    assert np.array_equal(four.valid[rest], more.valid[rest, :4])
+    assert np.array_equal(four.distances[rest], more.distances[rest, :4], equal_nan=True)
+    # and the truth, where found, stays found
+    assert not np.any(ground_truth_found(more, prob) & ~ground_truth_found(four, prob))
+
+
+@pytest.mark.parametrize("compiled", [True, False])
+@pytest.mark.parametrize("offset,rate", [(0.0, 0.98), (1e-6, 0.99), (1e-3, 0.995)])
+def test_next_to_the_cylinder_the_truth_is_found_to_1e_6(compiled, offset, rate):
+    # Polished against the inputs themselves (double-double residuals), the solutions next to
+    # the cylinder are those of the inputs as given; what is left is the inputs' own rounding
+    # (on the cylinder it moves the repeated root by about 1e-8, which can be 1e-6 in pose).
+    # Before the polish: 91 %, 92 %, 98.5 % (numpy and compiled alike).
+    prob = danger_cylinder_problems(500, seed=21, offset=offset)
+    B, P, _ = check_problem(prob.bearings, prob.points_world)
+    with np.errstate(all="ignore"):
+        sol = _solve("gao-chen", B, P, True, compiled=compiled)
+    assert ground_truth_found(sol, prob).mean() >= rate
 
 
 def test_scalar_call_flags_double_roots():
