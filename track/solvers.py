@@ -27,12 +27,12 @@ MAX_SOLUTIONS = 4
 #: Two solutions whose distances agree to this (relative to the triangle's size) are one
 #: (a repeated root: the camera is on the danger cylinder); the survivor is flagged.
 DEDUP_TOL = 1e-7
-#: ... unless both are roots of the inputs as given to the working precision
-#: (:func:`polish_distances`): those are one only within this fraction of their distances, and
-#: two distinct ones closer than DEDUP_TOL are both kept and flagged (next to the cylinder the
-#: pose moves much more than the distances: roots 1e-8 apart in distances can be 1e-6 apart in
-#: pose, and one of them the true one).
-PRECISE_DEDUP_TOL = 1e-12
+#: Two polished roots of the inputs as given (:func:`polish_distances`) are one within this
+#: fraction of their distances. Rounding the inputs splits a repeated root into two real roots
+#: (or a complex pair) some 1e-8 apart in distances, which can be 1e-6 apart in pose; they are
+#: still one double root of the problem and are returned once, flagged. A value below DEDUP_TOL
+#: would return such a pair as two flagged solutions.
+PRECISE_DEDUP_TOL = DEDUP_TOL
 #: Candidates whose largest bearing error (radians) exceeds this after refinement are dropped.
 ACCEPT_TOL = 1e-9
 #: Candidates whose residual of system (1) (normalised) lies in this range after the first

@@ -8,7 +8,7 @@ from eval.bench.problems import danger_cylinder_problems, ground_truth_found, po
 from track import Pose, TrackError, solve_p3p
 from track.grunert import grunert_quartic
 import track.solvers as sv
-from track.solvers import DEDUP_TOL, PRECISE_DEDUP_TOL, Problem, _solve, check_problem, \
+from track.solvers import DEDUP_TOL, Problem, _solve, check_problem, \
     real_quartic_roots, sides_of
 from track.conventions import cosines_from_bearings
 
@@ -93,10 +93,8 @@ def test_on_the_danger_cylinder_the_double_root_is_returned_once_with_a_flag():
     nearest = np.argmin(d, axis=1)
     flagged = sol.double_root[np.arange(len(prob)), nearest]
     assert flagged[found].mean() > 0.9
-    # and never twice: copies merge into one solution. Two solutions closer than the dedup
-    # tolerance are distinct roots of the inputs as given (round-off in the bearings splits
-    # the repeated root into two real ones or a complex pair; the polish resolves the two, which
-    # can be 1e-6 apart in pose though 1e-8 in distances), and both are flagged.
+    # and never twice: copies merge into one solution, and so do the two roots into which
+    # round-off in the inputs splits the repeated root (1e-8 apart in distances).
     scale = sides_of(prob.points_world).max(axis=1)
     close_pairs = 0
     for i in range(len(prob)):
@@ -104,7 +102,7 @@ def test_on_the_danger_cylinder_the_double_root_is_returned_once_with_a_flag():
         D = sol.distances[i][v] / scale[i]
         if len(D) > 1:
             gaps = np.abs(D[:, None] - D[None]).max(-1) + np.eye(len(D))
-            assert gaps.min() > PRECISE_DEDUP_TOL * np.abs(D).max()
+            assert gaps.min() > DEDUP_TOL  # normalised units, as the solver compares them
             close = (gaps <= DEDUP_TOL).any(axis=1)
             assert np.all(sol.double_root[i][v][close])
             close_pairs += close.sum() // 2
