@@ -14,16 +14,16 @@ What this implementation adds to the paper, each switchable in :class:`TrackerCo
 
 - A motion model. An alpha-beta filter (``motion_alpha``, ``motion_beta``) follows the
   estimates, but learns only from basic-iteration estimates outside the CLOSE band and farther
-  than ``learn_distance`` (0.045 R) from the cylinder, where P3P is well conditioned (just
+  than ``learn_distance`` (0.045 R) from the cylinder, where P3P is well conditioned: just
   outside the band one frame's estimate is still off by a few hundredths of R along the weak
-  direction, and a velocity from two of them sends a resting camera's prediction away); inside
-  and while locked it coasts at constant velocity. Noisy
-  estimates near the cylinder (where even the best algebraic solution is poor) therefore never
-  reach the velocity. With noise-free constant-velocity motion it predicts exactly. Its first
-  velocity comes from two consecutive such estimates (not from one after a reset, a lock or an
-  exit), and when the prediction has coasted farther than ``max_exit_jump`` from the last
-  estimate (a velocity learned from wrong estimates, or a long stay near the cylinder) the
-  model restarts from that estimate.
+  direction, and a velocity from two of them sends a resting camera's prediction away. Inside
+  and while locked it coasts at constant velocity (with ``lock`` off it learns from every
+  estimate). Noisy estimates near the cylinder (where even the best algebraic solution is
+  poor) therefore never reach the velocity. With noise-free constant-velocity motion it
+  predicts exactly. Its first velocity comes from two consecutive such estimates (not from one
+  after a reset, a lock or an exit), and when the prediction has coasted farther than
+  ``max_exit_jump`` from the last estimate (a velocity learned from wrong estimates, or a long
+  stay near the cylinder) the model restarts from that estimate.
 - ``exit_selection``, the choice the paper leaves open. ``"motion"``: the candidate nearer the
   motion model's prediction for the frame. A straight crossing, a gently curved one and a
   grazing pass (the prediction coasts along the tangent line and stays on the side the camera
@@ -310,7 +310,7 @@ class RieckTracker:
                 self._coast_one(pred)
             else:
                 event = "basic"
-                if abs(math.hypot(nx, ny) - 1.0) > cfg.learn_distance:
+                if not cfg.lock or abs(math.hypot(nx, ny) - 1.0) > cfg.learn_distance:
                     self._learn_one(new, pred)
                 else:
                     self._coast_one(pred)
@@ -464,7 +464,8 @@ class RieckTracker:
             flags[j[bad]] |= DIVERGED
             new[j] = res
             event[j[near[j]]] = _EVENTS.index("lock-rejected")
-            far = ~near[j] & (np.abs(np.hypot(res[:, 0], res[:, 1]) - 1.0) > cfg.learn_distance)
+            far = ~near[j] & (np.abs(np.hypot(res[:, 0], res[:, 1]) - 1.0) > cfg.learn_distance
+                              if cfg.lock else True)
             learn[j[far]] = True
 
         # Motion model: learn from basic-iteration estimates outside the band, else coast; the
