@@ -28,8 +28,9 @@ What this implementation adds to the paper, each switchable in :class:`TrackerCo
   motion model's prediction for the frame. A straight crossing, a gently curved one and a
   grazing pass (the prediction coasts along the tangent line and stays on the side the camera
   leaves towards) all choose right. Before the model has a velocity, the candidate nearer the
-  last estimate it learned from (or the reset position): the side the track came from. ``"oracle"``: the candidate nearer the true position,
-  passed to :meth:`RieckTracker.step` as ``C_true_world`` (the paper's Figure 9, for studies).
+  last estimate it learned from (or the reset position): the side the track came from.
+  ``"oracle"``: the candidate nearer the true position, passed to :meth:`RieckTracker.step` as
+  ``C_true_world`` (the paper's Figure 9, for studies).
 - ``predict`` (default on): basic-iteration starts from the prediction rather than the last
   estimate, and the CLOSE test looks at both. A camera that moves more than the CLOSE band's
   width (2 CLOSE = 0.06 R) in one frame jumps across the cylinder without ever being tested for
