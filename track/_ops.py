@@ -54,3 +54,18 @@ def maximum(a, b):
     if type(a) is float and type(b) is float:
         return a if a >= b else b
     return np.maximum(a, b)
+
+
+def largest_unit(*vectors):
+    """The 3-vector of largest norm among the given ones, normalised (elementwise for arrays);
+    a zero vector stays zero."""
+    best = vectors[0]
+    bn = best[0] ** 2 + best[1] ** 2 + best[2] ** 2
+    for vec in vectors[1:]:
+        n = vec[0] ** 2 + vec[1] ** 2 + vec[2] ** 2
+        take = n > bn
+        best = tuple(where(take, a, b) for a, b in zip(vec, best))
+        bn = where(take, n, bn)
+    s = sqrt(bn)
+    s = where(s == 0.0, 1.0, s)
+    return best[0] / s, best[1] / s, best[2] / s

@@ -99,15 +99,7 @@ def weak_direction(x, y, z, k):
     cols = ((m11 * m22 - m12 * m21, m12 * m20 - m10 * m22, m10 * m21 - m11 * m20),
             (m02 * m21 - m01 * m22, m00 * m22 - m02 * m20, m01 * m20 - m00 * m21),
             (m01 * m12 - m02 * m11, m02 * m10 - m00 * m12, m00 * m11 - m01 * m10))
-    best = cols[0]
-    bn = best[0] ** 2 + best[1] ** 2 + best[2] ** 2
-    for c in cols[1:]:
-        n = c[0] ** 2 + c[1] ** 2 + c[2] ** 2
-        take = n > bn
-        best = tuple(_ops.where(take, ci, bi) for ci, bi in zip(c, best))
-        bn = _ops.where(take, n, bn)
-    s = 1.0 / _ops.sqrt(_ops.where(bn > 0.0, bn, 1.0))
-    ux, uy, uz = best[0] * s, best[1] * s, best[2] * s
+    ux, uy, uz = _ops.largest_unit(*cols)
     e0 = m00 * ux + m01 * uy + m02 * uz
     e1 = m10 * ux + m11 * uy + m12 * uz
     e2 = m20 * ux + m21 * uy + m22 * uz

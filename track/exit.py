@@ -53,8 +53,8 @@ def exit_candidates(r1, r2, r3, c1h, c2h, c3h, k):
     cof = ((-a23 * a32, a23 * a31, a21 * a32),
            (a13 * a32, -a13 * a31, a12 * a31),
            (a12 * a23, a13 * a21, -a12 * a21))
-    v = _largest(cof[0], cof[1], cof[2])  # rows of cof = columns of adj, multiples of v
-    l = _largest(*zip(*cof))               # columns of cof = rows of adj, multiples of l
+    v = _ops.largest_unit(*cof)        # rows of cof = columns of adj, multiples of v
+    l = _ops.largest_unit(*zip(*cof))  # columns of cof = rows of adj, multiples of l
     H = _second_derivatives(r1, r2, r3, k)
     pinv = _PseudoInverse(a12, a13, a21, a23, a31, a32, v)
     w = pinv(e)                                           # first order: J w = Delta c
@@ -141,20 +141,6 @@ class _PseudoInverse:
         # J^T b with J's rows (0, a12, a13), (a21, 0, a23), (a31, a32, 0).
         g = (a21 * b2 + a31 * b3, a12 * b1 + a32 * b3, a13 * b1 + a23 * b2)
         return _solve_sym3(*self.m, *g)
-
-
-def _largest(*vectors):
-    """The vector of largest norm among the given 3-vectors, normalised (elementwise for arrays)."""
-    best = vectors[0]
-    bn = best[0] ** 2 + best[1] ** 2 + best[2] ** 2
-    for vec in vectors[1:]:
-        n = vec[0] ** 2 + vec[1] ** 2 + vec[2] ** 2
-        take = n > bn
-        best = tuple(_ops.where(take, a, b) for a, b in zip(vec, best))
-        bn = _ops.where(take, n, bn)
-    s = _ops.sqrt(bn)
-    s = _ops.where(s == 0.0, 1.0, s)
-    return best[0] / s, best[1] / s, best[2] / s
 
 
 def _solve_sym3(m11, m22, m33, m12, m13, m23, g1, g2, g3):

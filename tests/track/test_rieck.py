@@ -213,6 +213,22 @@ def test_the_first_velocity_comes_from_two_consecutive_well_conditioned_estimate
     assert batch._batch["have_vel"].all() and np.allclose(batch._batch["vel"], 0.0, atol=1e-9)
 
 
+def _errors_tracking_static(trk, C, B, batched, velocity=None):
+    """Errors of the tracker on frames B of a camera resting at C (world), one track or a batch
+    of one; ``velocity`` (canonical, R per frame) replaces the motion model's after the reset."""
+    if batched:
+        trk.reset(C[None])
+        if velocity is not None:
+            trk._batch["vel"][:] = velocity
+            trk._batch["have_vel"][:] = True
+        return [np.linalg.norm(trk.step(b[None]).C_world[0] - C) for b in B]
+    trk.reset(C)
+    if velocity is not None:
+        trk._one.vel = tuple(velocity)
+        trk._one.smooth = tuple(trk.cylinder.to_canonical(C))
+    return [np.linalg.norm(trk.step(b).C_world - C) for b in B]
+
+
 @pytest.mark.parametrize("batched", [False, True])
 def test_a_wrong_velocity_cannot_carry_the_track_away_near_the_cylinder(batched):
     """A camera staying 0.02 R off the cylinder (inside the CLOSE band, so the motion model only
@@ -223,16 +239,7 @@ def test_a_wrong_velocity_cannot_carry_the_track_away_near_the_cylinder(batched)
     X = np.array([1.02 * np.cos(0.7), 1.02 * np.sin(0.7), 1.2])
     C = cyl.to_world(X)
     B = _noisy_static_frames(PAPER, C, 300, 5e-5, 1)
-    trk = RieckTracker(PAPER)
-    if batched:
-        trk.reset(C[None])
-        trk._batch["vel"][:] = (0.2, 0.0, 0.0)  # canonical units: R per frame
-        trk._batch["have_vel"][:] = True
-        errs = [np.linalg.norm(trk.step(b[None]).C_world[0] - C) for b in B]
-    else:
-        trk.reset(C)
-        trk._one.vel, trk._one.smooth = (0.2, 0.0, 0.0), tuple(X)
-        errs = [np.linalg.norm(trk.step(b).C_world - C) for b in B]
+    errs = _errors_tracking_static(RieckTracker(PAPER), C, B, batched, velocity=(0.2, 0.0, 0.0))
     assert max(errs) / cyl.radius < 0.2  # 0.09 R: the lock near the cylinder, no jump
 
 
@@ -245,11 +252,5 @@ def test_a_camera_resting_just_outside_the_cylinder_stays_on_the_true_solution(b
     X = np.array([1.02 * np.cos(0.7), 1.02 * np.sin(0.7), 2.5])
     C = cyl.to_world(X)
     B = _noisy_static_frames(PAPER, C, 300, 3e-5, 1)
-    trk = RieckTracker(PAPER)
-    if batched:
-        trk.reset(C[None])
-        errs = [np.linalg.norm(trk.step(b[None]).C_world[0] - C) for b in B]
-    else:
-        trk.reset(C)
-        errs = [np.linalg.norm(trk.step(b).C_world - C) for b in B]
+    errs = _errors_tracking_static(RieckTracker(PAPER), C, B, batched)
     assert max(errs) / cyl.radius < 0.15  # 0.09 R; a jump to the ghost is 0.25 R or more
