@@ -44,18 +44,20 @@ compilation and its OpenMP layer is not fork-safe.
 Compilation is lazy (importing this module compiles nothing) and cached on disk
 (``cache=True``, in ``track/__pycache__``): the first call on a machine compiles for about
 ten seconds, later processes load the cache in a fraction of a second. Numba keys that cache
-on this file alone: after editing the generated coefficients,
-:func:`track.grunert.grunert_quartic` or :mod:`track.precise`, touch this file (or clear the
-cache) so that the kernel is rebuilt; the equivalence tests fail on a stale kernel.
+on this file alone; the kernel also compiles the generated coefficients,
+:func:`track.grunert.grunert_quartic` and :mod:`track.precise`, so on import
+:func:`drop_stale_cache` deletes the cache when any of those sources changed.
 """
 
 from __future__ import annotations
 
+import hashlib
 import math
 import os
 import threading
 import types
 from concurrent.futures import ThreadPoolExecutor
+from pathlib import Path
 
 import numba
 import numpy as np
@@ -72,6 +74,35 @@ from .grunert import grunert_quartic
 # increments and decrements the counts of its array arguments, atomically, on counters the
 # threads share, which took a third of the time.
 _OPTS = dict(nogil=True, error_model="numpy", _nrt=False)
+
+#: Source files whose functions the kernel compiles in; numba's disk cache is keyed on this
+#: file alone, so :func:`drop_stale_cache` keys it on these too.
+COMPILED_SOURCES = ("gao_chen_kernel.py", "_gao_chen_generated.py", "grunert.py", "precise.py")
+
+
+def drop_stale_cache(source_dir: Path, cache_dir: Path) -> bool:
+    """Delete this module's numba cache files in ``cache_dir`` when any of COMPILED_SOURCES in
+    ``source_dir`` changed since they were written (a fingerprint of the sources is kept beside
+    them). Returns whether it deleted anything. A cache folder that cannot be written is left
+    alone (numba then compiles in memory)."""
+    try:
+        digest = hashlib.sha256(b"".join((source_dir / f).read_bytes()
+                                         for f in COMPILED_SOURCES)).hexdigest()
+        stamp = cache_dir / "gao_chen_kernel.sources"
+        if stamp.is_file() and stamp.read_text() == digest:
+            return False
+        stale = list(cache_dir.glob("gao_chen_kernel.*.nb[ci]"))
+        for f in stale:
+            f.unlink()
+        cache_dir.mkdir(parents=True, exist_ok=True)
+        stamp.write_text(digest)
+        return bool(stale)
+    except OSError:
+        return False
+
+
+drop_stale_cache(Path(__file__).parent, Path(__file__).parent / "__pycache__")
+
 _f1 = numba.njit(**_OPTS)(ts1_f1)
 _y_linear = numba.njit(**_OPTS)(ts1_y_linear)
 _z_linear = numba.njit(**_OPTS)(ts1_z_linear)

@@ -201,3 +201,24 @@ def test_flagged_rows_take_the_numpy_path(monkeypatch):
     for f in ("R_world_cam", "C_world", "distances", "valid", "double_root", "error"):
         assert np.array_equal(getattr(mixed, f)[::7], getattr(numpy_, f)[::7], equal_nan=True)
     assert not rows_that_differ(mixed, numpy_).any()
+
+
+def test_the_disk_cache_is_dropped_when_a_compiled_source_changes(tmp_path):
+    from track.gao_chen_kernel import COMPILED_SOURCES, drop_stale_cache
+
+    src, cache = tmp_path / "src", tmp_path / "cache"
+    src.mkdir()
+    for name in COMPILED_SOURCES:
+        (src / name).write_text(f"# {name}\n")
+    cache.mkdir()
+    (cache / "gao_chen_kernel._kernel-1.py311.nbi").write_text("index")
+    (cache / "other_module._f-3.py311.nbi").write_text("someone else's")
+    assert drop_stale_cache(src, cache)  # no fingerprint yet: the cache is not trusted
+    assert not (cache / "gao_chen_kernel._kernel-1.py311.nbi").exists()
+    assert (cache / "other_module._f-3.py311.nbi").exists()
+    (cache / "gao_chen_kernel._kernel-1.py311.nbi").write_text("rebuilt")
+    assert not drop_stale_cache(src, cache)  # sources unchanged: kept
+    assert (cache / "gao_chen_kernel._kernel-1.py311.nbi").exists()
+    (src / "precise.py").write_text("# edited\n")
+    assert drop_stale_cache(src, cache)
+    assert not (cache / "gao_chen_kernel._kernel-1.py311.nbi").exists()
