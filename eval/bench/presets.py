@@ -63,8 +63,8 @@ def main(argv=None) -> int:
         split = weak_direction_split(ev.errors["rieck"], ev.gt.C_world, ev.distance_R,
                                      DangerCylinder(read_control_tags(args.out / name).points_world),
                                      max_distance_R=0.01)
-        along = split["along_weak_median"] or float("nan")
-        per_d = split["error_over_distance_median"] or float("nan")
+        along, per_d = (float("nan") if split[k] is None else split[k]
+                        for k in ("along_weak_median", "error_over_distance_median"))
         print(f"{name:<22} {len(ev.gt):6d} {int(near.sum()):6d} | {r_near:8.2e} {a_near:8.2e} "
               f"{r_near / a_near if a_near else float('nan'):6.2f} {lost_r:4d}/{lost_a:<4d} "
               f"{along:7.2f} {per_d:7.2f} | "
