@@ -18,7 +18,7 @@ from .errors import EvalError
 
 #: The default methods of ``p3p run`` / ``p3p track``.
 DEFAULT_METHODS = ("rieck", "rieck-basic", "grunert", "grunert+cv", "grunert-lock", "gao-chen+cv",
-                   "poselib")
+                   "gao-chen+cv+hold", "poselib")
 
 
 def _rieck(config):
@@ -39,20 +39,26 @@ def _registry() -> dict[str, Callable]:
 
 def _solver_methods() -> dict[str, Callable]:
     """Every algebraic solver in two flavours: ``<solver>`` keeps the solution nearest the
-    previous estimate (the paper's rule), ``<solver>+cv`` the one nearest a constant-velocity
-    prediction; and ``grunert-lock``, Grunert with section 5.4's locking onto the cylinder."""
-    from track.select import SolverTracker
+    previous estimate (the paper's rule: the nearest is always taken), ``<solver>+cv`` the one
+    nearest a constant-velocity prediction; each also with ``+hold``, which keeps the previous
+    position for a frame whose nearest solution is farther than
+    :data:`track.select.MAX_JUMP` (0.25 R) from the reference instead of jumping to it (such a
+    frame counts as lost). And ``grunert-lock``, Grunert with section 5.4's locking onto the
+    cylinder."""
+    from track.select import MAX_JUMP, SolverTracker
     from track.solvers import METHODS
 
-    def factory(method, selection="nearest-previous", lock=False):
-        return lambda points: SolverTracker(points, method, selection, lock=lock)
+    def factory(method, selection="nearest-previous", lock=False, max_jump=None):
+        return lambda points: SolverTracker(points, method, selection, lock=lock,
+                                            max_jump=max_jump)
 
     out = {}
     for method in METHODS:
         if method == "poselib" and importlib.util.find_spec("poselib") is None:
             continue  # an optional peer
-        out[method] = factory(method)
-        out[f"{method}+cv"] = factory(method, "constant-velocity")
+        for suffix, selection in (("", "nearest-previous"), ("+cv", "constant-velocity")):
+            out[method + suffix] = factory(method, selection)
+            out[method + suffix + "+hold"] = factory(method, selection, max_jump=MAX_JUMP)
     out["grunert-lock"] = factory("grunert", lock=True)
     return out
 

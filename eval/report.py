@@ -100,6 +100,25 @@ def _fmt(v, scale=1.0, digits=3):
     return "n/a" if v is None else f"{v * scale:.{digits}g}"
 
 
+def _method_notes(names) -> list[str]:
+    """A legend for the algebraic methods' suffixes, for those present."""
+    from track.select import MAX_JUMP
+
+    notes = []
+    if any(n in ("grunert", "gao-chen", "opencv-p3p", "opencv-ap3p", "poselib")
+           or n.endswith(("+cv", "+hold")) for n in names):
+        notes.append("An algebraic method takes one of the frame's solutions: the one nearest the "
+                     "previous estimate, every frame, as the paper does; with `+cv` the one "
+                     "nearest a constant-velocity prediction. Near the cylinder, bearing noise "
+                     "turns the true double root complex and the solver returns only the far "
+                     "solutions, so these methods jump away for a frame or follow a far branch.")
+    if any(n.endswith("+hold") for n in names):
+        notes.append(f"`+hold` keeps the previous position instead when the nearest solution is "
+                     f"more than {MAX_JUMP:g} R away; such a frame counts as lost, and medians "
+                     "leave lost frames out.")
+    return ["", " ".join(notes)] if notes else []
+
+
 def write_report(dataset_dir, ev, cylinder, title: str | None = None) -> Path:
     from render.files import atomic_write_text
 
@@ -120,6 +139,7 @@ def write_report(dataset_dir, ev, cylinder, title: str | None = None) -> Path:
         lines.append(f"| {name} | {_fmt(pm)} ({_fmt(pm, 1 / R)} R) | {_fmt(pp)} ({_fmt(pp, 1 / R)} R)"
                      f" | {_fmt(m['rotation_error_median_deg'])} | {m['ghost_events']} | "
                      f"{m['frames_on_ghost']} | {m['frames_locked']} | {m['frames_lost']} |")
+    lines += _method_notes(ev.metrics["methods"])
     lines += ["", "## By distance to the danger cylinder", "",
               "Median position error in units of R (frames lost in brackets).", "",
               "| method | " + " | ".join(k for k, _, _ in BANDS) + " |",

@@ -8,6 +8,11 @@ locking onto the danger cylinder under the same nearness conditions" as the iter
 * ``selection="nearest-previous"``: the solution nearest the previous estimate (the paper's);
 * ``selection="constant-velocity"``: the one nearest C_prev + (C_prev - C_prev2), the
   previous estimate moved on by the last frame's motion (the first step uses the previous);
+* ``max_jump`` (off by default, as in the paper, where the nearest solution is "always
+  selected"): a frame whose nearest solution lies farther than this from the reference keeps
+  the previous position instead (event ``"coast"``, a lost frame). Near the cylinder, noise
+  turns the true double root complex; the paper's rule then jumps to a far solution and may
+  follow that branch, the guarded one holds its pose until the true solution is back;
 * ``lock=True`` (section 5.4's altered version): while the previous estimate lies within
   CLOSE of the cylinder (|1 - sqrt(x^2 + y^2)| <= CLOSE in the canonical frame), run
   lock-onto-cylinder (Appendix C, :func:`track.lock.lock_onto_cylinder`); if its cosines match
@@ -43,7 +48,8 @@ CLOSE = 0.03
 COSTOL = 1e-6
 #: A lock is refused when the selected solution is farther than this (in R) from the cylinder.
 EXIT_DISTANCE = 0.045
-#: A selected solution farther than this (in R) from the reference is not taken (see max_jump).
+#: The guard of the ``+hold`` methods: a solution farther than this (in R) from the reference
+#: is not taken (see max_jump).
 MAX_JUMP = 0.25
 
 
@@ -66,12 +72,13 @@ class SolverTracker:
     lock : lock onto the danger cylinder near it (section 5.4's altered Grunert).
     close, costol : CLOSE (in circumradii) and COSTOL for the lock.
     exit_distance : in circumradii, or None (see the module docstring).
-    max_jump : in circumradii, or None for the paper's rule (the nearest solution is "always
-        selected"). When the solution nearest the reference is farther than this, the frame
-        has no acceptable solution and the tracker coasts (keeps its position, event "coast").
-        This is what happens near the danger cylinder with noisy bearings: the true double root
-        turns complex and the solver returns only far solutions; jumping to one of them would
-        make the tracker follow that branch from then on.
+    max_jump : None (the default) for the paper's rule (the nearest solution is "always
+        selected"), or a distance in circumradii (:data:`MAX_JUMP` for the ``+hold`` methods).
+        When the solution nearest the reference is farther than this, the frame has no
+        acceptable solution and the tracker coasts (keeps its position, event "coast"). This
+        is what happens near the danger cylinder with noisy bearings: the true double root
+        turns complex and the solver returns only far solutions; jumping to one of them makes
+        the paper's tracker follow that branch, often for many frames.
     """
 
     uses_truth = False
@@ -80,7 +87,7 @@ class SolverTracker:
                  selection: str = "nearest-previous", lock: bool = False,
                  close: float = CLOSE, costol: float = COSTOL,
                  exit_distance: float | None = EXIT_DISTANCE,
-                 max_jump: float | None = MAX_JUMP):
+                 max_jump: float | None = None):
         if method not in METHODS:
             raise TrackError(f"method must be one of {', '.join(METHODS)}; got {method!r}")
         if selection not in SELECTIONS:
@@ -194,13 +201,3 @@ class SolverTracker:
     def _rotation(self, B, C):
         return rotation_from_bearings(B, C, self.points_world)
 
-
-def tracker_factories() -> dict:
-    """Method names for the pipeline (``p3p track --methods ...``) -> factory(points_world)."""
-    return {
-        "grunert": lambda P: SolverTracker(P, "grunert"),
-        "grunert-lock": lambda P: SolverTracker(P, "grunert", lock=True),
-        "grunert-cv": lambda P: SolverTracker(P, "grunert", "constant-velocity"),
-        "gao-chen": lambda P: SolverTracker(P, "gao-chen"),
-        "gao-chen-cv": lambda P: SolverTracker(P, "gao-chen", "constant-velocity"),
-    }

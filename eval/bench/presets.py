@@ -7,6 +7,14 @@ then print per preset the median position error (in R) within 0.01 R of the cyli
 0.1 R, frames lost, and the ratio of rieck's near-cylinder median to the best algebraic
 method's (target: at most 1/5, with no frame lost; beyond 0.1 R: matching the best).
 
+The algebraic methods are compared in two groups. The methods as named (``<solver>``,
+``<solver>+cv``) take the nearest solution every frame, as the paper does; near the cylinder,
+where noise turns the true double root complex, they jump to a far solution. The ``+hold``
+variants keep the previous position on such a frame instead, which makes it a lost frame. For
+them the table gives two medians: over the frames they answered (lost frames left out), and
+over every frame with a lost frame counted as a failure (an infinite error; "inf" when half or
+more are lost).
+
 Two diagnostics of rieck within 0.01 R explain its error there (see
 :func:`eval.metrics.weak_direction_split`): "along u", the median share of the error that lies
 along the weak direction, and "e / |d|", the median error over the camera's distance from the
@@ -23,7 +31,20 @@ import numpy as np
 
 ALGEBRAIC = ("grunert", "grunert+cv", "gao-chen", "gao-chen+cv", "opencv-p3p", "opencv-ap3p",
              "poselib")
+HOLD = tuple(f"{m}+hold" for m in ALGEBRAIC)
 LOCKING = ("grunert-lock",)
+
+
+def _fmt(v):
+    return "inf" if v == np.inf else ("-" if not np.isfinite(v) else f"{v:.2e}")
+
+
+def _ratio(a, b):
+    if not np.isfinite(a):
+        return "-"
+    if b == np.inf:
+        return "0"
+    return "-" if not (np.isfinite(b) and b > 0) else f"{a / b:.2f}"
 
 
 def main(argv=None) -> int:
@@ -37,41 +58,60 @@ def main(argv=None) -> int:
     parser.add_argument("--out", type=Path, default=Path("runs/presets"))
     parser.add_argument("--frames", type=int, default=None, help="frames per preset (all)")
     parser.add_argument("--presets", nargs="+", default=None)
+    parser.add_argument("--quality", default="clean", help="render quality (clean or shaded)")
     args = parser.parse_args(argv)
     names = args.presets or scenes.presets()
-    methods = ["rieck", "rieck-basic", *LOCKING, *ALGEBRAIC]
-    print(f"{'preset':<22} {'frames':>6} {'<0.01R':>6} | {'rieck':>8} {'best alg':>8} "
-          f"{'ratio':>6} {'lost r/a':>9} {'along u':>7} {'e / |d|':>7} | {'>0.1R rieck':>11} "
-          f"{'best alg':>8} | {'grunert-lock':>12} {'s':>5}")
+    methods = ["rieck", "rieck-basic", *LOCKING, *ALGEBRAIC, *HOLD]
+    cols = ["preset", "frames", "<0.01R", "rieck", "best alg", "ratio", "best +hold", "lost r/h",
+            "ratio", "+hold, lost=fail", "ratio", "along u", "e / |d|", ">0.1R rieck", "best alg",
+            "best +hold", "grunert-lock", "s"]
+    print("| " + " | ".join(cols) + " |")
+    print("|" + "---|" * len(cols))
     for name in names:
         t = time.perf_counter()
-        res = run(name, args.out / name, methods, frames=args.frames, progress=False,
-                  record=False)
+        res = run(name, args.out / name, methods, frames=args.frames, quality=args.quality,
+                  progress=False, record=False)
         ev = res.evaluation
         d = np.abs(ev.distance_R)
         near, far = d < 0.01, d >= 0.1
 
-        def med(m, mask):
-            v = ev.errors[m].position[mask] / ev.radius
+        def med(m, mask, lost_fails=False):
+            e = ev.errors[m]
+            v = e.position[mask] / ev.radius
+            if lost_fails:
+                v = np.where(e.lost[mask], np.inf, v)
             v = v[~np.isnan(v)]
             return float(np.median(v)) if v.size else float("nan")
-        best_near = min(ALGEBRAIC, key=lambda m: med(m, near) if near.any() else 0)
-        best_far = min(ALGEBRAIC, key=lambda m: med(m, far) if far.any() else 0)
-        r_near, a_near = med("rieck", near), med(best_near, near)
+
+        def best(group, mask, **kw):
+            if not mask.any():
+                return group[0]
+            return min(group, key=lambda m: (np.nan_to_num(med(m, mask, **kw), nan=np.inf)))
+        alg_near, hold_near = best(ALGEBRAIC, near), best(HOLD, near)
+        hold_fail = best(HOLD, near, lost_fails=True)
+        r_near = med("rieck", near)
+        a_near, h_near = med(alg_near, near), med(hold_near, near)
+        hf_near = med(hold_fail, near, lost_fails=True)
         lost_r = int(ev.errors["rieck"].lost[near].sum())
-        lost_a = int(ev.errors[best_near].lost[near].sum())
+        lost_h = int(ev.errors[hold_near].lost[near].sum())
         split = weak_direction_split(ev.errors["rieck"], ev.gt.C_world, ev.distance_R,
                                      DangerCylinder(read_control_tags(args.out / name).points_world),
                                      max_distance_R=0.01)
         along, per_d = (float("nan") if split[k] is None else split[k]
                         for k in ("along_weak_median", "error_over_distance_median"))
-        print(f"{name:<22} {len(ev.gt):6d} {int(near.sum()):6d} | {r_near:8.2e} {a_near:8.2e} "
-              f"{r_near / a_near if a_near else float('nan'):6.2f} {lost_r:4d}/{lost_a:<4d} "
-              f"{along:7.2f} {per_d:7.2f} | "
-              f"{med('rieck', far):11.2e} {med(best_far, far):8.2e} | "
-              f"{med('grunert-lock', near):12.2e} {time.perf_counter() - t:5.0f}")
-    print("errors: median position error / R; ratio = rieck / best algebraic within 0.01 R; "
-          "lost r/a: frames lost within 0.01 R by rieck / by that algebraic method")
+        row = [name, str(len(ev.gt)), str(int(near.sum())), _fmt(r_near), _fmt(a_near),
+               _ratio(r_near, a_near), _fmt(h_near), f"{lost_r} / {lost_h}",
+               _ratio(r_near, h_near), _fmt(hf_near), _ratio(r_near, hf_near),
+               f"{along:.2f}", f"{per_d:.2f}", _fmt(med("rieck", far)),
+               _fmt(med(best(ALGEBRAIC, far), far)), _fmt(med(best(HOLD, far), far)),
+               _fmt(med("grunert-lock", near)), f"{time.perf_counter() - t:.0f}"]
+        print("| " + " | ".join(row) + " |", flush=True)
+    print("errors: median position error / R; ratio: rieck over the column before; best alg: "
+          "the best of the methods as named (the nearest solution every frame); best +hold: the "
+          "best guarded variant over the frames it answered; lost r/h: frames lost within "
+          "0.01 R by rieck / by that variant; lost=fail: lost frames counted as failures; "
+          "along u, e / |d|: rieck's error near the cylinder along the weak direction and over "
+          "the distance to the cylinder; s: seconds for the preset")
     return 0
 
 

@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from track import DangerCylinder, TrackError
-from track.select import SolverTracker, select_nearest, tracker_factories
+from track.select import SolverTracker, select_nearest
 from track.synthetic import bearings, points_on_circle, straight_crossing
 
 
@@ -113,8 +113,8 @@ def test_batch_step_gives_the_single_track_answers():
 
 def test_factories_and_bad_arguments():
     P = points_on_circle()
-    for name, make in tracker_factories().items():
-        trk = make(P)
+    for kw in ({}, {"selection": "constant-velocity"}, {"lock": True}, {"max_jump": 0.25}):
+        trk = SolverTracker(P, **kw)
         with pytest.raises(TrackError, match="reset"):
             trk.step(np.eye(3))
     with pytest.raises(TrackError, match="selection"):
