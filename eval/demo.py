@@ -17,7 +17,7 @@ from track.synthetic import bearings, look_at, points_on_circle
 
 METHODS = {
     "rieck": TrackerConfig(),
-    "rieck-paper": TrackerConfig(predict=False, exit_distance=None, max_newton_step=None),
+    "rieck-paper": TrackerConfig.as_printed(),
     "rieck-basic": TrackerConfig(lock=False),
 }
 

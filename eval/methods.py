@@ -29,8 +29,7 @@ def _registry() -> dict[str, Callable]:
     reg = {
         "rieck": _rieck(TrackerConfig()),
         "rieck-basic": _rieck(TrackerConfig(lock=False)),
-        "rieck-paper": _rieck(TrackerConfig(predict=False, exit_distance=None,
-                                            max_newton_step=None)),
+        "rieck-paper": _rieck(TrackerConfig.as_printed()),
         "rieck-oracle": _rieck(TrackerConfig(exit_selection="oracle")),
     }
     reg.update(_solver_methods())

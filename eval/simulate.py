@@ -104,15 +104,16 @@ STAGES = ("sampling", "paper algorithm, two iterations", "lock decisions for oth
 
 def paper_config(**changes) -> TrackerConfig:
     """The tracker as printed in the paper (Appendix A, section 5.3's parameters)."""
-    cfg = dict(predict=False, exit_distance=None, max_newton_step=None, lock_refine_steps=0,
-               close=CLOSE, costol=COSTOL, jclip=JCLIP, exit_selection="oracle")
+    cfg = dict(close=CLOSE, costol=COSTOL, jclip=JCLIP, exit_selection="oracle")
     cfg.update(changes)
-    return TrackerConfig(**cfg)
+    return TrackerConfig.as_printed(**cfg)
 
 
 def default_config() -> TrackerConfig:
-    """This project's default tracker, with the paper's oracle exit choice for Figure 9."""
-    return TrackerConfig(exit_selection="oracle")
+    """This project's default tracker, with the paper's oracle exit choice for Figure 9, and
+    ``exit_frames=1``: the study moves the camera away once, so a track has one frame to leave
+    the cylinder in (the default waits for a second frame)."""
+    return TrackerConfig(exit_selection="oracle", exit_frames=1)
 
 
 def paper_frame_constants(t=PAPER_T) -> CanonicalPoints:

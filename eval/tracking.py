@@ -11,6 +11,8 @@ or a method that failed on a frame):
 - ``tag``: the pose of one control tag from its four corners (OpenCV's IPPE solver for planar
   squares), used only to choose, among the algebraic solutions of the frame's bearings, the one
   nearest it. One tag alone is too small for a precise pose, but it tells the solutions apart.
+  When no solution lies within 0.25 R of it (on the danger cylinder noise can make the true
+  solution complex), the tag's pose itself.
 """
 
 from __future__ import annotations
@@ -98,7 +100,15 @@ def initial_centre(frame: FrameInput, k: int, init: str, camera, tags, gt) -> np
     C = sol.C_world[0][sol.valid[0]]
     if C.size == 0:
         return guess
-    return C[np.argmin(np.linalg.norm(C - guess, axis=1))]
+    best = C[np.argmin(np.linalg.norm(C - guess, axis=1))]
+    # On the danger cylinder noise can make the true (double) solution complex: the nearest
+    # one left is then another branch, far from the tag's pose, which is the better start.
+    from track import DangerCylinder
+    from track.select import MAX_JUMP
+
+    if np.linalg.norm(best - guess) > MAX_JUMP * DangerCylinder(tags.points_world).radius:
+        return guess
+    return best
 
 
 def _estimate_record(index, timestamp, est=None, error=None, lost_reason=None) -> dict:

@@ -51,6 +51,31 @@ def lock_onto_cylinder(c1h, c2h, c3h, k, side=1.0, refine_steps=1):
     return (x, y, z), r, c, z * z
 
 
+def follow_on_cylinder(x, y, z, c1h, c2h, c3h, k, steps=3):
+    """The least-squares point on the cylinder nearest a given point: Gauss-Newton along the
+    cylinder (:func:`refine_on_cylinder`) from (x, y, z) moved radially onto it.
+
+    Where the cosines fit two places on the cylinder almost equally (for the paper's layout,
+    2.6 R up near phi = 180 deg of the canonical frame), the closed form of
+    :func:`lock_onto_cylinder` may return the other one on noisy bearings; a tracker follows
+    its own instead.
+
+    Returns (x', y', z'), the sum of squared cosine differences there, and the length of the
+    last step (in R; small once converged).
+    """
+    rho = _ops.sqrt(x * x + y * y)
+    rho = _ops.where(rho == 0.0, 1.0, rho)
+    x, y = x / rho, y / rho
+    moved = 0.0 * x
+    for _ in range(steps):
+        xn, yn, zn = refine_on_cylinder(x, y, z, c1h, c2h, c3h, k)
+        moved = _ops.sqrt((xn - x) ** 2 + (yn - y) ** 2 + (zn - z) ** 2)
+        x, y, z = xn, yn, zn
+    c1, c2, c3 = cosines(*distances(x, y, z, k), k)
+    res = (c1 - c1h) ** 2 + (c2 - c2h) ** 2 + (c3 - c3h) ** 2
+    return (x, y, z), res, moved
+
+
 def refine_on_cylinder(x, y, z, c1h, c2h, c3h, k):
     """One Gauss-Newton step for min |c(phi, z) - c^|^2 over points (cos phi, sin phi, z).
 

@@ -43,6 +43,18 @@ What this implementation adds to the paper, each switchable in :class:`TrackerCo
   O(delta^4), and with exact bearings a camera 0.1-0.3 R off can still pass COSTOL = 1e-6. The
   candidates measure delta directly. Being larger than CLOSE, the threshold gives the lock a
   hysteresis, so noisy bearings do not make the track flap in and out.
+- ``exit_frames`` (default 2; 1 for the paper's test): a locked track leaves by the
+  ``exit_distance`` test only when that test has failed on this many consecutive frames (a
+  point that no longer matches COSTOL leaves at once). Bearing noise scatters the candidates
+  by about the square root of the noise in the cosines, which with a far camera can put them
+  past ``exit_distance`` for a single frame while the camera stays on the cylinder; such an
+  exit lands up to 0.1-0.2 R off. A real departure costs one more frame on the cylinder.
+- ``lock_follow`` (default on): the point on the cylinder is the least-squares fit nearest the
+  track (Gauss-Newton along the cylinder from the frame's start point, the prediction), when
+  it converges and matches COSTOL; otherwise the closed form of Appendix C. At some places on
+  the cylinder (for the paper's layout 2.6 R up, near phi = 180 deg of the canonical frame)
+  the cosines fit two places on it almost equally, and with noisy bearings the closed form
+  (which knows nothing of the track) takes the other one now and then, 0.2-0.4 R away.
 - ``max_exit_jump`` (default 0.5 R): a candidate farther than this from the point it was
   expanded around is discarded (the expansion holds only nearby); if both are, the track leaves
   by basic-iteration from the prediction.
@@ -77,13 +89,17 @@ from .cylinder import DangerCylinder
 from .errors import TrackError
 from .estimate import DIVERGED, IN_PLANE, LOCKED, NEGATIVE_Z, UNLOCKED, Estimate
 from .exit import exit_points, polish
-from .lock import lock_onto_cylinder
+from .lock import follow_on_cylinder, lock_onto_cylinder
 from .orientation import rotation_components
 
 #: Below this eta^2 the bearings are taken as coplanar: the camera is in the points' plane.
 ETA2_MIN = 1e-12
 #: A Newton step that lands farther than this (in R) from the cylinder's axis has diverged.
 DIVERGED_AT = 1e6
+#: Gauss-Newton steps that follow the track's point along the cylinder (``lock_follow``), and
+#: the last step (in R) below which it has converged.
+FOLLOW_STEPS = 3
+FOLLOW_CONVERGED = 1e-3
 
 EXIT_SELECTIONS = ("motion", "oracle")
 _EVENTS = ("basic", "lock", "lock-rejected", "exit", "coast")
@@ -109,8 +125,8 @@ class TrackerConfig:
     jclip : JCLIP: |J| of Appendix B is kept at least this large.
     exit_selection : ``"motion"`` or ``"oracle"``.
     predict, exit_distance, max_exit_jump, max_newton_step, motion_alpha, motion_beta,
-    learn_distance, newton_steps, exit_refine_steps, lock_refine_steps : see
-    :mod:`track.rieck`.
+    learn_distance, newton_steps, exit_refine_steps, lock_refine_steps, exit_frames,
+    lock_follow : see :mod:`track.rieck`.
     """
 
     lock: bool = True
@@ -128,6 +144,17 @@ class TrackerConfig:
     exit_refine_steps: int = 1
     lock_refine_steps: int = 1
     learn_distance: float = 0.045
+    exit_frames: int = 2
+    lock_follow: bool = True
+
+    @classmethod
+    def as_printed(cls, **changes) -> "TrackerConfig":
+        """The paper's algorithm as printed: no prediction, Appendix C's closed form alone, the
+        COSTOL test alone for leaving, unbounded Newton steps (other fields as given)."""
+        paper = dict(predict=False, exit_distance=None, max_newton_step=None,
+                     lock_refine_steps=0, lock_follow=False, exit_frames=1)
+        paper.update(changes)
+        return cls(**paper)
 
     def __post_init__(self):
         for name in ("close", "costol", "jclip", "max_exit_jump", "learn_distance"):
@@ -140,7 +167,8 @@ class TrackerConfig:
         if self.exit_selection not in EXIT_SELECTIONS:
             raise TrackError(f"TrackerConfig.exit_selection must be one of {EXIT_SELECTIONS}, "
                              f"got {self.exit_selection!r}")
-        for name, low in (("newton_steps", 1), ("exit_refine_steps", 0), ("lock_refine_steps", 0)):
+        for name, low in (("newton_steps", 1), ("exit_refine_steps", 0), ("lock_refine_steps", 0),
+                          ("exit_frames", 1)):
             v = getattr(self, name)
             if not (isinstance(v, int) and not isinstance(v, bool) and v >= low):
                 raise TrackError(f"TrackerConfig.{name} must be an integer >= {low}, got {v!r}")
@@ -149,7 +177,7 @@ class TrackerConfig:
 class _Track:
     """State of one track, in canonical coordinates (float 3-tuples)."""
 
-    __slots__ = ("pos", "locked", "smooth", "vel", "frame", "learned_at")
+    __slots__ = ("pos", "locked", "smooth", "vel", "frame", "learned_at", "leaving")
 
     def __init__(self, pos):
         self.pos = pos          # the last estimate
@@ -158,6 +186,7 @@ class _Track:
         self.vel = None         # its velocity per frame; None until two estimates
         self.frame = 0          # frames stepped since the reset
         self.learned_at = -2    # the last frame whose estimate the motion model learned from
+        self.leaving = 0        # consecutive locked frames that failed the stay test
 
 
 class RieckTracker:
@@ -208,7 +237,7 @@ class RieckTracker:
             self._one = None
             self._batch = dict(pos=can.copy(), locked=np.zeros(n, bool), smooth=can.copy(),
                                vel=np.zeros((n, 3)), have_vel=np.zeros(n, bool), frame=0,
-                               learned_at=np.full(n, -2))
+                               learned_at=np.full(n, -2), leaving=np.zeros(n, np.int64))
         else:
             self._batch = None
             self._one = _Track(tuple(can.tolist()))
@@ -279,17 +308,29 @@ class RieckTracker:
         if near:
             (lx, ly, lz), _, (l1, l2, l3), _ = lock_onto_cylinder(
                 c1, c2, c3, k, 1.0 if z >= 0 else -1.0, cfg.lock_refine_steps)
-            stay = (l1 - c1) ** 2 + (l2 - c2) ** 2 + (l3 - c3) ** 2 <= cfg.costol
+            res = (l1 - c1) ** 2 + (l2 - c2) ** 2 + (l3 - c3) ** 2
+            if cfg.lock_follow:
+                # the track's own place on the cylinder, if the cosines fit there too
+                f, fres, moved = follow_on_cylinder(*start,
+                                                    c1, c2, c3, k, FOLLOW_STEPS)
+                if fres <= cfg.costol and moved < FOLLOW_CONVERGED:
+                    (lx, ly, lz), res = f, fres
+            fits = stay = res <= cfg.costol
             if was_locked:
                 plus, minus, _ = exit_points(x, y, z, c1, c2, c3, k)
                 if stay and cfg.exit_distance is not None:
                     stay = max(abs(math.hypot(plus[0], plus[1]) - 1.0),
                                abs(math.hypot(minus[0], minus[1]) - 1.0)) <= cfg.exit_distance
+            if fits and not stay:  # the candidates are far, but the point still fits
+                st.leaving += 1
+                stay = st.leaving < cfg.exit_frames  # not yet: one frame's noise is no exit
+            else:
+                st.leaving = 0
             if stay:
                 st.locked, st.pos = True, (lx, ly, lz)
                 self._coast_one(pred)
                 return self._estimate_one(st.pos, b, "lock", 0, None)
-            st.locked = False
+            st.locked, st.leaving = False, 0
         if near and was_locked:
             # without a velocity, the side the track came from: the last estimate the motion
             # model learned (or the reset position), not the point on the cylinder
@@ -422,7 +463,18 @@ class RieckTracker:
         if idx.size:
             (lx, ly, lz), _, (l1, l2, l3), _ = lock_onto_cylinder(
                 c1[idx], c2[idx], c3[idx], k, side[idx], cfg.lock_refine_steps)
-            stay = (l1 - c1[idx]) ** 2 + (l2 - c2[idx]) ** 2 + (l3 - c3[idx]) ** 2 <= cfg.costol
+            res = (l1 - c1[idx]) ** 2 + (l2 - c2[idx]) ** 2 + (l3 - c3[idx]) ** 2
+            if cfg.lock_follow:  # as in _step_one
+                ref = start[idx]
+                (fx, fy, fz), fres, moved = follow_on_cylinder(ref[:, 0], ref[:, 1], ref[:, 2],
+                                                               c1[idx], c2[idx], c3[idx], k,
+                                                               FOLLOW_STEPS)
+                use = (fres <= cfg.costol) & (moved < FOLLOW_CONVERGED)
+                lx, ly, lz = (np.where(use, fx, lx), np.where(use, fy, ly),
+                              np.where(use, fz, lz))
+                res = np.where(use, fres, res)
+            fits = res <= cfg.costol
+            stay = fits.copy()
             held = was_locked[idx]
             jh = idx[held]
             if jh.size:
@@ -432,6 +484,11 @@ class RieckTracker:
                     far = np.maximum(np.abs(np.hypot(plus[0], plus[1]) - 1.0),
                                      np.abs(np.hypot(minus[0], minus[1]) - 1.0)) > cfg.exit_distance
                     stay[held] &= ~far
+            fail = fits & ~stay  # as in _step_one
+            st["leaving"][idx[fail]] += 1
+            st["leaving"][idx[~fail]] = 0
+            stay |= fail & (st["leaving"][idx] < cfg.exit_frames)
+            st["leaving"][idx[~stay]] = 0
             j = idx[stay]
             new[j] = np.stack([lx[stay], ly[stay], lz[stay]], axis=1)
             locked_now[j] = True

@@ -175,16 +175,14 @@ def main(argv=None) -> int:
     configs = [
         ("rieck (motion exit selection)", TrackerConfig()),
         ("rieck (oracle exit selection)", TrackerConfig(exit_selection="oracle")),
-        ("paper as printed (no prediction, COSTOL exit)",
-         TrackerConfig(predict=False, exit_distance=None, max_newton_step=None)),
+        ("paper as printed (no prediction, COSTOL exit)", TrackerConfig.as_printed()),
         ("basic-iteration alone, with prediction", TrackerConfig(lock=False)),
         ("basic-iteration alone, as printed", TrackerConfig(lock=False, predict=False,
                                                              max_newton_step=None)),
     ]
     bands = [(0.01, 0.05), (0.05, 0.10)]
     noisy = [("rieck", TrackerConfig()),
-             ("paper as printed", TrackerConfig(predict=False, exit_distance=None,
-                                                max_newton_step=None)),
+             ("paper as printed", TrackerConfig.as_printed()),
              ("basic-iteration alone, with prediction", TrackerConfig(lock=False))]
     print(f"On the true solution 20 frames after a straight crossing ({args.crossings} crossings "
           "per cell, exact bearings, heights 1-4 R)")

@@ -38,7 +38,7 @@ def test_crossing_on_other_layouts():
 def test_without_prediction_the_fast_crossing_goes_to_the_ghost():
     """The paper's algorithm as printed (no prediction, COSTOL-only exit) loses fast crossings:
     this is what the extensions are for, and the test keeps them honest."""
-    paper = TrackerConfig(predict=False, exit_distance=None, max_newton_step=None)
+    paper = TrackerConfig.as_printed()
     assert success_rate((0.05, 0.10), paper, 100) < 0.5
 
 
@@ -181,7 +181,7 @@ def test_with_detection_noise_the_full_tracker_beats_the_paper_and_basic_iterati
     def noisy(config):
         return success_rate((0.01, 0.05), config, 200, noise_rad=5e-5, tolerance=0.05)
     full = noisy(TrackerConfig())
-    paper = noisy(TrackerConfig(predict=False, exit_distance=None, max_newton_step=None))
+    paper = noisy(TrackerConfig.as_printed())
     basic = noisy(TrackerConfig(lock=False))
     assert full >= 0.9
     assert full > paper + 0.05 and full > basic + 0.05
@@ -254,3 +254,64 @@ def test_a_camera_resting_just_outside_the_cylinder_stays_on_the_true_solution(b
     B = _noisy_static_frames(PAPER, C, 300, 3e-5, 1)
     errs = _errors_tracking_static(RieckTracker(PAPER), C, B, batched)
     assert max(errs) / cyl.radius < 0.15  # 0.09 R; a jump to the ghost is 0.25 R or more
+
+
+def _on_cylinder(cyl, phi_deg, z):
+    phi = math.radians(phi_deg)
+    return cyl.to_world(np.array([math.cos(phi), math.sin(phi), z]))
+
+
+@pytest.mark.parametrize("batched", [False, True])
+def test_one_noisy_frame_does_not_end_a_lock(batched):
+    """A camera resting on the cylinder 2.6 R above the points' plane, bearing noise 3e-5 rad:
+    now and then one frame's exit candidates land past exit_distance. Leaving on such a frame
+    puts the estimate 0.1 R off; waiting for a second frame keeps the lock."""
+    cyl = DangerCylinder(PAPER)
+    C = _on_cylinder(cyl, -80.0, 2.6)
+    B = _noisy_static_frames(PAPER, C, 200, 3e-5, 1)
+    once = _errors_tracking_static(RieckTracker(PAPER, TrackerConfig(exit_frames=1)), C, B,
+                                   batched)
+    twice = _errors_tracking_static(RieckTracker(PAPER), C, B, batched)
+    assert max(once) / cyl.radius > 0.1  # 0.12 R: the single-frame exits
+    assert max(twice) / cyl.radius < 0.01  # 0.004 R
+
+
+@pytest.mark.parametrize("batched", [False, True])
+def test_a_real_departure_still_exits(batched):
+    """Moving straight out of the cylinder at 0.01 R per frame, exact bearings: the track leaves
+    one frame later than with exit_frames=1 and is on the true solution afterwards."""
+    cyl = DangerCylinder(PAPER)
+    phi = math.radians(30.0)
+    X = np.array([[(1.0 + 0.01 * i) * math.cos(phi), (1.0 + 0.01 * i) * math.sin(phi), 1.5]
+                  for i in range(30)])
+    C = cyl.to_world(X)
+    B = np.stack([bearings(PAPER, c, look_at(c, PAPER.mean(axis=0))) for c in C])
+    exits = {}
+    for ef in (1, 2):
+        trk = RieckTracker(PAPER, TrackerConfig(exit_frames=ef))
+        trk.reset(C[0][None] if batched else C[0])
+        events, errs = [], []
+        for c, b in zip(C, B):
+            e = trk.step(b[None] if batched else b)
+            events.append(str(e.event[0] if batched else e.event))
+            errs.append(np.linalg.norm((e.C_world[0] if batched else e.C_world) - c))
+        assert "exit" in events and events[-1] == "basic"
+        exits[ef] = events.index("exit")
+        assert max(errs[exits[ef] + 1:]) / cyl.radius < 1e-3
+    assert exits[2] == exits[1] + 1
+
+
+@pytest.mark.parametrize("batched", [False, True])
+def test_a_locked_track_keeps_its_own_place_on_the_cylinder(batched):
+    """Near phi = 180 deg in the canonical frame, 2.6 R up, the cosines fit two places on the
+    cylinder almost equally; with noise 1e-5 rad the closed form of Appendix C, which knows
+    nothing of the track, takes the other one now and then. Following the track's point along
+    the cylinder stays on the camera."""
+    cyl = DangerCylinder(PAPER)
+    C = _on_cylinder(cyl, 180.0, 2.6)
+    B = _noisy_static_frames(PAPER, C, 200, 1e-5, 1)
+    closed = _errors_tracking_static(RieckTracker(PAPER, TrackerConfig(lock_follow=False)), C, B,
+                                     batched)
+    follow = _errors_tracking_static(RieckTracker(PAPER), C, B, batched)
+    assert max(closed) / cyl.radius > 0.2  # 0.36 R
+    assert max(follow) / cyl.radius < 0.02  # 0.009 R
