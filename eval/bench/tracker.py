@@ -97,8 +97,10 @@ def time_per_frame(points, n_frames, rng):
         Q = Coff[i] - cyl.signed_distance(Coff[i]) * _radial(cyl, Coff[i])
         trk.reset(Q)
         trk.step(bearings(points, Q, Roff[i]))         # locked at the foot point
+        for _ in range(trk.config.exit_frames - 1):
+            trk.step(Boff[i])                          # camera moved off: the lock holds
         t0 = time.perf_counter()
-        e = trk.step(Boff[i])                          # camera moved off: exit-cylinder
+        e = trk.step(Boff[i])                          # ... and then leaves: exit-cylinder
         ts.append(time.perf_counter() - t0)
         n_exit += e.event == "exit"
     rows.append((f"rieck: exit step ({n_exit}/{n_frames} exited)", 1e6 * np.median(ts)))
