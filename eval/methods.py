@@ -37,7 +37,7 @@ def _registry() -> dict[str, Callable]:
 
 
 def _solver_methods() -> dict[str, Callable]:
-    """Every algebraic solver in two flavours: ``<solver>`` keeps the solution nearest the
+    """Every algebraic solver in four flavours: ``<solver>`` keeps the solution nearest the
     previous estimate (the paper's rule: the nearest is always taken), ``<solver>+cv`` the one
     nearest a constant-velocity prediction; each also with ``+hold``, which keeps the previous
     position for a frame whose nearest solution is farther than

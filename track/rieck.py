@@ -46,10 +46,11 @@ What this implementation adds to the paper, each switchable in :class:`TrackerCo
 - ``exit_frames`` (default 2; 1 for the paper's test): a locked track leaves by the
   ``exit_distance`` test only when that test has failed on this many consecutive frames, or
   at once when the frame's point on the cylinder lies more than ``HOLD_WITHIN`` (0.25 R) from
-  the track's start point (a point that no longer matches COSTOL also leaves at once). Bearing noise scatters the candidates
-  by about the square root of the noise in the cosines, which with a far camera can put them
-  past ``exit_distance`` for a single frame while the camera stays on the cylinder; such an
-  exit lands up to 0.1-0.2 R off. A real departure costs one more frame on the cylinder.
+  the track's start point (a point that no longer matches COSTOL also leaves at once).
+  Bearing noise scatters the candidates by about the square root of the noise in the cosines,
+  which with a far camera can put them past ``exit_distance`` for a single frame while the
+  camera stays on the cylinder; such an exit lands up to 0.1-0.2 R off. A real departure
+  costs one more frame on the cylinder.
 - ``lock_follow`` (default on): the point on the cylinder is the least-squares fit nearest the
   track (Gauss-Newton along the cylinder from the frame's start point, the prediction), when
   it converges and matches COSTOL; otherwise the closed form of Appendix C. At some places on
@@ -190,7 +191,7 @@ class _Track:
         self.vel = None         # its velocity per frame; None until two estimates
         self.frame = 0          # frames stepped since the reset
         self.learned_at = -2    # the last frame whose estimate the motion model learned from
-        self.leaving = 0        # consecutive locked frames that failed the stay test
+        self.leaving = 0        # consecutive locked frames that failed the exit-distance test
 
 
 class RieckTracker:
@@ -315,8 +316,7 @@ class RieckTracker:
             res = (l1 - c1) ** 2 + (l2 - c2) ** 2 + (l3 - c3) ** 2
             if cfg.lock_follow:
                 # the track's own place on the cylinder, if the cosines fit there too
-                f, fres, moved = follow_on_cylinder(*start,
-                                                    c1, c2, c3, k, FOLLOW_STEPS)
+                f, fres, moved = follow_on_cylinder(*start, c1, c2, c3, k, FOLLOW_STEPS)
                 if fres <= cfg.costol and moved < FOLLOW_CONVERGED:
                     (lx, ly, lz), res = f, fres
             fits = stay = res <= cfg.costol

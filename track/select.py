@@ -200,4 +200,3 @@ class SolverTracker:
 
     def _rotation(self, B, C):
         return rotation_from_bearings(B, C, self.points_world)
-
