@@ -44,9 +44,11 @@ What this implementation adds to the paper, each switchable in :class:`TrackerCo
   candidates measure delta directly. Being larger than CLOSE, the threshold gives the lock a
   hysteresis, so noisy bearings do not make the track flap in and out.
 - ``exit_frames`` (default 2; 1 for the paper's test): a locked track leaves by the
-  ``exit_distance`` test only when that test has failed on this many consecutive frames, or
-  at once when the frame's point on the cylinder lies more than ``HOLD_WITHIN`` (0.25 R) from
-  the track's start point (a point that no longer matches COSTOL also leaves at once).
+  ``exit_distance`` test only when that test has failed on this many consecutive frames. It
+  leaves at once when the motion model's prediction is itself farther than ``exit_distance``
+  from the cylinder (a crossing that goes on), or when the frame's point on the cylinder lies
+  more than ``HOLD_WITHIN`` (0.25 R) from the prediction (a fast departure); a point that no
+  longer matches COSTOL also leaves at once.
   Bearing noise scatters the candidates by about the square root of the noise in the cosines,
   which with a far camera can put them past ``exit_distance`` for a single frame while the
   camera stays on the cylinder; such an exit lands up to 0.1-0.2 R off. A real departure
@@ -103,7 +105,7 @@ DIVERGED_AT = 1e6
 FOLLOW_STEPS = 3
 FOLLOW_CONVERGED = 1e-3
 #: A frame that fails the exit-distance test holds the lock (``exit_frames``) only while its
-#: point on the cylinder lies within this (in R) of the track's start point.
+#: point on the cylinder lies within this (in R) of the track's start point (the prediction).
 HOLD_WITHIN = 0.25
 
 EXIT_SELECTIONS = ("motion", "oracle")
@@ -327,11 +329,12 @@ class RieckTracker:
                                abs(math.hypot(minus[0], minus[1]) - 1.0)) <= cfg.exit_distance
             if fits and not stay:  # the candidates are far, but the point still fits
                 st.leaving += 1
-                # not yet, if the point on the cylinder stays where the track is: one frame's
-                # noise is no exit (a point that jumped away says the camera has left)
-                stay = st.leaving < cfg.exit_frames and (
-                    (lx - start[0]) ** 2 + (ly - start[1]) ** 2 + (lz - start[2]) ** 2
-                    <= HOLD_WITHIN ** 2)
+                # not yet, if the prediction and the point on the cylinder stay where the track
+                # is: one frame's noise is no exit (a crossing that goes on, or a point that
+                # jumped away, says the camera has left)
+                stay = (st.leaving < cfg.exit_frames and abs(d_pred) <= cfg.exit_distance
+                        and (lx - start[0]) ** 2 + (ly - start[1]) ** 2 + (lz - start[2]) ** 2
+                        <= HOLD_WITHIN ** 2)
             else:
                 st.leaving = 0
             if stay:
@@ -499,6 +502,7 @@ class RieckTracker:
                 moved2 = ((lx - start[idx, 0]) ** 2 + (ly - start[idx, 1]) ** 2
                           + (lz - start[idx, 2]) ** 2)
                 stay |= (fail & (st["leaving"][idx] < cfg.exit_frames)
+                         & (np.abs(d_pred[idx]) <= cfg.exit_distance)
                          & (moved2 <= HOLD_WITHIN ** 2))
             st["leaving"][idx[~stay]] = 0
             j = idx[stay]

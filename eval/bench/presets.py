@@ -67,6 +67,7 @@ def main(argv=None) -> int:
             "best +hold", "grunert-lock", "s"]
     print("| " + " | ".join(cols) + " |")
     print("|" + "---|" * len(cols))
+    whole = []  # rieck over the whole run, per preset
     for name in names:
         t = time.perf_counter()
         res = run(name, args.out / name, methods, frames=args.frames, quality=args.quality,
@@ -106,12 +107,23 @@ def main(argv=None) -> int:
                _fmt(med(best(ALGEBRAIC, far), far)), _fmt(med(best(HOLD, far), far)),
                _fmt(med("grunert-lock", near)), f"{time.perf_counter() - t:.0f}"]
         print("| " + " | ".join(row) + " |", flush=True)
+        e = ev.errors["rieck"]
+        p = e.position / ev.radius
+        whole.append([name, str(ev.metrics["methods"]["rieck"]["ghost_events"]),
+                      str(int(np.sum(p > 0.1))), f"{np.nanpercentile(p, 95):.3f}",
+                      f"{np.nanmax(p):.3f}", str(int(e.lost.sum()))])
     print("errors: median position error / R; ratio: rieck over the column before; best alg: "
           "the best of the methods as named (the nearest solution every frame); best +hold: the "
           "best guarded variant over the frames it answered; lost r/h: frames lost within "
           "0.01 R by rieck / by that variant; lost=fail: lost frames counted as failures; "
           "along u, e / |d|: rieck's error near the cylinder along the weak direction and over "
           "the distance to the cylinder; s: seconds for the preset")
+    print()
+    print("rieck over the whole run (position error / R)")
+    print("| preset | ghost events | frames > 0.1 R | p95 | worst | lost |")
+    print("|---|---|---|---|---|---|")
+    for row in whole:
+        print("| " + " | ".join(row) + " |")
     return 0
 
 

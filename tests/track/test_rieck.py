@@ -315,3 +315,22 @@ def test_a_locked_track_keeps_its_own_place_on_the_cylinder(batched):
     follow = _errors_tracking_static(RieckTracker(PAPER), C, B, batched)
     assert max(closed) / cyl.radius > 0.2  # 0.36 R
     assert max(follow) / cyl.radius < 0.02  # 0.009 R
+
+
+@pytest.mark.parametrize("batched", [False, True])
+def test_a_crossing_that_goes_on_exits_without_waiting(batched):
+    """A straight radial crossing at 0.01 R per frame, exact bearings: the motion model knows
+    the camera is moving off, so the lock does not wait for a second failing frame."""
+    cyl = DangerCylinder(PAPER)
+    phi = math.radians(30.0)
+    X = np.array([[(0.7 + 0.01 * i) * math.cos(phi), (0.7 + 0.01 * i) * math.sin(phi), 1.5]
+                  for i in range(60)])
+    C = cyl.to_world(X)
+    B = np.stack([bearings(PAPER, c, look_at(c, PAPER.mean(axis=0))) for c in C])
+    exits = {}
+    for ef in (1, 2):
+        trk = RieckTracker(PAPER, TrackerConfig(exit_frames=ef))
+        trk.reset(C[0][None] if batched else C[0])
+        events = [str(np.ravel(trk.step(b[None] if batched else b).event)[0]) for b in B]
+        exits[ef] = events.index("exit")
+    assert exits[2] == exits[1]
