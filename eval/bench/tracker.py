@@ -9,6 +9,9 @@
 3. Crossings: share of random straight crossings on the true solution 20 frames after the
    crossing, per speed band, for the full tracker, the paper's algorithm as printed, and
    basic-iteration alone.
+4. Cameras moving along the cylinder (on it, or 0.02 R outside), with bearing noise: the
+   cameras' median errors and the share of cameras the track loses at some frame (one of
+   ``--crossings`` / 20 cameras per row).
 Timings are medians over frames, wall-clock, on whatever machine runs this: compare rows of one
 run, not numbers across machines.
 """
@@ -157,6 +160,34 @@ def crossing_success(points, n, speed_range, config, noise_rad=0.0, tolerance=1e
                     for s in range(n)])
 
 
+def along_cylinder(points, n, offset_R, noise_rad, config=None, frames=150):
+    """Cameras moving along the cylinder (or ``offset_R`` outside it) at 0.3-1 deg per frame
+    round it and up to 0.004 R per frame up or down, 1.5-3 R above the points' plane, looking
+    at the points. Returns (median and 90th percentile of the tracks' median error in R, share
+    of tracks with a frame more than 0.5 R off)."""
+    cyl = DangerCylinder(points)
+    medians, far = [], 0
+    for seed in range(n):
+        rng = np.random.default_rng(seed)
+        phi0, z0 = rng.uniform(-np.pi, np.pi), rng.uniform(1.5, 3.0)
+        w = np.radians(rng.uniform(0.3, 1.0)) * rng.choice([-1, 1])
+        vz = rng.uniform(-0.004, 0.004)
+        rho = 1.0 + offset_R * rng.choice([-1, 1])
+        t = np.arange(frames)
+        C = cyl.to_world(np.stack([rho * np.cos(phi0 + w * t), rho * np.sin(phi0 + w * t),
+                                   z0 + vz * t], axis=1))
+        B = np.stack([bearings(points, c, look_at(c, points.mean(axis=0))) for c in C])
+        B = B + rng.normal(scale=noise_rad, size=B.shape)
+        B /= np.linalg.norm(B, axis=-1, keepdims=True)
+        trk = RieckTracker(points, config)
+        trk.reset(C[0])
+        e = np.array([np.linalg.norm(trk.step(b).C_world - c) for c, b in zip(C, B)])
+        e /= cyl.radius
+        medians.append(np.median(e))
+        far += bool(e.max() > 0.5)
+    return float(np.median(medians)), float(np.percentile(medians, 90)), far / n
+
+
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--frames", type=int, default=3000, help="frames per timing row")
@@ -198,6 +229,16 @@ def main(argv=None) -> int:
     for name, cfg in noisy:
         cells = [crossing_success(points, args.crossings, b, cfg, 5e-5, 0.05) for b in bands]
         print(f"{name:<48}" + "".join(f" {c:16.1%}" for c in cells))
+    print()
+    n_along = max(1, args.crossings // 20)
+    print(f"Moving along the cylinder ({n_along} cameras of 150 frames per row): median and "
+          "90th percentile of the cameras' median error / R, cameras with a frame > 0.5 R off")
+    print(f"{'path':<48} {'median':>8} {'p90':>8} {'> 0.5 R':>8}")
+    for offset in (0.0, 0.02):
+        for noise in (1e-5, 3e-5):
+            med, p90, far = along_cylinder(points, n_along, offset, noise)
+            print(f"{f'{offset:g} R off the cylinder, noise {noise:g} rad':<48} {med:8.4f} "
+                  f"{p90:8.4f} {far:8.0%}")
     return 0
 
 
