@@ -58,7 +58,13 @@ What this implementation adds to the paper, each switchable in :class:`TrackerCo
   it converges and matches COSTOL; otherwise the closed form of Appendix C. At some places on
   the cylinder (for the paper's layout 2.6 R up, near phi = 180 deg of the canonical frame)
   the cosines fit two places on it almost equally, and with noisy bearings the closed form
-  (which knows nothing of the track) takes the other one now and then, 0.2-0.4 R away.
+  (which knows nothing of the track) takes the other one now and then, 0.2-0.4 R away. The
+  trade-off, measured (``python -m eval.bench.tracker`` and the rendered presets): it helps a
+  camera resting on the cylinder and the rendered helix and orbit, but a camera moving along
+  the cylinder at 0.3-1 deg per frame with no velocity learned (the motion model learns only
+  off the cylinder) can leave the fit behind in such a place, where COSTOL is met over a wide
+  stretch: with 1e-5 rad of noise, 50 % of such cameras have a frame more than 0.5 R off,
+  against 26 % without it.
 - ``max_exit_jump`` (default 0.5 R): a candidate farther than this from the point it was
   expanded around is discarded (the expansion holds only nearby); if both are, the track leaves
   by basic-iteration from the prediction.
