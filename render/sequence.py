@@ -147,7 +147,8 @@ def _prepare(out_dir: Path, job: dict, fingerprint: str, overwrite: bool) -> Non
         if not overwrite and any(out_dir.iterdir()):
             known = set(DATASET_FILES) | {"images"}
             stray = [p.name for p in out_dir.iterdir() if p.name not in known]
-            if stray or (out_dir / "images").exists():
+            images = out_dir / "images"
+            if stray or (images.is_dir() and any(images.iterdir())) or images.is_file():
                 raise RenderError(f"{out_dir} is not empty and holds no dataset "
                                   f"(found {', '.join(sorted(p.name for p in out_dir.iterdir())[:5])}); "
                                   "use an empty or new --out folder, or --overwrite")
@@ -199,9 +200,11 @@ def render_sequence(scene: Scene | str | os.PathLike, out_dir: str | os.PathLike
         raise RenderError(f"--spp must be >= 1, got {spp}")
     out_dir = Path(out_dir)
     indices, job, fingerprint = _plan(scene, frames, quality, spp)
-    _prepare(out_dir, job, fingerprint, overwrite)
+    # what an interrupted write left (before the folder is judged: a run stopped while it wrote
+    # the first metadata.json leaves only that temporary and an empty images/)
     remove_stale_temporaries(out_dir)
     remove_stale_temporaries(out_dir / "images")
+    _prepare(out_dir, job, fingerprint, overwrite)
 
     meta = _read_meta(out_dir)
     variants_used = list(meta.get("variants_used", [])) if meta.get("fingerprint") == fingerprint else []

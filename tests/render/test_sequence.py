@@ -112,6 +112,25 @@ def test_a_different_render_into_the_same_folder_is_refused_unless_overwrite(tmp
     assert r.rendered == 3 and len(list((out / "images").iterdir())) == 3
 
 
+def test_a_run_stopped_while_it_wrote_the_first_metadata_resumes(tmp_path, small, llvm_variant):
+    """Stopped inside the first atomic write: the folder holds only that write's temporary and
+    the empty images/ folder, which is no one else's dataset."""
+    out = tmp_path / "seq"
+    (out / "images").mkdir(parents=True)
+    (out / ".metadata.json.tmp-12345").write_text("{")
+    r = render_sequence(small, out, frames=1, progress=False)
+    assert r.rendered == 1
+    assert not any(p.name.startswith(".") for p in out.iterdir())
+
+
+def test_a_folder_with_images_but_no_dataset_is_not_used(tmp_path, small):
+    (tmp_path / "images").mkdir()
+    (tmp_path / "images" / "000000.png").write_bytes(b"not ours")
+    with pytest.raises(RenderError, match="not empty"):
+        render_sequence(small, tmp_path, frames=1, progress=False)
+    assert (tmp_path / "images" / "000000.png").read_bytes() == b"not ours"
+
+
 def test_a_folder_with_other_files_is_not_used(tmp_path, small):
     (tmp_path / "notes.txt").write_text("mine")
     with pytest.raises(RenderError, match="not empty"):
