@@ -276,25 +276,38 @@ def test_one_noisy_frame_does_not_end_a_lock(batched):
     assert max(twice) / cyl.radius < 0.01  # 0.004 R
 
 
+def _radial_path(cyl, start_R, frames):
+    """A camera moving straight out through the cylinder at 0.01 R per frame, 1.5 R up, looking
+    at the points: (C (F, 3), exact bearings (F, 3, 3))."""
+    phi = math.radians(30.0)
+    X = np.array([[(start_R + 0.01 * i) * math.cos(phi), (start_R + 0.01 * i) * math.sin(phi),
+                   1.5] for i in range(frames)])
+    C = cyl.to_world(X)
+    return C, np.stack([bearings(PAPER, c, look_at(c, PAPER.mean(axis=0))) for c in C])
+
+
+def _track_path(config, C, B, batched):
+    """Events and position errors of a tracker run from C[0] over the frames B."""
+    trk = RieckTracker(PAPER, config)
+    trk.reset(C[0][None] if batched else C[0])
+    events, errs = [], []
+    for c, b in zip(C, B):
+        e = trk.step(b[None] if batched else b)
+        events.append(str(np.ravel(e.event)[0]))
+        errs.append(np.linalg.norm(np.reshape(e.C_world, 3) - c))
+    return events, errs
+
+
 @pytest.mark.parametrize("batched", [False, True])
 def test_a_real_departure_still_exits(batched):
-    """Moving straight out of the cylinder at 0.01 R per frame, exact bearings: the track leaves
-    one frame later than with exit_frames=1 and is on the true solution afterwards."""
+    """Moving straight out of the cylinder at 0.01 R per frame from on it, exact bearings (no
+    velocity learned): the track leaves one frame later than with exit_frames=1 and is on the
+    true solution afterwards."""
     cyl = DangerCylinder(PAPER)
-    phi = math.radians(30.0)
-    X = np.array([[(1.0 + 0.01 * i) * math.cos(phi), (1.0 + 0.01 * i) * math.sin(phi), 1.5]
-                  for i in range(30)])
-    C = cyl.to_world(X)
-    B = np.stack([bearings(PAPER, c, look_at(c, PAPER.mean(axis=0))) for c in C])
+    C, B = _radial_path(cyl, 1.0, 30)
     exits = {}
     for ef in (1, 2):
-        trk = RieckTracker(PAPER, TrackerConfig(exit_frames=ef))
-        trk.reset(C[0][None] if batched else C[0])
-        events, errs = [], []
-        for c, b in zip(C, B):
-            e = trk.step(b[None] if batched else b)
-            events.append(str(e.event[0] if batched else e.event))
-            errs.append(np.linalg.norm((e.C_world[0] if batched else e.C_world) - c))
+        events, errs = _track_path(TrackerConfig(exit_frames=ef), C, B, batched)
         assert "exit" in events and events[-1] == "basic"
         exits[ef] = events.index("exit")
         assert max(errs[exits[ef] + 1:]) / cyl.radius < 1e-3
@@ -321,16 +334,7 @@ def test_a_locked_track_keeps_its_own_place_on_the_cylinder(batched):
 def test_a_crossing_that_goes_on_exits_without_waiting(batched):
     """A straight radial crossing at 0.01 R per frame, exact bearings: the motion model knows
     the camera is moving off, so the lock does not wait for a second failing frame."""
-    cyl = DangerCylinder(PAPER)
-    phi = math.radians(30.0)
-    X = np.array([[(0.7 + 0.01 * i) * math.cos(phi), (0.7 + 0.01 * i) * math.sin(phi), 1.5]
-                  for i in range(60)])
-    C = cyl.to_world(X)
-    B = np.stack([bearings(PAPER, c, look_at(c, PAPER.mean(axis=0))) for c in C])
-    exits = {}
-    for ef in (1, 2):
-        trk = RieckTracker(PAPER, TrackerConfig(exit_frames=ef))
-        trk.reset(C[0][None] if batched else C[0])
-        events = [str(np.ravel(trk.step(b[None] if batched else b).event)[0]) for b in B]
-        exits[ef] = events.index("exit")
+    C, B = _radial_path(DangerCylinder(PAPER), 0.7, 60)
+    exits = {ef: _track_path(TrackerConfig(exit_frames=ef), C, B, batched)[0].index("exit")
+             for ef in (1, 2)}
     assert exits[2] == exits[1]
