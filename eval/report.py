@@ -103,10 +103,10 @@ def _fmt(v, scale=1.0, digits=3):
 def _method_notes(names) -> list[str]:
     """A legend for the algebraic methods' suffixes, for those present."""
     from track.select import MAX_JUMP
+    from track.solvers import METHODS
 
     notes = []
-    if any(n in ("grunert", "gao-chen", "opencv-p3p", "opencv-ap3p", "poselib")
-           or n.endswith(("+cv", "+hold")) for n in names):
+    if any(n in METHODS or n.endswith(("+cv", "+hold")) for n in names):
         notes.append("An algebraic method takes one of the frame's solutions: the one nearest the "
                      "previous estimate, every frame, as the paper does; with `+cv` the one "
                      "nearest a constant-velocity prediction. Near the cylinder, bearing noise "

@@ -103,10 +103,10 @@ def initial_centre(frame: FrameInput, k: int, init: str, camera, tags, gt) -> np
     best = C[np.argmin(np.linalg.norm(C - guess, axis=1))]
     # On the danger cylinder noise can make the true (double) solution complex: the nearest
     # one left is then another branch, far from the tag's pose, which is the better start.
-    from track import DangerCylinder
+    from track.cylinder import circumcircle
     from track.select import MAX_JUMP
 
-    if np.linalg.norm(best - guess) > MAX_JUMP * DangerCylinder(tags.points_world).radius:
+    if np.linalg.norm(best - guess) > MAX_JUMP * circumcircle(tags.points_world)[1]:
         return guess
     return best
 
