@@ -28,6 +28,7 @@ def _rieck(config):
 def _registry() -> dict[str, Callable]:
     reg = {
         "rieck": _rieck(TrackerConfig()),
+        "rieck-rules": _rieck(TrackerConfig()),
         "rieck-basic": _rieck(TrackerConfig(lock=False)),
         "rieck-paper": _rieck(TrackerConfig.as_printed()),
         "rieck-oracle": _rieck(TrackerConfig(exit_selection="oracle")),

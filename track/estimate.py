@@ -22,6 +22,29 @@ def describe_flags(flags: int) -> tuple[str, ...]:
 
 
 @dataclass(slots=True)
+class Hypotheses:
+    """Competing positions a tracker keeps beside the one it reports, best first.
+
+    C_world : (H, 3) world positions, or (N, H, 3) for a batch (NaN rows where a track has
+        fewer than H).
+    weight : (H,) or (N, H) posterior weights (the reported hypothesis holds the rest of 1).
+
+    Iterating over one track's hypotheses gives (C_world (3,), weight) pairs.
+    """
+
+    C_world: np.ndarray
+    weight: np.ndarray
+
+    def __iter__(self):
+        if np.ndim(self.weight) != 1:
+            raise TypeError("iterate over one track's hypotheses, not a batch's")
+        return iter([(c, float(w)) for c, w in zip(self.C_world, self.weight)])
+
+    def __len__(self):
+        return int(np.shape(self.weight)[-1])
+
+
+@dataclass(slots=True)
 class Estimate:
     """A tracker's estimate for one frame, for one track or a batch of N tracks.
 
@@ -38,6 +61,10 @@ class Estimate:
         (frame unusable, pose kept).
     flags : int bitmask (or (N,) array) of :data:`IN_PLANE`, :data:`NEGATIVE_Z`,
         :data:`DIVERGED`; :func:`describe_flags` names them.
+    covariance : (3, 3) or (N, 3, 3) world-frame covariance of C_world (world units squared),
+        or None for trackers that carry no uncertainty.
+    hypotheses : :class:`Hypotheses`, the competing positions other than the one reported, or
+        None for trackers that keep a single answer.
     """
 
     C_world: np.ndarray
@@ -46,6 +73,8 @@ class Estimate:
     candidates: np.ndarray | None = None
     event: str | np.ndarray = "basic"
     flags: int | np.ndarray = 0
+    covariance: np.ndarray | None = None
+    hypotheses: "Hypotheses | None" = None
 
     @property
     def locked(self):
