@@ -66,6 +66,7 @@ from track.cosines import distances, position_from_distances
 from track.estimate import LOCKED
 from track.grunert import grunert_distances
 from track.lock import lock_onto_cylinder, refine_on_cylinder
+from track.paper import CLOSE, COSTOL, JCLIP
 from track.solvers import Problem
 from track.synthetic import PAPER_T, points_on_circle
 
@@ -77,10 +78,7 @@ MOVE = 0.1               # the camera moves at most this far from the previous e
 GRUNERT_MOVE = 0.5       # ... in the Grunert comparison of section 5.4
 HEIGHTS = (1.0, 4.0)     # distance to the control points' plane
 AWAY = (0.04, 0.1)       # Figure 9: the moved camera's distance to the cylinder (our choice)
-CLOSE = 0.03
-COSTOL = 1e-6
-COSTOL_LOOSE = 5e-4      # section 5.4's larger tolerance
-JCLIP = 1e-50
+COSTOL_LOOSE = 5e-4      # section 5.4's larger tolerance (CLOSE, COSTOL, JCLIP: track.paper)
 
 #: Bin edges of the figures: the camera's distance (0.01 wide) and the previous estimate's.
 CAMERA_EDGES = np.linspace(0.0, BAND, 5)

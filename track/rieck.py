@@ -101,6 +101,7 @@ from .estimate import DIVERGED, IN_PLANE, LOCKED, NEGATIVE_Z, UNLOCKED, Estimate
 from .exit import exit_points, polish
 from .lock import follow_on_cylinder, lock_onto_cylinder
 from .orientation import rotation_components
+from .paper import CLOSE, COSTOL, JCLIP
 
 #: Below this eta^2 the bearings are taken as coplanar: the camera is in the points' plane.
 ETA2_MIN = 1e-12
@@ -143,9 +144,9 @@ class TrackerConfig:
     """
 
     lock: bool = True
-    close: float = 0.03
-    costol: float = 1e-6
-    jclip: float = 1e-50
+    close: float = CLOSE
+    costol: float = COSTOL
+    jclip: float = JCLIP
     exit_selection: str = "motion"
     predict: bool = True
     exit_distance: float | None = 0.045

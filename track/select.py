@@ -40,12 +40,11 @@ from .errors import TrackError
 from .estimate import LOCKED, UNLOCKED, Estimate
 from .lock import lock_onto_cylinder
 from .orientation import rotation_from_bearings
+from .paper import CLOSE, COSTOL
 from .solvers import METHODS, solve_p3p
 
 SELECTIONS = ("nearest-previous", "constant-velocity")
-#: Section 5.3's values (CLOSE in circumradii; COSTOL a sum of squared cosine differences).
-CLOSE = 0.03
-COSTOL = 1e-6
+# CLOSE and COSTOL, section 5.3's values, come from track.paper (still importable from here).
 #: A lock is refused when the selected solution is farther than this (in R) from the cylinder.
 EXIT_DISTANCE = 0.045
 #: The guard of the ``+hold`` methods: a solution farther than this (in R) from the reference
