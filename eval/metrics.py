@@ -9,6 +9,11 @@ than SAME_SOLUTION_R (0.01 R). Solutions within SAME_SOLUTION_R of the true one 
 true one: on and next to the cylinder the true solution and its ghost merge into one double
 root, and which of two nearly equal points is nearer is then noise, not a jump; the margin
 keeps an estimate that lies between the two (a point locked onto the cylinder) from counting.
+
+For methods that give a covariance of the position, ``covariance_coverage_95`` is the share of
+the frames they answered with a covariance on which the true position lies inside the 95 %
+ellipsoid (e^T Sigma^-1 e <= CHI2_3DOF_95, e the estimate minus the truth in world units): 0.95
+for a calibrated covariance, less for an overconfident one. None for methods without one.
 """
 
 from __future__ import annotations
@@ -27,6 +32,9 @@ BANDS = (("within_0.01R", 0.0, 0.01), ("0.01R_to_0.05R", 0.01, 0.05),
          ("beyond_0.05R", 0.05, np.inf))
 GHOST_MIN_FRAMES = 3
 SAME_SOLUTION_R = 0.01
+#: e^T Sigma^-1 e at the 95 % quantile of the chi-square distribution with 3 degrees of freedom:
+#: the true position lies inside a correct 95 % ellipsoid 95 % of the time.
+CHI2_3DOF_95 = 7.814728
 
 
 @dataclass
@@ -41,6 +49,7 @@ class MethodErrors:
     solution: np.ndarray        # index of the nearest mathematical solution, -1 if none/lost
     on_ghost: np.ndarray        # nearer another solution than the true one
     C_world: np.ndarray         # (F, 3), NaN where lost
+    mahalanobis_sq: np.ndarray | None = None  # (F,) e^T Sigma^-1 e, NaN: lost or no covariance
 
 
 def rotation_error_deg(R_a, R_b) -> np.ndarray:
@@ -65,6 +74,33 @@ def frame_solutions(gt, points_world) -> tuple[list[np.ndarray], np.ndarray]:
         sols.append(C)
         true_idx[k] = int(np.argmin(np.linalg.norm(C - gt.C_world[k], axis=1)))
     return sols, true_idx
+
+
+def mahalanobis_sq(e_world, cov_world) -> float:
+    """e^T Sigma^-1 e of a (3,) error in a (3, 3) covariance, both world frame.
+
+    A singular covariance allows no error outside its range: eigenvalues at or below 1e-12 of
+    the largest count as zero, and any error along them gives inf. NaN for a covariance that is
+    not finite.
+    """
+    cov_world = np.asarray(cov_world, float)
+    if not np.all(np.isfinite(cov_world)):
+        return np.nan
+    w, V = np.linalg.eigh(0.5 * (cov_world + cov_world.T))
+    z = V.T @ np.asarray(e_world, float)
+    flat = w <= 1e-12 * max(float(w.max()), 0.0)
+    if np.any(flat & (z != 0.0)):
+        return np.inf
+    return float(np.sum(z[~flat] ** 2 / w[~flat]))
+
+
+def covariance_coverage(m2: np.ndarray | None, threshold: float = CHI2_3DOF_95) -> float | None:
+    """Share of the frames with a value in (F,) ``m2`` (e^T Sigma^-1 e, NaN where none) at or
+    below ``threshold``; None when no frame has one."""
+    if m2 is None:
+        return None
+    given = ~np.isnan(m2)
+    return float(np.mean(m2[given] <= threshold)) if given.any() else None
 
 
 def ghost_events(on_ghost: np.ndarray, min_frames: int = GHOST_MIN_FRAMES) -> list[tuple[int, int]]:
@@ -98,6 +134,10 @@ def method_errors(name, records, gt, sols, true_idx, radius) -> MethodErrors:
     # A frame is lost when the method gave no pose, or only kept its last one ("coast": no
     # solution this frame, as when noise turns a double root complex).
     lost = np.isnan(C[:, 0]) | coast
+    m2 = np.full(F, np.nan)
+    for k, r in enumerate(records):
+        if not lost[k] and r.get("covariance") is not None:
+            m2[k] = mahalanobis_sq(C[k] - gt.C_world[k], r["covariance"])
     # Errors of the frames the method answered; lost frames are counted, not averaged in.
     pos = np.where(lost, np.nan, np.linalg.norm(C - gt.C_world, axis=1))
     rot = np.where(lost, np.nan, rotation_error_deg(np.nan_to_num(R), gt.R_world_cam))
@@ -115,7 +155,7 @@ def method_errors(name, records, gt, sols, true_idx, radius) -> MethodErrors:
         to_other = np.linalg.norm(C[k] - sols[k][sol[k]])
         apart = np.linalg.norm(sols[k][sol[k]] - sols[k][true_idx[k]]) > margin
         on_ghost[k] = apart and to_true - to_other > margin
-    return MethodErrors(name, pos, rot, locked, lost, sol, on_ghost, C)
+    return MethodErrors(name, pos, rot, locked, lost, sol, on_ghost, C, m2)
 
 
 def summarise(e: MethodErrors, distance_R: np.ndarray) -> dict:
@@ -141,6 +181,7 @@ def summarise(e: MethodErrors, distance_R: np.ndarray) -> dict:
         "frames_on_ghost": int(e.on_ghost.sum()),
         "frames_locked": int(e.locked.sum()),
         "frames_lost": int(e.lost.sum()),
+        "covariance_coverage_95": covariance_coverage(e.mahalanobis_sq),
         "by_cylinder_distance": bands,
     }
 

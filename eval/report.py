@@ -6,7 +6,9 @@ from pathlib import Path
 
 import numpy as np
 
-from .metrics import BANDS, SAME_SOLUTION_R, WEAK_SPLIT_R, ghost_events, weak_direction_split
+from .metrics import (BANDS, CHI2_3DOF_95, SAME_SOLUTION_R, WEAK_SPLIT_R, ghost_events,
+                      weak_direction_split)
+from .tracking import SMOOTH_SUFFIX
 
 PLOTS = "plots"
 
@@ -100,19 +102,33 @@ def _fmt(v, scale=1.0, digits=3):
     return "n/a" if v is None else f"{v * scale:.{digits}g}"
 
 
+def _coverage(share) -> str:
+    """A covariance coverage as a percentage; "-" for a method without a covariance."""
+    return "-" if share is None else f"{100 * share:.1f} %"
+
+
 def _method_notes(names) -> list[str]:
-    """A legend for the algebraic methods' suffixes, for those present."""
+    """A legend for the coverage column and for the methods' suffixes, for those present."""
     from track.select import MAX_JUMP
     from track.solvers import METHODS
 
-    notes = []
-    if any(n in METHODS or n.endswith(("+cv", "+hold")) for n in names):
+    notes = [f"The 95 % covariance coverage is the share of the frames a method answered with a "
+             f"covariance on which the true position lies inside its 95 % ellipsoid "
+             f"(e^T Sigma^-1 e <= {CHI2_3DOF_95:g}): 95 % for a calibrated covariance, less "
+             "for an overconfident one; \"-\" for methods without one."]
+    bases = [n.removesuffix(SMOOTH_SUFFIX) for n in names]
+    if any(n.endswith(SMOOTH_SUFFIX) for n in names):
+        notes.append(f"`{SMOOTH_SUFFIX}` is the method's fixed-interval smoother over each stretch "
+                     "of frames between re-initialisations: each estimate also uses the frames "
+                     "after it, so it is not available while tracking; frames the method lost "
+                     "stay lost.")
+    if any(n in METHODS or n.endswith(("+cv", "+hold")) for n in bases):
         notes.append("An algebraic method takes one of the frame's solutions: the one nearest the "
                      "previous estimate, every frame, as the paper does; with `+cv` the one "
                      "nearest a constant-velocity prediction. Near the cylinder, bearing noise "
                      "turns the true double root complex and the solver returns only the far "
                      "solutions, so these methods jump away for a frame or follow a far branch.")
-    if any(n.endswith("+hold") for n in names):
+    if any(n.endswith("+hold") for n in bases):
         notes.append(f"`+hold` keeps the previous position instead when the nearest solution is "
                      f"more than {MAX_JUMP:g} R away; such a frame counts as lost, and medians "
                      "leave lost frames out.")
@@ -132,13 +148,14 @@ def write_report(dataset_dir, ev, cylinder, title: str | None = None) -> Path:
              f"{len(ev.gt)} frames; danger-cylinder radius R = {R:.4g} (world units). "
              "Errors are in world units (metres) and, in brackets, in units of R.", "",
              "| method | position median | position p95 | rotation median (deg) | ghost events "
-             "| frames on ghost | locked | lost |",
-             "|---|---|---|---|---|---|---|---|"]
+             "| frames on ghost | locked | lost | 95 % covariance coverage |",
+             "|---|---|---|---|---|---|---|---|---|"]
     for name, m in ev.metrics["methods"].items():
         pm, pp = m["position_error_median"], m["position_error_p95"]
         lines.append(f"| {name} | {_fmt(pm)} ({_fmt(pm, 1 / R)} R) | {_fmt(pp)} ({_fmt(pp, 1 / R)} R)"
                      f" | {_fmt(m['rotation_error_median_deg'])} | {m['ghost_events']} | "
-                     f"{m['frames_on_ghost']} | {m['frames_locked']} | {m['frames_lost']} |")
+                     f"{m['frames_on_ghost']} | {m['frames_locked']} | {m['frames_lost']} | "
+                     f"{_coverage(m.get('covariance_coverage_95'))} |")
     lines += _method_notes(ev.metrics["methods"])
     lines += ["", "## By distance to the danger cylinder", "",
               "Median position error in units of R (frames lost in brackets).", "",

@@ -20,6 +20,8 @@ Entity paths mirror the scene::
     /world/methods/<method>/camera            a method's estimated pose (cleared when lost)
     /world/methods/<method>/camera/frustum    its pinhole, in the method's colour
     /world/methods/<method>/trajectory        its path so far, broken where it was lost
+    /world/methods/<method>/covariance        the 95 % ellipsoid of its position, for methods
+                                              that give a covariance (cleared without one)
     /plots/error/<method>                     position error (world units), frames with a pose
     /plots/rotation_error/<method>            rotation error (degrees)
     /plots/cylinder_distance                  the camera's signed distance to the cylinder
@@ -46,6 +48,7 @@ import rerun.blueprint as rrb
 
 from .errors import EvalError
 from .sequence import read_control_tags, read_groundtruth, read_jsonl
+from .metrics import CHI2_3DOF_95
 from .tracking import ESTIMATES, read_estimates
 
 RRD_NAME = "run.rrd"
@@ -159,6 +162,42 @@ def locked_flags(records: list[dict | None]) -> np.ndarray:
     """(F,) 1.0 where the tracker reports ``locked``, else 0.0 (unlocked, lost or no record)."""
     return np.array([1.0 if r is not None and r.get("state") == "locked" else 0.0
                      for r in records])
+
+
+def quaternion_xyzw(R) -> np.ndarray:
+    """(4,) unit quaternion (x, y, z, w) of a (3, 3) rotation matrix (Bar-Itzhack: the
+    eigenvector of the largest eigenvalue of a symmetric 4 x 4 matrix built from R)."""
+    R = np.asarray(R, float)
+    K = np.array([
+        [R[0, 0] - R[1, 1] - R[2, 2], R[1, 0] + R[0, 1], R[2, 0] + R[0, 2], R[2, 1] - R[1, 2]],
+        [R[1, 0] + R[0, 1], R[1, 1] - R[0, 0] - R[2, 2], R[2, 1] + R[1, 2], R[0, 2] - R[2, 0]],
+        [R[2, 0] + R[0, 2], R[2, 1] + R[1, 2], R[2, 2] - R[0, 0] - R[1, 1], R[1, 0] - R[0, 1]],
+        [R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1], R[0, 0] + R[1, 1] + R[2, 2]],
+    ]) / 3.0
+    q = np.linalg.eigh(K)[1][:, -1]
+    return q if q[3] >= 0 else -q
+
+
+def ellipsoid_95(cov_world) -> tuple[np.ndarray, np.ndarray]:
+    """The 95 % ellipsoid of a (3, 3) world-frame position covariance: (3,) half sizes
+    sqrt(CHI2_3DOF_95 * eigenvalues) along the eigenvectors, and the (4,) quaternion (x, y, z,
+    w) that turns the world axes onto those eigenvectors (a right-handed frame)."""
+    cov_world = np.asarray(cov_world, float)
+    w, V_world_ell = np.linalg.eigh(0.5 * (cov_world + cov_world.T))
+    if np.linalg.det(V_world_ell) < 0:
+        V_world_ell[:, 2] *= -1.0
+    return np.sqrt(CHI2_3DOF_95 * np.maximum(w, 0.0)), quaternion_xyzw(V_world_ell)
+
+
+def _log_ellipsoid(rec, path: str, record: dict | None, colour) -> None:
+    """The 95 % ellipsoid of ``record``'s position at its C_world, or a clear without one."""
+    cov = None if record is None or record.get("C_world") is None else record.get("covariance")
+    if cov is None or not np.all(np.isfinite(cov)):
+        rec.log(path, rr.Clear(recursive=False))
+        return
+    half_sizes, q_xyzw = ellipsoid_95(cov)
+    rec.log(path, rr.Ellipsoids3D(half_sizes=[half_sizes], centers=[record["C_world"]],
+                                  quaternions=[rr.Quaternion(xyzw=q_xyzw)], colors=[colour]))
 
 
 def cylinder_wireframe(center_world, axis_world, radius: float, s_from: float, s_to: float,
@@ -314,6 +353,9 @@ def log_sequence(dataset_dir, rrd_path=None, methods=None, *, progress: bool = T
     methods = _methods_on_disk(root) if methods is None else list(methods)
     estimates = {m: _estimates_on_frames(root, m, gt.index) for m in methods}
     errors = {m: position_errors(estimates[m], gt.C_world) for m in methods}
+    with_covariance = {m for m in methods
+                       if any(r is not None and r.get("covariance") is not None
+                              for r in estimates[m])}
     C_est = {m: np.array([np.asarray(r["C_world"], float)
                           if r is not None and r.get("C_world") is not None
                           else np.full(3, np.nan) for r in estimates[m]]) for m in methods}
@@ -365,6 +407,8 @@ def log_sequence(dataset_dir, rrd_path=None, methods=None, *, progress: bool = T
                             _pinhole(camera, method_colour(j), cylinder["radius"]))
                 rec.log(method_path(m, "trajectory"),
                         rr.LineStrips3D(_path_strips(C_est[m], k), colors=[method_colour(j)]))
+                if m in with_covariance:
+                    _log_ellipsoid(rec, method_path(m, "covariance"), r, method_colour(j))
 
         _log_series(rec, "/plots/cylinder_distance", gt.index, gt.timestamp,
                     gt.cylinder_distance)

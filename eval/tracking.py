@@ -2,7 +2,11 @@
 
 Reads ``detections.jsonl`` (bearings of P1, P2, P3 per frame), ``tags.json`` and, for
 ``--init gt``, ``frames.jsonl``; writes per method ``estimates/<method>.txt`` (TUM, camera to
-world, readable by evo) and ``estimates/<method>.jsonl`` (one line per frame).
+world, readable by evo) and ``estimates/<method>.jsonl`` (one line per frame: the pose, state,
+event, exit candidates and flags, and, for trackers that give them, ``covariance``, the (3, 3)
+world-frame covariance of ``C_world`` as nested lists, and ``hypotheses``, the competing
+positions as ``[{"C_world": [x, y, z], "weight": w}, ...]``; both null otherwise; files written
+before these keys existed read as null).
 
 Initialisation, at the first frame and after every frame that could not be used (a tag missing,
 or a method that failed on a frame):
@@ -111,11 +115,34 @@ def initial_centre(frame: FrameInput, k: int, init: str, camera, tags, gt) -> np
     return best
 
 
+def covariance_record(covariance) -> list | None:
+    """A (3, 3) world-frame covariance as a nested list; None when absent or not finite."""
+    if covariance is None:
+        return None
+    cov_world = np.asarray(covariance, float)
+    if cov_world.shape != (3, 3) or not np.all(np.isfinite(cov_world)):
+        return None
+    return cov_world.tolist()
+
+
+def hypotheses_record(hypotheses) -> list[dict] | None:
+    """[{"C_world": (3,), "weight": w}, ...] of a :class:`track.estimate.Hypotheses`, rows that
+    are not finite left out; None when the tracker keeps a single answer."""
+    if hypotheses is None:
+        return None
+    return [{"C_world": np.asarray(C_world, float).tolist(), "weight": float(weight)}
+            for C_world, weight in hypotheses
+            if np.all(np.isfinite(C_world)) and np.isfinite(weight)]
+
+
 def _estimate_record(index, timestamp, est=None, error=None, lost_reason=None) -> dict:
+    """One line of ``estimates/<method>.jsonl``: the estimate of frame ``index``, or a lost
+    frame (``est`` None) with its reason and, when the method raised, its error."""
     if est is None:
         return {"index": int(index), "timestamp": float(timestamp), "state": "lost",
                 "C_world": None, "R_world_cam": None, "event": None, "candidates": None,
-                "flags": [], "reason": lost_reason, **({"error": error} if error else {})}
+                "flags": [], "covariance": None, "hypotheses": None, "reason": lost_reason,
+                **({"error": error} if error else {})}
     from track.estimate import describe_flags
 
     cand = est.candidates
@@ -127,14 +154,34 @@ def _estimate_record(index, timestamp, est=None, error=None, lost_reason=None) -
         "candidates": None if cand is None else np.asarray(cand, float).tolist(),
         "flags": list(describe_flags(est.flags)) if isinstance(est.flags, (int, np.integer))
         else list(est.flags or ()),
+        "covariance": covariance_record(getattr(est, "covariance", None)),
+        "hypotheses": hypotheses_record(getattr(est, "hypotheses", None)),
     }
 
 
 def run_method(name, frames, timestamps, camera, tags, gt, init="tag") -> list[dict]:
     """One method over every frame; a frame it cannot use, or fails on, is recorded as lost."""
+    return track_method(name, frames, timestamps, camera, tags, gt, init)[0]
+
+
+def can_smooth(tracker) -> bool:
+    """Whether a tracker has ``smooth()``: a fixed-interval smoother over its recorded frames."""
+    return callable(getattr(tracker, "smooth", None))
+
+
+def track_method(name, frames, timestamps, camera, tags, gt, init="tag", smooth=False):
+    """One method over every frame, and its smoothed estimates.
+
+    Returns (records, smoothed): one record per frame (see :func:`_estimate_record`), and, when
+    ``smooth`` is set and the tracker has ``smooth()``, the records of ``<name>+smooth`` (else
+    None): each segment of frames between re-initialisations smoothed as a whole
+    (:func:`smooth_segment`), the frames the method lost kept lost.
+    """
     tracker = make_tracker(name, tags.points_world, camera)
     truth = uses_truth(tracker)
-    records, need_init = [], True
+    smooth = smooth and can_smooth(tracker)
+    records, smoothed, segment = [], [], []   # segment: record positions stepped since reset
+    need_init = True
     for k, f in enumerate(frames):
         ts = timestamps[k]
         if not f.usable:
@@ -147,15 +194,52 @@ def run_method(name, frames, timestamps, camera, tags, gt, init="tag") -> list[d
                 if C0 is None:
                     records.append(_estimate_record(f.index, ts, lost_reason="no initial pose"))
                     continue
+                if smooth and segment:
+                    smoothed.extend(smooth_segment(tracker, records, segment, len(smoothed)))
+                    segment = []
                 tracker.reset(C0)
                 need_init = False
+            segment.append(len(records))
             est = tracker.step(f.bearings, C_true_world=gt.C_world[k] if truth else None)
             records.append(_estimate_record(f.index, ts, est))
         except Exception as exc:  # noqa: BLE001 - a method failing on a frame loses the frame
             records.append(_estimate_record(f.index, ts, error=f"{type(exc).__name__}: {exc}",
                                             lost_reason="method raised"))
             need_init = True
-    return records
+    if not smooth:
+        return records, None
+    if segment:
+        smoothed.extend(smooth_segment(tracker, records, segment, len(smoothed)))
+    return records, smoothed + records[len(smoothed):]
+
+
+def smooth_segment(tracker, records, segment, start) -> list[dict]:
+    """The smoothed records of ``records[start:segment[-1] + 1]``.
+
+    ``segment`` lists the positions in ``records`` of the frames stepped since the last reset
+    (the last of them may have raised). ``tracker.smooth()`` returns one estimate per step (with
+    or without the one that raised); they take those frames' places, lost frames stay lost. A
+    ``smooth()`` that raises, or returns another number of estimates, loses the segment's
+    frames, with the error.
+    """
+    stepped = [j for j in segment if records[j].get("reason") != "method raised"]
+    try:
+        estimates = list(tracker.smooth())
+        if len(estimates) == len(segment) > len(stepped):  # the raising step counted too
+            estimates = estimates[:-1]
+        if len(estimates) != len(stepped):
+            raise ValueError(f"smooth() returned {len(estimates)} estimates for "
+                             f"{len(stepped)} steps")
+    except Exception as exc:  # noqa: BLE001 - a failing smoother loses its segment
+        error = f"{type(exc).__name__}: {exc}"
+        return [_estimate_record(r["index"], r["timestamp"], error=error,
+                                 lost_reason="smooth raised") if j in segment else dict(r)
+                for j, r in enumerate(records[start:segment[-1] + 1], start)]
+    out = [dict(r) for r in records[start:segment[-1] + 1]]
+    for j, est in zip(stepped, estimates):
+        r = records[j]
+        out[j - start] = _estimate_record(r["index"], r["timestamp"], est)
+    return out
 
 
 def write_estimates(out_dir: Path, name: str, records: list[dict]) -> None:
@@ -174,8 +258,22 @@ def estimate_file(dataset_dir, name: str) -> Path:
     return Path(dataset_dir) / ESTIMATES / (name.replace(":", "__").replace("/", "_") + ".jsonl")
 
 
-def track_sequence(dataset_dir, methods, init: str = "tag", progress: bool = True) -> list[str]:
-    """Run ``methods`` on the sequence in ``dataset_dir``; returns the methods written."""
+SMOOTH_SUFFIX = "+smooth"
+
+
+def smoothed_name(name: str) -> str:
+    """The method name of ``name``'s smoothed estimates."""
+    return name + SMOOTH_SUFFIX
+
+
+def track_sequence(dataset_dir, methods, init: str = "tag", progress: bool = True,
+                   smooth: bool = False) -> list[str]:
+    """Run ``methods`` on the sequence in ``dataset_dir``; returns the methods written.
+
+    With ``smooth``, every method whose tracker has ``smooth()`` also writes
+    ``<method>+smooth`` (listed after it); without it, a ``<method>+smooth`` left from an earlier
+    run of a method rerun now is removed, as it no longer belongs to its estimates.
+    """
     if init not in INITS:
         raise EvalError(f"--init must be one of {INITS}, got {init!r}")
     methods = check_methods(methods)
@@ -190,10 +288,25 @@ def track_sequence(dataset_dir, methods, init: str = "tag", progress: bool = Tru
                         "rerun p3p detect")
     from tqdm import tqdm
 
+    written = []
     for name in tqdm(methods, desc="track", unit="method", disable=not progress):
-        records = run_method(name, frames, gt.timestamp, camera, tags, gt, init)
+        records, smoothed = track_method(name, frames, gt.timestamp, camera, tags, gt, init,
+                                         smooth)
         write_estimates(root / ESTIMATES, name, records)
-    return methods
+        written.append(name)
+        if smoothed is None:
+            remove_estimates(root, smoothed_name(name))
+        else:
+            write_estimates(root / ESTIMATES, smoothed_name(name), smoothed)
+            written.append(smoothed_name(name))
+    return written
+
+
+def remove_estimates(dataset_dir, name: str) -> None:
+    """Delete method ``name``'s estimate files (.jsonl and .txt), if any."""
+    path = estimate_file(dataset_dir, name)
+    path.unlink(missing_ok=True)
+    path.with_suffix(".txt").unlink(missing_ok=True)
 
 
 def read_estimates(dataset_dir, name: str) -> list[dict]:
