@@ -24,7 +24,7 @@ def _cmd_run(args) -> int:
     from .pipeline import run, summary_table
 
     res = run(args.scene, args.out, args.methods, frames=args.frames, quality=args.quality,
-              init=args.init, progress=not args.no_progress)
+              init=args.init, progress=not args.no_progress, smooth=args.smooth)
     print(summary_table(res.evaluation))
     print()
     print("time per stage: " + ", ".join(f"{k} {v:.1f} s" for k, v in res.seconds.items())
@@ -39,7 +39,8 @@ def _cmd_run(args) -> int:
 def _cmd_track(args) -> int:
     from .tracking import track_sequence
 
-    names = track_sequence(args.dir, args.methods, init=args.init, progress=not args.no_progress)
+    names = track_sequence(args.dir, args.methods, init=args.init, progress=not args.no_progress,
+                           smooth=args.smooth)
     print(f"wrote {len(names)} estimate files to {args.dir}/estimates/: {', '.join(names)}")
     return 0
 
@@ -61,6 +62,10 @@ def add_pipeline_commands(sub) -> None:
     methods_help = ("tracking methods: " + ", ".join(builtin_methods())
                     + ", or module:Class for your own tracker (default: "
                     + " ".join(DEFAULT_METHODS) + ")")
+    smooth_help = ("also write METHOD+smooth for every method whose tracker has smooth(): its "
+                   "fixed-interval smoother over each stretch of frames between "
+                   "re-initialisations (it uses later frames too); frames the method lost stay "
+                   "lost, methods without smooth() are unaffected")
     run = sub.add_parser(
         "run", help="the main job: render, detect, track, evaluate and record a scene",
         description="Render a scene with Mitsuba, detect its AprilTags, run the tracking methods "
@@ -80,16 +85,20 @@ def add_pipeline_commands(sub) -> None:
     run.add_argument("--init", choices=INITS, default="tag",
                      help="initial pose: tag (one tag's corners pick the algebraic solution; "
                           "default) or gt (ground truth)")
+    run.add_argument("--smooth", action=argparse.BooleanOptionalAction, default=True,
+                     help=smooth_help + " (default: on; --no-smooth turns it off)")
     run.add_argument("--no-progress", action="store_true", help="no progress bars")
     run.set_defaults(func=_cmd_run)
 
     p = sub.add_parser("track", help="run tracking methods on a dataset's detections",
                        description="Run the methods side by side on DIR/detections.jsonl and "
-                                   "write DIR/estimates/<method>.txt (TUM) and .jsonl.")
+                                   "write DIR/estimates/<method>.txt (TUM) and .jsonl (with "
+                                   "--smooth also <method>+smooth for trackers that smooth).")
     p.add_argument("dir", metavar="DIR", help="dataset folder (after p3p render and p3p detect)")
     p.add_argument("--methods", nargs="+", default=list(DEFAULT_METHODS), metavar="METHOD",
                    help=methods_help)
     p.add_argument("--init", choices=INITS, default="tag", help="initial pose: tag or gt")
+    p.add_argument("--smooth", action="store_true", help=smooth_help + " (default: off)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=_cmd_track)
 

@@ -40,7 +40,12 @@ def evaluate_and_report(dataset_dir, methods=None):
 
 
 def run(scene=DEFAULT_SCENE, out_dir=None, methods=None, *, frames=None, quality="clean",
-        init="tag", progress=True, record=True) -> RunResult:
+        init="tag", progress=True, record=True, smooth=True) -> RunResult:
+    """Render, detect, track, evaluate and (with ``record``) log ``scene`` into ``out_dir``.
+
+    With ``smooth`` (the default), methods whose tracker has ``smooth()`` are also evaluated
+    and shown as ``<method>+smooth`` (see :func:`eval.tracking.track_sequence`).
+    """
     import render
     from detect import DetectError, detect_sequence
 
@@ -67,7 +72,7 @@ def run(scene=DEFAULT_SCENE, out_dir=None, methods=None, *, frames=None, quality
     res.seconds["detect"] = time.perf_counter() - t
 
     t = time.perf_counter()
-    track_sequence(out, methods, init=init, progress=progress)
+    methods = track_sequence(out, methods, init=init, progress=progress, smooth=smooth)
     res.seconds["track"] = time.perf_counter() - t
 
     t = time.perf_counter()
