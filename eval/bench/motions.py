@@ -1,0 +1,484 @@
+"""Trackers on seven camera motions near the danger cylinder, with bearing noise, as a table.
+
+    python -m eval.bench.motions [--runs 50] [--frames 200] [--layouts 10] [--seed 0]
+                                 [--methods rieck rieck-rules ...] [--motions along-arc ...]
+                                 [--noise 1e-5 5e-5]
+
+Each motion is built in the canonical frame of the danger cylinder (units of the circumradius
+R: the cylinder is x^2 + y^2 = 1, the control points lie in z = 0) and mapped to the world:
+
+``along-arc``
+    on the cylinder (rho = 1), going round it at 0.5 deg per frame at constant height;
+``weave``
+    an orbit weaving through the cylinder, rho = 1 + 0.05 sin(2 pi t / period) (period 40-80
+    frames), phi advancing 0.3-0.7 deg per frame;
+``random-walk``
+    a smooth random walk started on the cylinder (velocity an exponentially smoothed Gaussian
+    process, typical speed 0.003-0.006 R per frame);
+``rest-leave``
+    exactly still on the cylinder for the first half, then leaving radially (outwards or
+    inwards) at 0.005-0.01 R per frame;
+``radial-slow``
+    a straight radial crossing at 0.01 R per frame, crossing the cylinder near the middle;
+``along-axis``
+    on the cylinder, moving parallel to its axis at 0.005-0.01 R per frame, reflected at the
+    heights 1.5 R and 3.5 R;
+``oblique-fast``
+    0.06 R per frame at 30-60 deg from radial, the radial component reflected at rho = 0.6 and
+    rho = 1.4, so the camera crosses the cylinder many times.
+
+Every run draws a height of 1.5-3.5 R above the control points' plane and a starting angle phi.
+Runs are grouped by layout (``--layouts`` groups; three control points on a circle of radius
+1-2 m in the world z = 0 plane, every chord at least 0.25 R); one batched tracker per method and
+layout tracks the group's runs (one tracker per run when the tracker refuses a batch). The
+camera looks at the control points' centroid. Bearings are exact, plus isotropic angular noise:
+``rng.normal(scale=sigma, size=B.shape)`` added to the unit bearings, which are then
+renormalised. Every tracker is reset at the true position of frame 0 and steps every frame,
+frame 0 included.
+
+Columns, per noise level, motion and method: the median and 95th percentile of the position
+error (units of R) over all frames of all runs, the share of frames more than 0.1 R off, the
+share of runs with a frame more than 0.5 R off, and the 95 % coverage of the tracker's
+covariance (share of frames with e^T Sigma^-1 e <= 7.8147, the chi-square 95 % quantile with 3
+degrees of freedom; "-" for a tracker that gives no covariance). The last rows of each noise
+level pool all motions; their runs > 0.5 R column is the worst motion's share, and the motion is
+named beside it.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+
+import numpy as np
+
+from track import DangerCylinder
+from track.synthetic import bearings, look_at
+
+#: The motions, in table order.
+MOTIONS = ("along-arc", "weave", "random-walk", "rest-leave", "radial-slow", "along-axis",
+           "oblique-fast")
+
+#: The methods of a plain run.
+DEFAULT_METHODS = ("rieck", "rieck-rules", "rieck-paper", "gao-chen+cv+hold", "poselib+cv")
+
+#: Bearing noise levels (rad per axis) of a plain run.
+DEFAULT_NOISE_RAD = (1e-5, 5e-5)
+
+#: Heights of the camera above the control points' plane (units of R).
+HEIGHTS_R = (1.5, 3.5)
+
+#: Chi-square 95 % quantile with 3 degrees of freedom.
+CHI2_3DOF_95 = 7.8147
+
+#: Error thresholds (units of R) of the frame and run shares.
+FRAME_OFF_R = 0.1
+RUN_LOST_R = 0.5
+
+
+# -- motions -----------------------------------------------------------------------------------
+
+def reflect(u, lo: float, hi: float) -> np.ndarray:
+    """Fold values ``u`` into [lo, hi] by reflection at both ends (a triangle wave).
+
+    A path ``u(t)`` that would leave the interval bounces back into it instead, keeping the
+    magnitude of its rate of change.
+    """
+    width = hi - lo
+    m = np.mod(np.asarray(u, dtype=float) - lo, 2.0 * width)
+    return lo + np.where(m <= width, m, 2.0 * width - m)
+
+
+def _cylindrical(rho, phi, z) -> np.ndarray:
+    """Canonical positions (frames, 3) from cylindrical coordinates (units of R, radians)."""
+    rho, phi, z = np.broadcast_arrays(*(np.asarray(a, dtype=float) for a in (rho, phi, z)))
+    return np.stack([rho * np.cos(phi), rho * np.sin(phi), z], axis=-1)
+
+
+def motion_path(name: str, rng: np.random.Generator, frames: int) -> np.ndarray:
+    """The canonical camera centres C_can (frames, 3) of one run of motion ``name``.
+
+    Parameters
+    ----------
+    name : one of :data:`MOTIONS`.
+    rng : the generator every random choice of the run comes from (height, starting angle,
+        direction, speeds, the random walk's velocity).
+    frames : number of frames.
+
+    Notes
+    -----
+    ``rest-leave`` inwards and ``radial-slow`` move along a straight line through the axis; at
+    200 frames they reach it only at the run's end (at most 1 R from the cylinder).
+
+    Returns
+    -------
+    C_can : (frames, 3) positions in the canonical frame of the danger cylinder, units of R (the
+        cylinder is x^2 + y^2 = 1; z is the height above the control points' plane).
+    """
+    if frames < 1:
+        raise ValueError(f"frames must be >= 1, got {frames}")
+    k = np.arange(frames, dtype=float)
+    z0_R = rng.uniform(*HEIGHTS_R)
+    phi0 = rng.uniform(-np.pi, np.pi)
+    sign = rng.choice([-1.0, 1.0])
+    if name == "along-arc":
+        return _cylindrical(1.0, phi0 + sign * np.radians(0.5) * k, z0_R)
+    if name == "weave":
+        period = rng.uniform(40.0, 80.0)
+        rate = np.radians(rng.uniform(0.3, 0.7))
+        rho = 1.0 + 0.05 * np.sin(2.0 * np.pi * k / period)
+        return _cylindrical(rho, phi0 + sign * rate * k, z0_R)
+    if name == "random-walk":
+        speed_R = rng.uniform(0.003, 0.006)       # RMS speed per frame
+        a = 0.95                                  # velocity correlation per frame (~20 frames)
+        v = np.empty((frames, 3))
+        v[0] = rng.normal(scale=speed_R / np.sqrt(3.0), size=3)
+        kicks = rng.normal(scale=np.sqrt(1.0 - a * a) * speed_R / np.sqrt(3.0), size=(frames, 3))
+        for i in range(1, frames):
+            v[i] = a * v[i - 1] + kicks[i]
+        start = _cylindrical(1.0, phi0, z0_R)
+        C_can = start + np.concatenate([np.zeros((1, 3)), np.cumsum(v[1:], axis=0)])
+        C_can[:, 2] = reflect(C_can[:, 2], *HEIGHTS_R)
+        return C_can
+    if name == "rest-leave":
+        speed_R = rng.uniform(0.005, 0.01)
+        half = frames // 2
+        moved = np.maximum(k - (half - 1), 0.0)  # frames 0 .. half-1 still, then moving
+        return _cylindrical(1.0 + sign * speed_R * moved, phi0, z0_R)
+    if name == "radial-slow":
+        speed_R = 0.01
+        k_cross = (frames - 1) / 2.0 + rng.uniform(-0.5, 0.5)
+        return _cylindrical(1.0 + sign * speed_R * (k - k_cross), phi0, z0_R)
+    if name == "along-axis":
+        speed_R = rng.uniform(0.005, 0.01)
+        return _cylindrical(1.0, phi0, reflect(z0_R + sign * speed_R * k, *HEIGHTS_R))
+    if name == "oblique-fast":
+        speed_R = 0.06
+        angle = np.radians(rng.uniform(30.0, 60.0))  # from radial
+        rho = reflect(rng.uniform(0.6, 1.4) + sign * speed_R * np.cos(angle) * k, 0.6, 1.4)
+        turn = rng.choice([-1.0, 1.0])
+        rho_mid = 0.5 * (rho[1:] + rho[:-1])
+        phi = phi0 + turn * np.concatenate(
+            [[0.0], np.cumsum(speed_R * np.sin(angle) / rho_mid)])  # arc length / radius
+        return _cylindrical(rho, phi, z0_R)
+    raise ValueError(f"unknown motion {name!r}: use one of {', '.join(MOTIONS)}")
+
+
+def random_layout(rng: np.random.Generator, min_chord_R: float = 0.25) -> np.ndarray:
+    """Three control points (3, 3) on a circle in the world plane z = 0.
+
+    The circumradius is 1-2 m, the centre within 1 m of the origin, and every chord at least
+    ``min_chord_R`` times the radius.
+    """
+    radius_m = rng.uniform(1.0, 2.0)
+    centre_m = np.append(rng.uniform(-1.0, 1.0, 2), 0.0)
+    while True:
+        ang = rng.uniform(-np.pi, np.pi, 3)
+        unit = np.stack([np.cos(ang), np.sin(ang), np.zeros(3)], axis=1)
+        chords = np.linalg.norm(unit[[0, 1, 2]] - unit[[1, 2, 0]], axis=1)
+        if chords.min() >= min_chord_R:
+            return centre_m + radius_m * unit
+
+
+def noisy_bearings(points_world, C_world, R_world_cam, sigma_rad: float,
+                   rng: np.random.Generator) -> np.ndarray:
+    """Unit bearings (..., 3, 3) with isotropic angular noise of ``sigma_rad`` per axis."""
+    B = bearings(points_world, C_world, R_world_cam)
+    if sigma_rad > 0:
+        B = B + rng.normal(scale=sigma_rad, size=B.shape)
+        B /= np.linalg.norm(B, axis=-1, keepdims=True)
+    return B
+
+
+# -- metrics -----------------------------------------------------------------------------------
+
+def position_errors(C_est_world, C_true_world, radius: float) -> np.ndarray:
+    """Euclidean errors ||C_est - C_true|| / R, (...,); non-finite estimates give inf."""
+    e = np.linalg.norm(np.asarray(C_est_world, float) - np.asarray(C_true_world, float),
+                       axis=-1) / radius
+    return np.where(np.isfinite(e), e, np.inf)
+
+
+def mahalanobis_sq(e_world, covariance_world) -> np.ndarray:
+    """e^T Sigma^-1 e (...,) for errors (..., 3) and covariances (..., 3, 3), world units.
+
+    A singular or non-finite covariance, or a non-finite error, gives inf.
+    """
+    e = np.asarray(e_world, dtype=float)
+    S = np.asarray(covariance_world, dtype=float)
+    flat_e, flat_S = e.reshape(-1, 3), S.reshape(-1, 3, 3)
+    out = np.full(len(flat_e), np.inf)
+    ok = np.isfinite(flat_e).all(axis=1) & np.isfinite(flat_S).all(axis=(1, 2))
+    for i in np.nonzero(ok)[0]:
+        try:
+            x = np.linalg.solve(flat_S[i], flat_e[i])
+        except np.linalg.LinAlgError:
+            continue
+        d2 = float(flat_e[i] @ x)
+        if np.isfinite(d2) and d2 >= 0:
+            out[i] = d2
+    return out.reshape(e.shape[:-1])
+
+
+def coverage(mahalanobis_sq_values, threshold: float = CHI2_3DOF_95) -> float | None:
+    """Share of frames with e^T Sigma^-1 e <= threshold; None when no frame has a covariance.
+
+    ``mahalanobis_sq_values`` is an array with NaN for frames without a covariance; those
+    frames count as not covered unless every frame lacks one (then None).
+    """
+    d2 = np.asarray(mahalanobis_sq_values, dtype=float)
+    if d2.size == 0 or np.isnan(d2).all():
+        return None
+    return float(np.mean(np.nan_to_num(d2, nan=np.inf) <= threshold))
+
+
+def share_frames_over(errors_R, threshold_R: float = FRAME_OFF_R) -> float:
+    """Share of all frames (of all runs) whose error exceeds ``threshold_R``."""
+    return float(np.mean(np.asarray(errors_R, dtype=float) > threshold_R))
+
+
+def share_runs_over(errors_R, threshold_R: float = RUN_LOST_R) -> float:
+    """Share of runs (rows of a (runs, frames) array) with some frame over ``threshold_R``."""
+    e = np.asarray(errors_R, dtype=float)
+    return float(np.mean(np.any(e > threshold_R, axis=-1)))
+
+
+def error_quantile(errors_R, q: float) -> float:
+    """Quantile ``q`` of the errors (inf counted as larger than any finite error)."""
+    e = np.asarray(errors_R, dtype=float).ravel()
+    big = np.finfo(float).max
+    val = float(np.quantile(np.where(np.isfinite(e), e, big), q))
+    return np.inf if val >= big / 2 else val
+
+
+def summarize(errors_R, mahalanobis_sq_values=None) -> dict:
+    """The table's numbers for one cell: errors_R (runs, frames), Mahalanobis (runs, frames)."""
+    d2 = None if mahalanobis_sq_values is None else coverage(mahalanobis_sq_values)
+    return {
+        "median_R": error_quantile(errors_R, 0.5),
+        "p95_R": error_quantile(errors_R, 0.95),
+        "frames_over_0.1R": share_frames_over(errors_R),
+        "runs_over_0.5R": share_runs_over(errors_R),
+        "coverage95": d2,
+    }
+
+
+# -- running -----------------------------------------------------------------------------------
+
+def _split(total: int, parts: int) -> list[int]:
+    """``total`` runs into ``parts`` groups as evenly as possible (no empty group)."""
+    parts = max(1, min(parts, total))
+    return [total // parts + (i < total % parts) for i in range(parts)]
+
+
+def _track(name: str, points_world, C_true_world, B_cam):
+    """Track one layout's runs with method ``name``.
+
+    C_true_world (N, F, 3), B_cam (N, F, 3, 3). Returns C_est_world (N, F, 3) and the
+    covariances (N, F, 3, 3) with NaN where a frame has none, or None when no frame has one.
+    """
+    from eval.methods import make_tracker, uses_truth
+
+    N, F = C_true_world.shape[:2]
+    C_est = np.full((N, F, 3), np.nan)
+    cov = np.full((N, F, 3, 3), np.nan)
+    any_cov = False
+    trk = make_tracker(name, points_world)
+    try:
+        trk.reset(C_true_world[:, 0])
+        trackers = None
+    except Exception:  # noqa: BLE001 - a tracker without batches: one per run
+        trackers = [make_tracker(name, points_world) for _ in range(N)]
+        for n, t in enumerate(trackers):
+            t.reset(C_true_world[n, 0])
+    truth = uses_truth(trk)
+    for f in range(F):
+        if trackers is None:
+            kw = {"C_true_world": C_true_world[:, f]} if truth else {}
+            est = trk.step(B_cam[:, f], **kw)
+            C_est[:, f] = est.C_world
+            if est.covariance is not None:
+                cov[:, f] = est.covariance
+                any_cov = True
+        else:
+            for n, t in enumerate(trackers):
+                kw = {"C_true_world": C_true_world[n, f]} if truth else {}
+                est = t.step(B_cam[n, f], **kw)
+                C_est[n, f] = est.C_world
+                if est.covariance is not None:
+                    cov[n, f] = est.covariance
+                    any_cov = True
+    return C_est, (cov if any_cov else None)
+
+
+def simulate_motion(motion: str, methods, sigma_rad: float, runs: int, frames: int,
+                    layouts: int, seed: int, progress=None) -> dict:
+    """Track ``runs`` runs of one motion at one noise level with every method.
+
+    The layouts depend on the seed only (every motion uses the same ones), the paths on (seed,
+    motion), the noise also on the noise level: every method and noise level sees the same
+    paths, and every method the same noise.
+
+    Returns
+    -------
+    dict method -> (errors_R (runs, frames), mahalanobis_sq (runs, frames) with NaN where a
+    frame has no covariance, or None when the method gives none).
+    """
+    m_idx = MOTIONS.index(motion)
+    noise_key = int(round(sigma_rad * 1e12))
+    per_method = {m: ([], []) for m in methods}
+    for g, n_runs in enumerate(_split(runs, layouts)):
+        points_world = random_layout(np.random.default_rng([seed, 0, g]))
+        cyl = DangerCylinder(points_world)
+        path_rng = np.random.default_rng([seed, 1, m_idx, g])
+        C_can = np.stack([motion_path(motion, path_rng, frames) for _ in range(n_runs)])
+        C_true_world = cyl.to_world(C_can)
+        R_world_cam = look_at(C_true_world, points_world.mean(axis=0), cyl.axis_world)
+        B_cam = noisy_bearings(points_world, C_true_world, R_world_cam, sigma_rad,
+                               np.random.default_rng([seed, 2, m_idx, g, noise_key]))
+        for method in methods:
+            C_est, cov = _track(method, points_world, C_true_world, B_cam)
+            per_method[method][0].append(position_errors(C_est, C_true_world, cyl.radius))
+            if cov is not None:
+                per_method[method][1].append(mahalanobis_sq(C_est - C_true_world, cov))
+                # frames without a covariance stay NaN (not covered)
+                per_method[method][1][-1][np.isnan(cov).any(axis=(-1, -2))] = np.nan
+            else:
+                per_method[method][1].append(None)
+            if progress is not None:
+                progress.update(1)
+    out = {}
+    for method, (errs, d2s) in per_method.items():
+        e = np.concatenate(errs)
+        if all(d is None for d in d2s):
+            d2 = None
+        else:
+            d2 = np.concatenate([np.full(err.shape, np.nan) if d is None else d
+                                 for err, d in zip(errs, d2s)])
+        out[method] = (e, d2)
+    return out
+
+
+def benchmark_rows(methods=DEFAULT_METHODS, motions=MOTIONS, noise_rad=DEFAULT_NOISE_RAD,
+                   runs: int = 50, frames: int = 200, layouts: int = 10, seed: int = 0,
+                   progress: bool = False) -> list[dict]:
+    """The table as data: one dict per (noise, motion, method), then per (noise, method) over all
+    motions.
+
+    Each row has ``noise_rad``, ``motion`` (``"all"`` for the pooled rows), ``method``,
+    ``median_R``, ``p95_R``, ``frames_over_0.1R``, ``runs_over_0.5R`` and ``coverage95`` (None
+    without covariance). A pooled row's ``runs_over_0.5R`` is the worst motion's share and
+    ``worst_motion`` names it; its other numbers pool the frames of all motions.
+    """
+    methods, motions = list(methods), list(motions)
+    for m in motions:
+        if m not in MOTIONS:
+            raise ValueError(f"unknown motion {m!r}: use one of {', '.join(MOTIONS)}")
+    bar = None
+    if progress:
+        from tqdm import tqdm
+        n_groups = len(_split(runs, layouts))
+        bar = tqdm(total=len(noise_rad) * len(motions) * n_groups * len(methods),
+                   desc="motions", unit="track", file=sys.stderr)
+    rows = []
+    try:
+        for sigma in noise_rad:
+            pooled = {m: ([], [], []) for m in methods}
+            for motion in motions:
+                if bar is not None:
+                    bar.set_postfix_str(f"{motion} sigma={sigma:g}")
+                res = simulate_motion(motion, methods, sigma, runs, frames, layouts, seed, bar)
+                for method in methods:
+                    e, d2 = res[method]
+                    row = {"noise_rad": sigma, "motion": motion, "method": method}
+                    row.update(summarize(e, d2))
+                    rows.append(row)
+                    pooled[method][0].append(e)
+                    pooled[method][1].append(np.full(e.shape, np.nan) if d2 is None else d2)
+                    pooled[method][2].append((row["runs_over_0.5R"], motion))
+            for method in methods:
+                errs, d2s, lost = pooled[method]
+                e = np.concatenate([x.ravel() for x in errs])
+                d2 = np.concatenate([x.ravel() for x in d2s])
+                worst_share, worst_motion = max(lost, key=lambda t: t[0])
+                row = {"noise_rad": sigma, "motion": "all", "method": method,
+                       "median_R": error_quantile(e, 0.5), "p95_R": error_quantile(e, 0.95),
+                       "frames_over_0.1R": share_frames_over(e),
+                       "runs_over_0.5R": worst_share, "worst_motion": worst_motion,
+                       "coverage95": coverage(d2)}
+                rows.append(row)
+    finally:
+        if bar is not None:
+            bar.close()
+    return rows
+
+
+def format_table(rows) -> str:
+    """The rows of :func:`benchmark_rows` as a fixed-width text table."""
+    def num(x):
+        if x is None:
+            return "-"
+        if not np.isfinite(x):
+            return "inf"
+        return f"{x:.2e}" if x < 1e-2 else f"{x:.3f}"
+
+    def share(x):
+        return "-" if x is None else f"{100.0 * x:.1f}%"
+
+    head = (f"{'noise':>7}  {'motion':<13} {'method':<18} {'median R':>9} {'p95 R':>9} "
+            f"{'>0.1R fr':>9} {'>0.5R run':>9} {'cov95':>7}  worst motion")
+    lines = [head, "-" * len(head)]
+    last = None
+    for r in rows:
+        key = (r["noise_rad"], r["motion"])
+        if last is not None and key != last:
+            lines.append("")
+        last = key
+        lines.append(f"{r['noise_rad']:7.0e}  {r['motion']:<13} {r['method']:<18} "
+                     f"{num(r['median_R']):>9} {num(r['p95_R']):>9} "
+                     f"{share(r['frames_over_0.1R']):>9} {share(r['runs_over_0.5R']):>9} "
+                     f"{share(r['coverage95']):>7}  {r.get('worst_motion', '')}".rstrip())
+    return "\n".join(lines)
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(
+        prog="python -m eval.bench.motions", description=__doc__,
+        formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--runs", type=int, default=50, help="runs per motion (default 50)")
+    parser.add_argument("--frames", type=int, default=200, help="frames per run (default 200)")
+    parser.add_argument("--layouts", type=int, default=10,
+                        help="control-point layouts the runs are split over; one batched "
+                             "tracker per layout (default 10)")
+    parser.add_argument("--methods", nargs="+", default=list(DEFAULT_METHODS),
+                        help="method names of eval.methods (default: " + " ".join(DEFAULT_METHODS) + ")")
+    parser.add_argument("--motions", nargs="+", default=list(MOTIONS), choices=MOTIONS,
+                        metavar="MOTION", help="motions to run (default: all seven)")
+    parser.add_argument("--noise", nargs="+", type=float, default=list(DEFAULT_NOISE_RAD),
+                        help="bearing noise levels, rad per axis (default: 1e-5 5e-5)")
+    parser.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
+    parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+    args = parser.parse_args(argv)
+    if args.runs < 1 or args.frames < 1 or args.layouts < 1:
+        parser.error("--runs, --frames and --layouts must be >= 1")
+    from eval.methods import check_methods
+    try:
+        methods = check_methods(args.methods)
+    except Exception as exc:  # noqa: BLE001 - a bad name is the user's to see
+        parser.error(str(exc))
+    t0 = time.perf_counter()
+    rows = benchmark_rows(methods, args.motions, args.noise, args.runs, args.frames,
+                          args.layouts, args.seed, progress=not args.no_progress)
+    print(f"{args.runs} runs x {args.frames} frames per motion over "
+          f"{len(_split(args.runs, args.layouts))} layouts, seed {args.seed}; errors in R; "
+          f">0.1R fr = share of frames > 0.1 R off, >0.5R run = share of runs with a frame "
+          f"> 0.5 R off (pooled rows: the worst motion's), cov95 = share of frames with "
+          f"e^T S^-1 e <= {CHI2_3DOF_95}")
+    print(format_table(rows))
+    print(f"({time.perf_counter() - t0:.0f} s)")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
