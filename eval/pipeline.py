@@ -95,8 +95,11 @@ def summary_table(ev) -> str:
     """The table ``p3p run`` and ``p3p eval`` print."""
     R = ev.radius
     head = (f"{'method':<16} {'pos median':>11} {'pos p95':>9} {'rot med':>8} {'<0.01R med':>11} "
-            f"{'ghosts':>7} {'locked':>7} {'lost':>5}")
+            f"{'ghosts':>7} {'locked':>7} {'lost':>5} {'cov95':>6}")
     lines = [head, "-" * len(head)]
+    def coverage(share):
+        return "-" if share is None else f"{100 * share:.0f}%"
+
     for name, m in ev.metrics["methods"].items():
         near = m["by_cylinder_distance"]["within_0.01R"]["position_error_median"]
 
@@ -105,6 +108,7 @@ def summary_table(ev) -> str:
         lines.append(f"{name:<16} {f(m['position_error_median']):>11} "
                      f"{f(m['position_error_p95']):>9} {f(m['rotation_error_median_deg'], 1):>8} "
                      f"{f(near):>11} {m['ghost_events']:>7d} {m['frames_locked']:>7d} "
-                     f"{m['frames_lost']:>5d}")
-    lines.append("position errors in units of R (the danger cylinder's radius); rotation in degrees")
+                     f"{m['frames_lost']:>5d} {coverage(m.get('covariance_coverage_95')):>6}")
+    lines.append("position errors in units of R (the danger cylinder's radius); rotation in "
+                 "degrees; cov95: share of frames inside the 95 % covariance ellipsoid")
     return "\n".join(lines)

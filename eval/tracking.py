@@ -17,6 +17,12 @@ or a method that failed on a frame):
   nearest it. One tag alone is too small for a precise pose, but it tells the solutions apart.
   When no solution lies within 0.25 R of it (on the danger cylinder noise can make the true
   solution complex), the tag's pose itself.
+
+Smoothing (``smooth=True``, ``p3p track --smooth``): for a method whose tracker has ``smooth()``
+(a fixed-interval smoother returning one :class:`track.Estimate` per ``step`` since the last
+``reset``), ``smooth()`` is called before every re-initialisation and at the end, and its
+estimates, placed at the frames of their segment, are written as method ``<method>+smooth``;
+frames the method lost stay lost there.
 """
 
 from __future__ import annotations

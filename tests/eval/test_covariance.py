@@ -123,13 +123,13 @@ def test_coverage_leaves_out_lost_frames_and_is_none_without_a_covariance():
 # -- end to end on the rendered crossing --------------------------------------------------------
 @pytest.fixture
 def uncertain_dataset(dataset_copy):
-    assert main(["track", str(dataset_copy), "--methods", "rieck", *PLUGINS, "--init", "gt",
+    assert main(["track", str(dataset_copy), "--methods", "rieck-basic", *PLUGINS, "--init", "gt",
                  "--no-progress"]) == 0
     return dataset_copy
 
 
 def test_the_estimate_files_keep_covariance_and_hypotheses(uncertain_dataset):
-    truth = [r["C_world"] for r in read_estimates(uncertain_dataset, "rieck")]
+    truth = [r["C_world"] for r in read_estimates(uncertain_dataset, "rieck-basic")]
     rows = read_estimates(uncertain_dataset, PLUGINS[0])
     for r in rows:
         assert np.allclose(r["covariance"], LARGE)
@@ -139,7 +139,7 @@ def test_the_estimate_files_keep_covariance_and_hypotheses(uncertain_dataset):
         assert np.allclose(h["C_world"], C_true - OFFSET_WORLD)
     assert len(rows) == len(truth)
     assert all(r["covariance"] is None and r["hypotheses"] is None
-               for r in read_estimates(uncertain_dataset, "rieck"))
+               for r in read_estimates(uncertain_dataset, "rieck-basic"))
     mixed = read_estimates(uncertain_dataset, PLUGINS[2])
     assert [r["covariance"] is None for r in mixed[:4]] == [True, False, True, False]
 
@@ -147,27 +147,27 @@ def test_the_estimate_files_keep_covariance_and_hypotheses(uncertain_dataset):
 def test_metrics_and_report_give_the_coverage(uncertain_dataset):
     assert main(["eval", str(uncertain_dataset)]) == 0
     metrics = evaluate(uncertain_dataset).metrics["methods"]
-    n = len(read_estimates(uncertain_dataset, "rieck"))
+    n = len(read_estimates(uncertain_dataset, "rieck-basic"))
     assert metrics[PLUGINS[0]]["covariance_coverage_95"] == 1.0
     assert metrics[PLUGINS[1]]["covariance_coverage_95"] == 0.0
     assert metrics[PLUGINS[2]]["covariance_coverage_95"] == pytest.approx((n // 4) / (n // 2))
-    assert metrics["rieck"]["covariance_coverage_95"] is None
+    assert metrics["rieck-basic"]["covariance_coverage_95"] is None
     report = (uncertain_dataset / "report.md").read_text()
     assert "95 % covariance coverage |" in report.splitlines()[4]
     rows = {line.split(" | ")[0][2:]: line for line in report.splitlines()
             if line.startswith("| ") and line.count("|") == 10}
     assert rows[PLUGINS[0]].endswith("| 100.0 % |")
     assert rows[PLUGINS[1]].endswith("| 0.0 % |")
-    assert rows["rieck"].endswith("| - |")
+    assert rows["rieck-basic"].endswith("| - |")
 
 
 def test_the_recording_draws_the_95_percent_ellipsoid_of_the_covariance(uncertain_dataset,
                                                                         tmp_path):
     rrd = rerun_log.log_sequence(uncertain_dataset, tmp_path / "run.rrd",
-                                 methods=["rieck", PLUGINS[0], PLUGINS[2]], progress=False)
+                                 methods=["rieck-basic", PLUGINS[0], PLUGINS[2]], progress=False)
     paths = entity_paths(rrd)
-    assert method_path("rieck", "covariance") not in paths
-    assert method_path("rieck", "camera") in paths
+    assert method_path("rieck-basic", "covariance") not in paths
+    assert method_path("rieck-basic", "camera") in paths
     rows = {r["index"]: r for r in read_estimates(uncertain_dataset, PLUGINS[0])}
     path = method_path(PLUGINS[0], "covariance")
     half = read_entity(rrd, path, "Ellipsoids3D:half_sizes")

@@ -91,9 +91,9 @@ def expected_positions(raw: list[dict]) -> list[np.ndarray | None]:
 def test_the_smooth_file_holds_the_smoother_estimates_segment_by_segment(with_a_gap, cls):
     cls.calls.clear()
     name = f"{HERE}:{cls.__name__}"
-    written = track_sequence(with_a_gap, ["rieck", name], init="gt", progress=False,
+    written = track_sequence(with_a_gap, ["rieck-basic", name], init="gt", progress=False,
                              smooth=True)
-    assert written == ["rieck", name, name + "+smooth"]
+    assert written == ["rieck-basic", name, name + "+smooth"]
     raw = read_estimates(with_a_gap, name)
     # frames 0-9 are steps 1-10, frame k > 10 is step k: the step that raises is frame 25
     assert [k for k, r in enumerate(raw) if r["C_world"] is None] == [UNUSABLE, RAISES_AT]
@@ -108,7 +108,7 @@ def test_the_smooth_file_holds_the_smoother_estimates_segment_by_segment(with_a_
             assert s["C_world"] == C_world.tolist()
             assert s["state"] == "locked" and s["covariance"] == np.eye(3).tolist()
             assert s["timestamp"] == r["timestamp"]
-    assert not estimate_file(with_a_gap, "rieck+smooth").exists()  # rieck has no smooth()
+    assert not estimate_file(with_a_gap, "rieck-basic+smooth").exists()  # no smooth()
 
 
 def test_a_smoother_that_raises_loses_its_segments(dataset_copy):
@@ -119,7 +119,7 @@ def test_a_smoother_that_raises_loses_its_segments(dataset_copy):
 
 
 def test_smoothed_methods_are_evaluated_reported_and_recorded(with_a_gap, tmp_path, capsys):
-    assert main(["track", str(with_a_gap), "--methods", "rieck", NAME, "--init", "gt",
+    assert main(["track", str(with_a_gap), "--methods", "rieck-basic", NAME, "--init", "gt",
                  "--smooth", "--no-progress"]) == 0
     assert NAME + "+smooth" in capsys.readouterr().out
     assert NAME + "+smooth" in methods_in(with_a_gap)
@@ -161,10 +161,10 @@ def test_p3p_run_evaluates_and_records_the_smoothed_method(tmp_path):
 
     from .conftest import small_crossing_dict
 
-    res = run(scenes.load(small_crossing_dict()), tmp_path / "run", ["rieck", NAME], frames=8,
+    res = run(scenes.load(small_crossing_dict()), tmp_path / "run", ["rieck-basic", NAME], frames=8,
               init="gt", progress=False)
     assert NAME + "+smooth" in res.evaluation.metrics["methods"]
     assert method_path(NAME + "+smooth", "camera") in entity_paths(res.recording)
-    res = run(scenes.load(small_crossing_dict()), tmp_path / "run", ["rieck", NAME], frames=8,
+    res = run(scenes.load(small_crossing_dict()), tmp_path / "run", ["rieck-basic", NAME], frames=8,
               init="gt", progress=False, record=False, smooth=False)
     assert NAME + "+smooth" not in res.evaluation.metrics["methods"]
