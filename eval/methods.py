@@ -13,21 +13,30 @@ import inspect
 from typing import Callable
 
 from track import RieckTracker, TrackerConfig
+from track.filter import FilterConfig, FilterTracker, MeasurementModel
 
 from .errors import EvalError
 
 #: The default methods of ``p3p run`` / ``p3p track``.
-DEFAULT_METHODS = ("rieck", "rieck-basic", "grunert", "grunert+cv", "grunert-lock", "gao-chen+cv",
+DEFAULT_METHODS = ("rieck", "rieck-rules", "rieck-basic", "grunert", "grunert+cv", "grunert-lock",
+                   "gao-chen+cv",
                    "gao-chen+cv+hold", "poselib")
 
 
 def _rieck(config):
-    return lambda points: RieckTracker(points, config)
+    return lambda points, camera=None, bearing_noise_rad=None: RieckTracker(points, config)
+
+
+def _filter(points, camera=None, bearing_noise_rad=None):
+    """The filter tracker; its bearing noise from the camera's focal length and the detector's
+    pixel noise, or as given."""
+    config = FilterConfig(measurement=MeasurementModel(bearing_noise_rad=bearing_noise_rad))
+    return FilterTracker(points, config, camera=camera)
 
 
 def _registry() -> dict[str, Callable]:
     reg = {
-        "rieck": _rieck(TrackerConfig()),
+        "rieck": _filter,
         "rieck-rules": _rieck(TrackerConfig()),
         "rieck-basic": _rieck(TrackerConfig(lock=False)),
         "rieck-paper": _rieck(TrackerConfig.as_printed()),
@@ -49,8 +58,8 @@ def _solver_methods() -> dict[str, Callable]:
     from track.solvers import METHODS
 
     def factory(method, selection="nearest-previous", lock=False, max_jump=None):
-        return lambda points: SolverTracker(points, method, selection, lock=lock,
-                                            max_jump=max_jump)
+        return lambda points, camera=None, bearing_noise_rad=None: SolverTracker(
+            points, method, selection, lock=lock, max_jump=max_jump)
 
     out = {}
     for method in METHODS:
@@ -74,15 +83,17 @@ def uses_truth(tracker) -> bool:
                 or getattr(cfg, "exit_selection", None) == "oracle")
 
 
-def make_tracker(name: str, points_world, camera=None):
+def make_tracker(name: str, points_world, camera=None, bearing_noise_rad=None):
     """A fresh tracker for method ``name`` over the (3, 3) control points.
 
     ``camera`` (a :class:`detect.Camera`: size, K, distortion) is passed to plugin classes whose
-    constructor has a ``camera`` parameter; the built-in trackers work on bearings alone.
+    constructor has a ``camera`` parameter, and gives the filter (``rieck``) its bearing noise
+    through the focal length; ``bearing_noise_rad`` sets that noise directly (simulations). The
+    other built-in trackers work on bearings alone.
     """
     reg = _registry()
     if name in reg:
-        return reg[name](points_world)
+        return reg[name](points_world, camera, bearing_noise_rad)
     if ":" in name:
         return _plugin(name, points_world, camera)
     raise EvalError(f"unknown method {name!r}: use one of {', '.join(sorted(reg))}, or "

@@ -1,0 +1,228 @@
+"""The filter tracker: its measurement model, its update, its branches and its smoother."""
+
+import numpy as np
+import pytest
+
+from track import DangerCylinder, TrackError
+from track.basic import basic_iteration
+from track.conventions import cosines_from_bearings
+from track.filter import (Branches, FilterConfig, FilterTracker, MeasurementModel, Start,
+                          cosine_covariance, cosines_and_jacobian)
+from track.motion import ConstantVelocity
+from track.smoother import rts_smooth
+from track.synthetic import bearings, look_at, points_on_circle
+
+CHI2_3_95 = 7.814728
+
+
+def _noisy(rng, B, sigma):
+    B = B + rng.normal(scale=sigma, size=B.shape)
+    return B / np.linalg.norm(B, axis=-1, keepdims=True)
+
+
+def _filter(points, sigma, **config):
+    return FilterTracker(points, FilterConfig(
+        measurement=MeasurementModel(bearing_noise_rad=sigma), **config))
+
+
+def _path(cyl, can):
+    C = cyl.to_world(can)
+    return C, bearings(cyl.points_world, C, look_at(C, cyl.points_world.mean(axis=0)))
+
+
+def test_cosine_covariance_matches_monte_carlo():
+    rng = np.random.default_rng(0)
+    P = points_on_circle(radius=1.5)
+    C = np.array([0.4, -2.1, 3.0])
+    B = bearings(P, C, look_at(C, P.mean(axis=0)))
+    sigma = 1e-3
+    samples = cosines_from_bearings(_noisy(rng, np.broadcast_to(B, (200_000, 3, 3)), sigma))
+    empirical = np.cov(samples.T)
+    model = cosine_covariance(cosines_from_bearings(B), sigma)
+    assert np.abs(empirical - model).max() < 0.03 * np.abs(model).max()
+
+
+def test_the_jacobian_is_the_derivative_of_the_cosines():
+    cyl = DangerCylinder(points_on_circle())
+    p = np.array([[0.7, -1.1, 2.2]])
+    _, H = cosines_and_jacobian(p, cyl.canonical)
+    eps = 1e-6
+    num = np.stack([(cosines_and_jacobian(p + eps * e, cyl.canonical)[0]
+                     - cosines_and_jacobian(p - eps * e, cyl.canonical)[0])[0] / (2 * eps)
+                    for e in np.eye(3)], axis=1)
+    assert np.allclose(H[0], num, atol=1e-8)
+
+
+def test_far_from_the_cylinder_it_agrees_with_basic_iteration_within_the_noise():
+    rng = np.random.default_rng(1)
+    P = points_on_circle(radius=2.0)
+    cyl = DangerCylinder(P)
+    sigma = 5e-5
+    for trial in range(10):
+        phi, h = rng.uniform(-np.pi, np.pi), rng.uniform(1.5, 3.5)
+        can = np.array([1.8 * np.cos(phi), 1.8 * np.sin(phi), h])
+        C, B = _path(cyl, can[None])
+        B = _noisy(rng, B, sigma)[0]
+        c = cosines_from_bearings(B)
+        x, y, z, *_ = basic_iteration(*can, *c, cyl.canonical, steps=30)  # the frame's P3P
+        exact = cyl.to_world(np.array([x, y, z]))
+        trk = _filter(P, sigma, start=Start(position_std=0.05))
+        trk.reset(C[0])
+        est = trk.step(B)
+        d = est.C_world - exact
+        # the frame's own solution lies well inside the filter's uncertainty, and nearer it
+        # than the noise moves the truth
+        assert d @ np.linalg.solve(est.covariance, d) < 1.0
+        assert np.linalg.norm(d) < 0.2 * np.linalg.norm(exact - C[0]) + 1e-9
+
+
+def test_smoother_equals_the_batch_least_squares_solution():
+    """RTS against the joint Gaussian of all frames solved at once (a linear problem)."""
+    rng = np.random.default_rng(2)
+    model = ConstantVelocity(0.01)
+    F, Q = model.F, model.Q + 1e-4 * np.eye(6)  # full rank, so the joint form below exists
+    T, Rm = 12, 0.05 ** 2 * np.eye(3)
+    Hm = np.hstack([np.eye(3), np.zeros((3, 3))])
+    x0, P0 = np.zeros(6), np.eye(6)
+    z = rng.normal(size=(T, 3))
+    xf, Pf, xp, Pp = [], [], [], []
+    x, P = x0, P0
+    for t in range(T):
+        if t:
+            x, P = F @ x, F @ P @ F.T + Q
+        xp.append(x), Pp.append(P)
+        K = P @ Hm.T @ np.linalg.inv(Hm @ P @ Hm.T + Rm)
+        x, P = x + K @ (z[t] - Hm @ x), (np.eye(6) - K @ Hm) @ P
+        xf.append(x), Pf.append(P)
+    xs, Ps = rts_smooth(F, np.array(xf), np.array(Pf), np.array(xp), np.array(Pp))
+    # the joint information matrix over all T states
+    n = 6 * T
+    A, b = np.zeros((n, n)), np.zeros(n)
+    A[:6, :6] += np.linalg.inv(P0)
+    b[:6] += np.linalg.inv(P0) @ x0
+    Qi, Ri = np.linalg.inv(Q), np.linalg.inv(Rm)
+    for t in range(T):
+        s = slice(6 * t, 6 * t + 6)
+        A[s, s] += Hm.T @ Ri @ Hm
+        b[s] += Hm.T @ Ri @ z[t]
+        if t:
+            r = slice(6 * t - 6, 6 * t)
+            A[r, r] += F.T @ Qi @ F
+            A[s, s] += Qi
+            A[r, s] -= F.T @ Qi
+            A[s, r] -= Qi @ F
+    cov = np.linalg.inv(A)
+    mean = cov @ b
+    assert np.allclose(xs.ravel(), mean, atol=1e-9)
+    for t in range(T):
+        s = slice(6 * t, 6 * t + 6)
+        assert np.allclose(Ps[t], cov[s, s], atol=1e-9)
+
+
+def test_a_camera_crossing_at_constant_speed_leaves_the_cylinder_the_way_it_moves():
+    P = points_on_circle(radius=1.0)
+    cyl = DangerCylinder(P)
+    rng = np.random.default_rng(3)
+    sigma = 2e-5
+    for direction in (+1, -1):
+        t = np.arange(120)
+        rho = 1.0 - direction * 0.6 + direction * 0.01 * t      # crosses at frame 60
+        can = np.stack([rho * np.cos(0.4), rho * np.sin(0.4), 2.0 + 0 * t], axis=1)
+        C, B = _path(cyl, can)
+        B = _noisy(rng, B, sigma)
+        trk = _filter(P, sigma)
+        trk.reset(C[0])
+        err = np.array([np.linalg.norm(trk.step(b).C_world - c) for b, c in zip(B, C)])
+        assert err.max() < 0.05
+
+
+def test_a_profile_with_two_modes_splits_at_the_dip_between_them():
+    from track.filter import _modes
+
+    a = np.linspace(-1, 1, 41)
+    two = np.exp(-0.5 * ((a - 0.5) / 0.1) ** 2) + 0.6 * np.exp(-0.5 * ((a + 0.4) / 0.1) ** 2)
+    one = np.exp(-0.5 * (a / 0.3) ** 2)
+    small = np.exp(-0.5 * ((a - 0.5) / 0.1) ** 2) + 0.01 * np.exp(-0.5 * ((a + 0.5) / 0.05) ** 2)
+    split = _modes(np.stack([two, one, small]))
+    assert split[1] == -1 and split[2] == -1       # one mode, or a second one with < 5 % mass
+    assert -0.3 < a[split[0]] < 0.4                # the dip between the modes at -0.4 and 0.5
+
+
+def test_a_batch_of_tracks_is_each_track_alone():
+    P = points_on_circle(radius=1.0)
+    cyl = DangerCylinder(P)
+    rng = np.random.default_rng(5)
+    t = np.arange(40)
+    paths = []
+    for rho0, v in ((1.3, -0.01), (1.0, 0.0), (0.8, 0.004)):
+        rho = rho0 + v * t
+        paths.append(np.stack([rho * np.cos(0.2 * rho0), rho * np.sin(0.2 * rho0),
+                               2.0 + 0.01 * t], axis=1))
+    CB = [_path(cyl, can) for can in paths]
+    Bs = [_noisy(rng, B, 3e-5) for _, B in CB]
+    alone = []
+    for (C, _), B in zip(CB, Bs):
+        trk = _filter(P, 3e-5)
+        trk.reset(C[0])
+        alone.append([trk.step(b).C_world for b in B])
+    trk = _filter(P, 3e-5)
+    trk.reset(np.stack([C[0] for C, _ in CB]))
+    together = [trk.step(np.stack([B[i] for B in Bs])).C_world for i in range(len(t))]
+    assert np.allclose(np.array(together).transpose(1, 0, 2), np.array(alone), atol=1e-12)
+
+
+def test_covariance_is_in_world_units_and_axes():
+    rng = np.random.default_rng(6)
+    P = points_on_circle(radius=1.0)
+    cyl = DangerCylinder(P)
+    can = np.array([[1.5 * np.cos(0.3), 1.5 * np.sin(0.3), 2.0]])
+    C, B = _path(cyl, can)
+    B = _noisy(rng, B, 3e-5)
+    # the same scene rotated about z by 90 degrees and scaled by 3 (bearings unchanged)
+    Rz = np.array([[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]])
+    out = []
+    for R, s in ((np.eye(3), 1.0), (Rz, 3.0)):
+        trk = _filter(s * P @ R.T, 3e-5)
+        trk.reset(s * C[0] @ R.T)
+        out.append(trk.step(B[0]).covariance)
+    assert np.allclose(out[1], 9.0 * Rz @ out[0] @ Rz.T, rtol=1e-6, atol=1e-18)
+
+
+def test_smooth_returns_one_estimate_per_frame_and_is_better_near_the_cylinder():
+    P = points_on_circle(radius=1.0)
+    cyl = DangerCylinder(P)
+    rng = np.random.default_rng(7)
+    t = np.arange(100)
+    rho = 1.5 - 0.01 * t
+    can = np.stack([rho * np.cos(2.0), rho * np.sin(2.0), 2.0 + 0 * t], axis=1)
+    C, B = _path(cyl, can)
+    B = _noisy(rng, B, 5e-5)
+    trk = _filter(P, 5e-5)
+    trk.reset(C[0])
+    filt = np.array([trk.step(b).C_world for b in B])
+    sm = trk.smooth()
+    assert len(sm) == len(t) and all(e.covariance.shape == (3, 3) for e in sm)
+    near = np.abs(rho - 1.0) <= 0.03
+    ef = np.linalg.norm(filt - C, axis=1)[near]
+    es = np.linalg.norm(np.array([e.C_world for e in sm]) - C, axis=1)[near]
+    assert np.median(es) < 0.7 * np.median(ef)
+
+
+def test_bad_use_gets_a_clear_error():
+    P = points_on_circle()
+    trk = FilterTracker(P)
+    with pytest.raises(TrackError, match="reset"):
+        trk.step(np.eye(3))
+    with pytest.raises(TrackError, match=r"shape \(3,\) or \(N, 3\)"):
+        trk.reset(np.zeros(4))
+    with pytest.raises(TrackError, match="process_noise"):
+        ConstantVelocity(-1.0)
+    with pytest.raises(TrackError, match="bearing_noise_rad"):
+        MeasurementModel(bearing_noise_rad=0.0)
+    with pytest.raises(TrackError, match="max_hypotheses"):
+        FilterConfig(branches=Branches(max_hypotheses=0))
+    with pytest.raises(TrackError, match="reset"):
+        FilterTracker(P).smooth()
+    trk.reset(np.array([[0.5, 0.5, 2.0], [0.4, 0.5, 2.0]]))
+    with pytest.raises(TrackError, match="one track"):
+        trk.smooth()
