@@ -11,6 +11,8 @@ cosines with Z^2 eliminated. The method does not depend on the previous estimate
 
 from __future__ import annotations
 
+import numpy as np
+
 from . import _ops
 from ._lock_generated import t_prime_fraction, t_prime_fraction_flipped, z_prime_fraction
 from .cosines import cosines, distances, jacobian
@@ -51,7 +53,8 @@ def lock_onto_cylinder(c1h, c2h, c3h, k, side=1.0, refine_steps=1):
     return (x, y, z), r, c, z * z
 
 
-def follow_on_cylinder(x, y, z, c1h, c2h, c3h, k, steps=3):
+def follow_on_cylinder(x, y, z, c1h, c2h, c3h, k, steps=3, converged=None, exact=1e-12,
+                       polish_steps=8):
     """The least-squares point on the cylinder nearest a given point: Gauss-Newton along the
     cylinder (:func:`refine_on_cylinder`) from (x, y, z) moved radially onto it.
 
@@ -60,8 +63,21 @@ def follow_on_cylinder(x, y, z, c1h, c2h, c3h, k, steps=3):
     :func:`lock_onto_cylinder` may return the other one on noisy bearings; a tracker follows
     its own instead.
 
-    Returns (x', y', z'), the sum of squared cosine differences there, and the length of the
-    last step (in R; small once converged).
+    Parameters
+    ----------
+    x, y, z : the start point, canonical frame (floats or (N,) arrays).
+    c1h, c2h, c3h : measured cosines.
+    k : :class:`track.cylinder.CanonicalPoints`.
+    steps : Gauss-Newton steps from the start point; the length of the last one is returned.
+    converged : None, or a step length (in R). Where the last of ``steps`` is shorter than this,
+        Gauss-Newton goes on until a step is shorter than ``exact`` (at most ``polish_steps``
+        more), so that a converged point is the least-squares point to full precision (on exact
+        bearings the camera itself, like Appendix C's closed form); elsewhere the point stays.
+
+    Returns
+    -------
+    (x', y', z'), the sum of squared cosine differences there, and the length of the last of
+    the first ``steps`` steps (in R; small once converged).
     """
     rho = _ops.sqrt(x * x + y * y)
     rho = _ops.where(rho == 0.0, 1.0, rho)
@@ -71,9 +87,31 @@ def follow_on_cylinder(x, y, z, c1h, c2h, c3h, k, steps=3):
         xn, yn, zn = refine_on_cylinder(x, y, z, c1h, c2h, c3h, k)
         moved = _ops.sqrt((xn - x) ** 2 + (yn - y) ** 2 + (zn - z) ** 2)
         x, y, z = xn, yn, zn
+    if converged is not None:
+        x, y, z = _polish_on_cylinder(x, y, z, c1h, c2h, c3h, k,
+                                      (moved < converged) & (moved >= exact), exact, polish_steps)
     c1, c2, c3 = cosines(*distances(x, y, z, k), k)
     res = (c1 - c1h) ** 2 + (c2 - c2h) ** 2 + (c3 - c3h) ** 2
     return (x, y, z), res, moved
+
+
+def _polish_on_cylinder(x, y, z, c1h, c2h, c3h, k, going, exact, steps):
+    """Gauss-Newton steps (:func:`refine_on_cylinder`) where ``going``, each point stopping once
+    its step is shorter than ``exact`` (at most ``steps``); floats or (N,) arrays."""
+    scalar = np.ndim(x) == 0
+    x, y, z = (np.array(v, dtype=float, ndmin=1) for v in (x, y, z))
+    c1h, c2h, c3h = (np.broadcast_to(np.asarray(v, dtype=float), x.shape) for v in (c1h, c2h, c3h))
+    i = np.nonzero(np.broadcast_to(going, x.shape))[0]
+    for _ in range(steps):
+        if i.size == 0:
+            break
+        xn, yn, zn = refine_on_cylinder(x[i], y[i], z[i], c1h[i], c2h[i], c3h[i], k)
+        step = np.sqrt((xn - x[i]) ** 2 + (yn - y[i]) ** 2 + (zn - z[i]) ** 2)
+        x[i], y[i], z[i] = xn, yn, zn
+        i = i[step >= exact]
+    if scalar:
+        return float(x[0]), float(y[0]), float(z[0])
+    return x, y, z
 
 
 def refine_on_cylinder(x, y, z, c1h, c2h, c3h, k):

@@ -108,9 +108,13 @@ ETA2_MIN = 1e-12
 #: A Newton step that lands farther than this (in R) from the cylinder's axis has diverged.
 DIVERGED_AT = 1e6
 #: Gauss-Newton steps that follow the track's point along the cylinder (``lock_follow``), and
-#: the last step (in R) below which it has converged.
+#: the last step (in R) below which it has converged; a converged point takes further steps
+#: (at most FOLLOW_POLISH_STEPS) until one is below FOLLOW_EXACT (in R), so that on exact
+#: bearings it is as exact as Appendix C's closed form.
 FOLLOW_STEPS = 3
 FOLLOW_CONVERGED = 1e-3
+FOLLOW_EXACT = 1e-12
+FOLLOW_POLISH_STEPS = 8
 #: A frame that fails the exit-distance test holds the lock (``exit_frames``) only while its
 #: point on the cylinder lies within this (in R) of the track's start point (the prediction).
 HOLD_WITHIN = 0.25
@@ -325,7 +329,9 @@ class RieckTracker:
             res = (l1 - c1) ** 2 + (l2 - c2) ** 2 + (l3 - c3) ** 2
             if cfg.lock_follow:
                 # the track's own place on the cylinder, if the cosines fit there too
-                f, fres, moved = follow_on_cylinder(*start, c1, c2, c3, k, FOLLOW_STEPS)
+                f, fres, moved = follow_on_cylinder(*start, c1, c2, c3, k, FOLLOW_STEPS,
+                                                    FOLLOW_CONVERGED, FOLLOW_EXACT,
+                                                    FOLLOW_POLISH_STEPS)
                 if fres <= cfg.costol and moved < FOLLOW_CONVERGED:
                     (lx, ly, lz), res = f, fres
             fits = stay = res <= cfg.costol
@@ -486,7 +492,8 @@ class RieckTracker:
                 ref = start[idx]
                 (fx, fy, fz), fres, moved = follow_on_cylinder(ref[:, 0], ref[:, 1], ref[:, 2],
                                                                c1[idx], c2[idx], c3[idx], k,
-                                                               FOLLOW_STEPS)
+                                                               FOLLOW_STEPS, FOLLOW_CONVERGED,
+                                                               FOLLOW_EXACT, FOLLOW_POLISH_STEPS)
                 use = (fres <= cfg.costol) & (moved < FOLLOW_CONVERGED)
                 lx, ly, lz = (np.where(use, fx, lx), np.where(use, fy, ly),
                               np.where(use, fz, lz))

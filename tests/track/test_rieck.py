@@ -6,7 +6,9 @@ import numpy as np
 import pytest
 
 from track import DangerCylinder, RieckTracker, TrackerConfig, TrackError
+from track.cosines import cosines, distances
 from track.estimate import IN_PLANE
+from track.lock import follow_on_cylinder
 from track.synthetic import (bearings, crossing_final_error, look_at, points_on_circle,
                              random_rotation, straight_crossing)
 
@@ -338,3 +340,50 @@ def test_a_crossing_that_goes_on_exits_without_waiting(batched):
     exits = {ef: _track_path(TrackerConfig(exit_frames=ef), C, B, batched)[0].index("exit")
              for ef in (1, 2)}
     assert exits[2] == exits[1]
+
+
+def _layout_on_circle(rng, min_chord=0.25):
+    """Three points on a circle of random radius, position and plane, all chords >= min_chord
+    circumradii."""
+    while True:
+        a = np.sort(rng.uniform(-np.pi, np.pi, 3))
+        gaps = np.diff(np.r_[a, a[0] + 2 * np.pi])
+        if np.min(2 * np.abs(np.sin(gaps / 2))) >= min_chord:
+            break
+    radius = rng.uniform(0.5, 3.0)
+    P = radius * np.stack([np.cos(a), np.sin(a), np.zeros(3)], axis=1)
+    return P @ random_rotation(rng).T + rng.normal(size=3)
+
+
+def test_the_followed_lock_point_is_exact_on_the_cylinder():
+    """Exact bearings of a camera on the cylinder 1.5-3.5 R above the points' plane, the track
+    reset 0.02 R away: the locked estimate (Appendix C's lock, followed along the cylinder by
+    ``lock_follow``) is the camera to full precision, as the closed form alone is.
+
+    In a few places the cosines along the cylinder are so flat that the least-squares fit has a
+    second minimum within a few hundredths of R, with a mismatch far below COSTOL; from some
+    start points Gauss-Newton converges there. Those cases (found by 60 Gauss-Newton steps from
+    the same start) are counted, not measured: no number of steps leaves that minimum."""
+    rng = np.random.default_rng(12)
+    worst, elsewhere, n = 0.0, 0, 400
+    for _ in range(n):
+        P = _layout_on_circle(rng)
+        cyl = DangerCylinder(P)
+        phi, h = rng.uniform(-np.pi, np.pi), rng.uniform(1.5, 3.5)
+        X = np.array([math.cos(phi), math.sin(phi), h])
+        C = cyl.to_world(X)
+        d = rng.normal(size=3)
+        C0 = cyl.to_world(X + 0.02 * d / np.linalg.norm(d))
+        trk = RieckTracker(P)
+        trk.reset(C0)
+        e = trk.step(bearings(P, C, look_at(C, P.mean(axis=0))))
+        assert e.state == "locked"
+        k = cyl.canonical
+        c = cosines(*distances(*X, k), k)
+        (x, y, z), *_ = follow_on_cylinder(*cyl.to_canonical(C0), *c, k, steps=60)
+        if np.linalg.norm(np.array([x, y, z]) - X) > 1e-6:
+            elsewhere += 1
+            continue
+        worst = max(worst, np.linalg.norm(e.C_world - C) / cyl.radius)
+    assert elsewhere <= 0.01 * n  # 1 of 400
+    assert worst <= 1e-9  # 5e-11 R; 2.5e-5 R with three steps and no more
