@@ -272,8 +272,9 @@ def _split(total: int, parts: int) -> list[int]:
     return [total // parts + (i < total % parts) for i in range(parts)]
 
 
-def _track(name: str, points_world, C_true_world, B_cam):
-    """Track one layout's runs with method ``name``.
+def _track(name: str, points_world, C_true_world, B_cam, noise_rad=None):
+    """Track one layout's runs with method ``name`` (told the bearing noise ``noise_rad``,
+    which only the filter uses, as a user sets it from the detector's pixel noise).
 
     C_true_world (N, F, 3), B_cam (N, F, 3, 3). Returns C_est_world (N, F, 3) and the
     covariances (N, F, 3, 3) with NaN where a frame has none, or None when no frame has one.
@@ -284,12 +285,13 @@ def _track(name: str, points_world, C_true_world, B_cam):
     C_est = np.full((N, F, 3), np.nan)
     cov = np.full((N, F, 3, 3), np.nan)
     any_cov = False
-    trk = make_tracker(name, points_world)
+    trk = make_tracker(name, points_world, bearing_noise_rad=noise_rad)
     try:
         trk.reset(C_true_world[:, 0])
         trackers = None
     except Exception:  # noqa: BLE001 - a tracker without batches: one per run
-        trackers = [make_tracker(name, points_world) for _ in range(N)]
+        trackers = [make_tracker(name, points_world, bearing_noise_rad=noise_rad)
+                    for _ in range(N)]
         for n, t in enumerate(trackers):
             t.reset(C_true_world[n, 0])
     truth = uses_truth(trk)
@@ -338,7 +340,7 @@ def simulate_motion(motion: str, methods, sigma_rad: float, runs: int, frames: i
         B_cam = noisy_bearings(points_world, C_true_world, R_world_cam, sigma_rad,
                                np.random.default_rng([seed, 2, m_idx, g, noise_key]))
         for method in methods:
-            C_est, cov = _track(method, points_world, C_true_world, B_cam)
+            C_est, cov = _track(method, points_world, C_true_world, B_cam, sigma_rad)
             per_method[method][0].append(position_errors(C_est, C_true_world, cyl.radius))
             if cov is not None:
                 per_method[method][1].append(mahalanobis_sq(C_est - C_true_world, cov))

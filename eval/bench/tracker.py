@@ -73,14 +73,14 @@ def time_per_frame(points, n_frames, rng):
         e = trk.step(Bp[i])
         ts.append(time.perf_counter() - t0)
         assert e.event == "basic"
-    rows.append(("rieck: basic-iteration step (tracking)", 1e6 * np.median(ts)))
+    rows.append(("rieck-rules: basic-iteration step (tracking)", 1e6 * np.median(ts)))
     ts = []
     for i in range(n_frames):
         trk.reset(C[i] + 1e-3 * cyl.radius)
         t0 = time.perf_counter()
         trk.step(B[i])
         ts.append(time.perf_counter() - t0)
-    rows.append(("rieck: first step after a reset", 1e6 * np.median(ts)))
+    rows.append(("rieck-rules: first step after a reset", 1e6 * np.median(ts)))
 
     Con, Ron = _frames(cyl, rng, n_frames, (0.0, 0.0))
     Bon = bearings(points, Con, Ron)
@@ -91,7 +91,7 @@ def time_per_frame(points, n_frames, rng):
         t0 = time.perf_counter()
         e = trk.step(Bon[i])                           # stays locked: lock + exit test
         ts.append(time.perf_counter() - t0)
-    rows.append(("rieck: locked step (lock + exit test)", 1e6 * np.median(ts)))
+    rows.append(("rieck-rules: locked step (lock + exit test)", 1e6 * np.median(ts)))
 
     Coff, Roff = _frames(cyl, rng, n_frames, (0.04, 0.06))
     Boff = bearings(points, Coff, Roff)
@@ -106,7 +106,7 @@ def time_per_frame(points, n_frames, rng):
         e = trk.step(Boff[i])                          # ... and then leaves: exit-cylinder
         ts.append(time.perf_counter() - t0)
         n_exit += e.event == "exit"
-    rows.append((f"rieck: exit step ({n_exit}/{n_frames} exited)", 1e6 * np.median(ts)))
+    rows.append((f"rieck-rules: exit step ({n_exit}/{n_frames} exited)", 1e6 * np.median(ts)))
 
     basic_only = RieckTracker(points, TrackerConfig(lock=False))
 
@@ -133,6 +133,45 @@ def time_per_frame(points, n_frames, rng):
         rows.append(("poselib.p3p", _median_us(lambda i: poselib.p3p(B[i], Xs[i]),
                                                range(n_frames))))
     return rows
+
+
+def time_filter(points, n_frames, rng):
+    """The filter (method ``rieck``) per frame from Python: tracking far from the cylinder and
+    on it, beside the rule-based tracker's steps in the table above."""
+    from track.filter import FilterConfig, FilterTracker, MeasurementModel
+
+    cyl = DangerCylinder(points)
+    cfg = FilterConfig(measurement=MeasurementModel(bearing_noise_rad=1e-5))
+    rows = []
+    for label, rho in (("far from the cylinder (rho = 1.5 R)", 1.5), ("on the cylinder", 1.0)):
+        phi = np.linspace(0.0, 1.0, n_frames)
+        Cp = cyl.to_world(np.stack([rho * np.cos(phi), rho * np.sin(phi), 2.0 + 0 * phi], axis=1))
+        Bp = bearings(points, Cp, look_at(Cp, cyl.center_world, cyl.axis_world))
+        trk = FilterTracker(points, cfg, record=False)
+        trk.reset(Cp[0])
+        ts = []
+        for i in range(1, n_frames):
+            t0 = time.perf_counter()
+            trk.step(Bp[i])
+            ts.append(time.perf_counter() - t0)
+        rows.append((f"rieck (filter): step {label}", 1e6 * np.median(ts)))
+    return rows
+
+
+def time_filter_batch(points, n, rng, repeats=3):
+    from track.filter import FilterConfig, FilterTracker, MeasurementModel
+
+    cyl = DangerCylinder(points)
+    C, R = _frames(cyl, rng, n, (0.0, 1.0))
+    B = bearings(points, C, R)
+    trk = FilterTracker(points, FilterConfig(measurement=MeasurementModel(bearing_noise_rad=1e-5)))
+    ts = []
+    for _ in range(repeats):
+        trk.reset(C + 1e-3 * cyl.radius)
+        t0 = time.perf_counter()
+        trk.step(B)
+        ts.append(time.perf_counter() - t0)
+    return 1e6 * float(np.median(ts)) / n
 
 
 def _radial(cyl, C):
@@ -198,12 +237,18 @@ def main(argv=None) -> int:
     points = points_on_circle(radius=2.0)
 
     print(f"Time per frame from Python (median of {args.frames} frames, paper layout)")
-    print(f"{'method':<44} {'us/frame':>9}")
+    print(f"{'method':<48} {'us/frame':>9}")
     for name, us in time_per_frame(points, args.frames, rng):
-        print(f"{name:<44} {us:9.1f}")
+        print(f"{name:<48} {us:9.1f}")
+    for name, us in time_filter(points, min(args.frames, 1000), rng):
+        print(f"{name:<48} {us:9.1f}")
+    print("paper (compiled Mathematica, 2.4 GHz): basic 22.48, rejected lock 47.19, lock entry "
+          "23.36, exit 93.89 us")
     print()
     us = time_batch(points, args.batch, rng)
-    print(f"Batched RieckTracker.step, N = {args.batch:,}: {us:.3f} us per track")
+    print(f"Batched RieckTracker.step (rieck-rules), N = {args.batch:,}: {us:.3f} us per track")
+    us = time_filter_batch(points, args.batch, rng)
+    print(f"Batched FilterTracker.step (rieck), N = {args.batch:,}: {us:.3f} us per track")
     print()
     configs = [
         ("rieck (motion exit selection)", TrackerConfig()),

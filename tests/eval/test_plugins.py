@@ -15,7 +15,7 @@ from track import Estimate, RieckTracker, TrackerConfig
 
 class DampedTracker:
     """A user's tracker, delegating to the full Rieck tracker: its estimates must then be the
-    built-in ``rieck``'s, frame for frame, which checks that the plugin path loses nothing."""
+    built-in ``rieck-rules``'s, frame for frame, which checks that the plugin path loses nothing."""
 
     def __init__(self, points_world):
         self._inner = RieckTracker(points_world, TrackerConfig())
@@ -64,7 +64,7 @@ HERE = __name__
 
 
 def test_a_plugin_runs_beside_a_builtin_and_is_evaluated(dataset_copy, capsys):
-    assert main(["track", str(dataset_copy), "--methods", "rieck", f"{HERE}:DampedTracker",
+    assert main(["track", str(dataset_copy), "--methods", "rieck-rules", f"{HERE}:DampedTracker",
                  "--init", "gt", "--no-progress"]) == 0
     rows = read_estimates(dataset_copy, f"{HERE}:DampedTracker")
     assert all(r["C_world"] is not None for r in rows)
@@ -72,9 +72,9 @@ def test_a_plugin_runs_beside_a_builtin_and_is_evaluated(dataset_copy, capsys):
     ev = evaluate(dataset_copy)
     assert f"{HERE}:DampedTracker" in ev.metrics["methods"]
     assert f"| {HERE}:DampedTracker |" in (dataset_copy / "report.md").read_text()
-    mine, builtin = ev.errors[f"{HERE}:DampedTracker"], ev.errors["rieck"]
+    mine, builtin = ev.errors[f"{HERE}:DampedTracker"], ev.errors["rieck-rules"]
     assert np.array_equal(mine.C_world, builtin.C_world)
-    assert ev.metrics["methods"][f"{HERE}:DampedTracker"] == ev.metrics["methods"]["rieck"]
+    assert ev.metrics["methods"][f"{HERE}:DampedTracker"] == ev.metrics["methods"]["rieck-rules"]
 
 
 def test_a_plugin_that_raises_loses_that_frame_and_the_others_go_on(dataset_copy):

@@ -125,15 +125,22 @@ def test_fast_grunert_positions_are_solve_p3ps_solutions():
     rng = np.random.default_rng(1)
     C = sample_band(rng, 300, band=0.3)
     B = exact_bearings(points, cyl.to_world(C))
-    pos, ok = grunert_positions(cosines_from_bearings(B), cyl.canonical)
+    from track.basic import basic_iteration
+
+    c = cosines_from_bearings(B)
+    pos, ok = grunert_positions(c, cyl.canonical)
     ref = solve_p3p(B, points, method="grunert")
     for i in range(len(C)):
         ours = pos[i][ok[i]]
         theirs = cyl.to_canonical(ref.C_world[i][ref.valid[i]])
         theirs = theirs[theirs[:, 2] > 0]
         assert len(ours) >= len(theirs)
-        for p in theirs:  # every solution of solve_p3p is one of ours (unrefined: looser)
-            assert np.linalg.norm(ours - p, axis=1).min() < 1e-4
+        # every solution of solve_p3p is one of ours: ours are unrefined roots of the quartic,
+        # so polish each by Newton steps on the same cosines before comparing
+        polished = np.array([basic_iteration(*q, *c[i], cyl.canonical, steps=6)[:3]
+                             for q in ours])
+        for p in theirs:
+            assert np.linalg.norm(polished - p, axis=1).min() < 1e-7
     # and the true camera is always among ours (to the accuracy of an unrefined quartic)
     est, found = grunert_nearest(cosines_from_bearings(B), C, cyl.canonical)
     assert found.all() and np.abs(est - C).max() < 1e-4
