@@ -80,9 +80,9 @@ Units: positions in the canonical frame are in units of the circumradius R (the 
 frame); CLOSE and the other distances are in R. COSTOL bounds a sum of squared cosine
 differences, which is scale-free: the paper's value means the same at any scale.
 
-The single-track path runs on Python floats (several times faster than numpy for one 3 x 3
-problem), the batch path on (N,) arrays; both call the same kernels, only the branching of
-Appendix A is written twice, as ifs and as masks, and the tests check that they agree.
+The branching of Appendix A is written once, as masks over (N,) arrays (``_step_batch``); one
+track is stepped as a batch of one and returned with one track's shapes and types. The motion
+model is :class:`AlphaBetaMotion`.
 """
 
 from __future__ import annotations
@@ -93,7 +93,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .basic import basic_iteration
-from .conventions import UNIT_TOLERANCE, check_bearings, check_control_points
+from .conventions import check_bearings, check_control_points
 from .cosines import eta_squared
 from .cylinder import DangerCylinder
 from .errors import TrackError
@@ -192,19 +192,77 @@ class TrackerConfig:
                 raise TrackError(f"TrackerConfig.{name} must be an integer >= {low}, got {v!r}")
 
 
-class _Track:
-    """State of one track, in canonical coordinates (float 3-tuples)."""
+class AlphaBetaMotion:
+    """The motion model of :class:`RieckTracker` for N tracks: an alpha-beta filter on the
+    estimates, in canonical coordinates (units of R), as described in :mod:`track.rieck`.
 
-    __slots__ = ("pos", "locked", "smooth", "vel", "frame", "learned_at", "leaving")
+    Each frame, :meth:`predict` gives the prediction (coasting at constant velocity, or the last
+    estimate before a track has a velocity) and restarts a track whose prediction has coasted
+    too far; :meth:`update` then learns from the tracks' well-conditioned estimates and coasts
+    the others.
 
-    def __init__(self, pos):
-        self.pos = pos          # the last estimate
-        self.locked = False
-        self.smooth = pos       # the motion model's position for the last frame
-        self.vel = None         # its velocity per frame; None until two estimates
-        self.frame = 0          # frames stepped since the reset
-        self.learned_at = -2    # the last frame whose estimate the motion model learned from
-        self.leaving = 0        # consecutive locked frames that failed the exit-distance test
+    Parameters
+    ----------
+    pos_can : (N, 3) the tracks' starting positions (the reset), canonical frame.
+    alpha, beta : the filter's gains on the position and the velocity.
+    max_jump : in R: a prediction farther than this from the last estimate restarts the model.
+
+    Attributes
+    ----------
+    smooth_can : (N, 3) the model's position for the last frame.
+    vel_can : (N, 3) its velocity per frame, meaningful where ``have_vel``.
+    have_vel : (N,) bool: the track has a velocity (from two consecutive learned estimates).
+    learned_at : (N,) the last frame whose estimate the model learned from (-2: none).
+    frame : frames stepped since the reset.
+    """
+
+    def __init__(self, pos_can, alpha, beta, max_jump):
+        n = len(pos_can)
+        self.alpha, self.beta, self.max_jump = alpha, beta, max_jump
+        self.smooth_can = np.array(pos_can, dtype=float)
+        self.vel_can = np.zeros((n, 3))
+        self.have_vel = np.zeros(n, bool)
+        self.learned_at = np.full(n, -2)
+        self.frame = 0
+
+    def predict(self, pos_can):
+        """The prediction (N, 3) for this frame from the last estimates pos_can (N, 3).
+
+        A track whose prediction lies farther than ``max_jump`` from its last estimate (a
+        velocity learned from wrong estimates, or a long stay near the cylinder) restarts from
+        that estimate: it loses its velocity and predicts the estimate itself.
+        """
+        have = self.have_vel
+        pred = np.where(have[:, None], self.smooth_can + self.vel_can, pos_can)
+        away = have & (np.sum((pred - pos_can) ** 2, axis=1) > self.max_jump ** 2)
+        if np.any(away):
+            self.have_vel = have & ~away
+            self.smooth_can[away] = pos_can[away]
+            pred[away] = pos_can[away]
+        return pred
+
+    def update(self, new_can, pred_can, learn, coast):
+        """End of a frame: learn from the estimates new_can (N, 3) where ``learn``, coast at
+        constant velocity where ``coast`` (and not ``learn``); pred_can is :meth:`predict`'s.
+
+        The first velocity comes from two consecutive learned estimates (not from one after a
+        reset, a lock or an exit: a wrong one would send the prediction anywhere); after that
+        the alpha-beta update on the residual from the prediction.
+        """
+        self.frame += 1
+        have = self.have_vel
+        begin = learn & ~have
+        first = begin & (self.learned_at == self.frame - 1)
+        self.vel_can[first] = new_can[first] - self.smooth_can[first]
+        self.smooth_can[begin] = new_can[begin]
+        self.learned_at[learn] = self.frame
+        more = learn & have
+        r = new_can[more] - pred_can[more]
+        self.smooth_can[more] = pred_can[more] + self.alpha * r
+        self.vel_can[more] += self.beta * r
+        coasting = coast & ~learn & have
+        self.smooth_can[coasting] = pred_can[coasting]
+        self.have_vel = have | first
 
 
 class RieckTracker:
@@ -217,7 +275,8 @@ class RieckTracker:
     t_hint : optional (t1, t2, t3) choosing the canonical frame (see :class:`DangerCylinder`).
 
     Use ``reset(C_world)`` with the initial optical centre, (3,) for one track or (N, 3) for N,
-    then ``step(bearings_cam)`` once per frame with (3, 3) or (N, 3, 3) unit bearings.
+    then ``step(bearings_cam)`` once per frame with (3, 3) or (N, 3, 3) unit bearings. One track
+    is stepped as a batch of one.
     """
 
     def __init__(self, points_world, config: TrackerConfig | None = None, t_hint=None):
@@ -228,20 +287,20 @@ class RieckTracker:
         self.cylinder = DangerCylinder(self.points_world, t_hint)
         self._k = self.cylinder.canonical
         self._points_list = self.points_world.tolist()
-        self._origin = tuple(self.cylinder.center_world.tolist())
-        self._axes = [tuple((self.cylinder.radius * row).tolist())
-                      for row in self.cylinder.R_can_world]
-        self._one: _Track | None = None
-        self._batch: dict | None = None
+        self._single: bool | None = None  # None before reset
+        self._pos_can: np.ndarray | None = None  # (N, 3) the last estimates
+        self._locked: np.ndarray | None = None  # (N,) bool
+        self._leaving: np.ndarray | None = None  # (N,) locked frames failing the exit distance
+        self.motion: AlphaBetaMotion | None = None
 
     # -- set-up --------------------------------------------------------------------------------
     def reset(self, C_world) -> None:
         """Start tracking from the optical centre(s) C_world, (3,) or (N, 3), world coordinates."""
         C = np.asarray(C_world, dtype=float)
         if C.shape == (3,):
-            batch = False
+            single = True
         elif C.ndim == 2 and C.shape[1] == 3 and C.shape[0] > 0:
-            batch = True
+            single = False
         else:
             raise TrackError(f"C_world must have shape (3,) or (N, 3), got {C.shape}")
         if not np.all(np.isfinite(C)):
@@ -250,24 +309,21 @@ class RieckTracker:
         if np.any(np.abs(can[..., 2]) < 1e-9):
             raise TrackError("C_world lies in the control points' plane (eta = 0): P3P has no "
                              "unique answer there; start from a camera above or below it")
-        if batch:
-            n = len(C)
-            self._one = None
-            self._batch = dict(pos=can.copy(), locked=np.zeros(n, bool), smooth=can.copy(),
-                               vel=np.zeros((n, 3)), have_vel=np.zeros(n, bool), frame=0,
-                               learned_at=np.full(n, -2), leaving=np.zeros(n, np.int64))
-        else:
-            self._batch = None
-            self._one = _Track(tuple(can.tolist()))
+        can = np.array(can, dtype=float).reshape(-1, 3)
+        n = len(can)
+        self._single = single
+        self._pos_can = can
+        self._locked = np.zeros(n, bool)
+        self._leaving = np.zeros(n, np.int64)
+        cfg = self.config
+        self.motion = AlphaBetaMotion(can, cfg.motion_alpha, cfg.motion_beta, cfg.max_exit_jump)
 
     @property
     def n_tracks(self) -> int | None:
         """None for a single track, N for a batch; raises before :meth:`reset`."""
-        if self._one is not None:
-            return None
-        if self._batch is not None:
-            return len(self._batch["pos"])
-        raise TrackError("call reset(C_world) before step()")
+        if self._single is None:
+            raise TrackError("call reset(C_world) before step()")
+        return None if self._single else len(self._pos_can)
 
     # -- one frame -----------------------------------------------------------------------------
     def step(self, bearings_cam, C_true_world=None) -> Estimate:
@@ -279,177 +335,22 @@ class RieckTracker:
         n = self.n_tracks
         if self.config.exit_selection == "oracle" and C_true_world is None:
             raise TrackError('exit_selection="oracle" needs C_true_world, the true optical centre')
-        if n is None:
-            return self._step_one(bearings_cam, C_true_world)
-        return self._step_batch(bearings_cam, C_true_world)
+        if n is not None:
+            return self._step_batch(bearings_cam, C_true_world)
+        # one track: the batch of one, returned with one track's shapes and types
+        B = check_bearings(bearings_cam, batch=False)[None]
+        C_true = None if C_true_world is None else np.asarray(C_true_world, float).reshape(1, 3)
+        e = self._step_batch(B, C_true)
+        event = str(e.event[0])
+        cand = e.candidates[0] if event == "exit" else None
+        return Estimate(e.C_world[0], e.R_world_cam[0], str(e.state[0]), cand, event,
+                        int(e.flags[0]))
 
-    # -- one track, plain floats ---------------------------------------------------------------
-    def _bearings_one(self, bearings_cam):
-        if type(bearings_cam) is np.ndarray and bearings_cam.shape == (3, 3):
-            rows = bearings_cam.tolist()
-        else:
-            rows = check_bearings(bearings_cam, batch=False).tolist()
-        for bx, by, bz in rows:
-            if not abs(bx * bx + by * by + bz * bz - 1.0) <= 2.0 * UNIT_TOLERANCE:  # or NaN
-                check_bearings(rows, batch=False)  # raises with the precise message
-        return rows
-
-    def _step_one(self, bearings_cam, C_true_world) -> Estimate:
-        cfg, k, st = self.config, self._k, self._one
-        b = self._bearings_one(bearings_cam)
-        st.frame += 1
-        (b1x, b1y, b1z), (b2x, b2y, b2z), (b3x, b3y, b3z) = b
-        c1 = b2x * b3x + b2y * b3y + b2z * b3z
-        c2 = b3x * b1x + b3y * b1y + b3z * b1z
-        c3 = b1x * b2x + b1y * b2y + b1z * b2z
-        if eta_squared(c1, c2, c3) < ETA2_MIN:
-            return self._estimate_one(st.pos, b, "coast", IN_PLANE, None)
-        x, y, z = st.pos
-        # The motion model's prediction for this frame (coasting at constant velocity).
-        if st.vel is not None:
-            sx, sy, sz = st.smooth
-            vx, vy, vz = st.vel
-            pred = (sx + vx, sy + vy, sz + vz)
-            drift2 = (pred[0] - x) ** 2 + (pred[1] - y) ** 2 + (pred[2] - z) ** 2
-            if drift2 > cfg.max_exit_jump ** 2:
-                # coasted away from the estimates (a velocity learned from wrong ones, or a
-                # long stay near the cylinder): the model restarts from the last estimate
-                st.vel, st.smooth, pred = None, st.pos, st.pos
-        else:
-            pred = st.pos
-        start = pred if cfg.predict else st.pos
-        d_now = math.hypot(x, y) - 1.0
-        d_pred = math.hypot(start[0], start[1]) - 1.0
-        near = cfg.lock and (st.locked or abs(d_now) <= cfg.close or abs(d_pred) <= cfg.close
-                             or d_now * d_pred < 0.0)
-        was_locked, flags, candidates = st.locked, 0, None
-        if near:
-            (lx, ly, lz), _, (l1, l2, l3), _ = lock_onto_cylinder(
-                c1, c2, c3, k, 1.0 if z >= 0 else -1.0, cfg.lock_refine_steps)
-            res = (l1 - c1) ** 2 + (l2 - c2) ** 2 + (l3 - c3) ** 2
-            if cfg.lock_follow:
-                # the track's own place on the cylinder, if the cosines fit there too
-                f, fres, moved = follow_on_cylinder(*start, c1, c2, c3, k, FOLLOW_STEPS,
-                                                    FOLLOW_CONVERGED, FOLLOW_EXACT,
-                                                    FOLLOW_POLISH_STEPS)
-                if fres <= cfg.costol and moved < FOLLOW_CONVERGED:
-                    (lx, ly, lz), res = f, fres
-            fits = stay = res <= cfg.costol
-            if was_locked:
-                plus, minus, _ = exit_points(x, y, z, c1, c2, c3, k)
-                if stay and cfg.exit_distance is not None:
-                    stay = max(abs(math.hypot(plus[0], plus[1]) - 1.0),
-                               abs(math.hypot(minus[0], minus[1]) - 1.0)) <= cfg.exit_distance
-            if fits and not stay:  # the candidates are far, but the point still fits
-                st.leaving += 1
-                # not yet, if the prediction and the point on the cylinder stay where the track
-                # is: one frame's noise is no exit (a crossing that goes on, or a point that
-                # jumped away, says the camera has left)
-                stay = (st.leaving < cfg.exit_frames and abs(d_pred) <= cfg.exit_distance
-                        and (lx - start[0]) ** 2 + (ly - start[1]) ** 2 + (lz - start[2]) ** 2
-                        <= HOLD_WITHIN ** 2)
-            else:
-                st.leaving = 0
-            if stay:
-                st.locked, st.pos = True, (lx, ly, lz)
-                self._coast_one(pred)
-                return self._estimate_one(st.pos, b, "lock", 0, None)
-            st.locked, st.leaving = False, 0
-        if near and was_locked:
-            # without a velocity, the side the track came from: the last estimate the motion
-            # model learned (or the reset position), not the point on the cylinder
-            toward = pred if st.vel is not None else st.smooth
-            new, flags, candidates = self._exit_one(plus, minus, (x, y, z), (c1, c2, c3), toward,
-                                                    C_true_world)
-            event = "exit"
-            self._coast_one(pred)
-        else:
-            nx, ny, nz, _, _, Z = basic_iteration(*start, c1, c2, c3, k, cfg.jclip,
-                                                  cfg.newton_steps, cfg.max_newton_step, False)
-            new = (nx, ny, nz)
-            if Z < 0.0:
-                flags |= NEGATIVE_Z
-            if not (abs(nx) + abs(ny) + abs(nz) < DIVERGED_AT):  # also catches NaN
-                new, flags = start, flags | DIVERGED
-            if near:
-                event = "lock-rejected"
-                self._coast_one(pred)
-            else:
-                event = "basic"
-                if not cfg.lock or abs(math.hypot(nx, ny) - 1.0) > cfg.learn_distance:
-                    self._learn_one(new, pred)
-                else:
-                    self._coast_one(pred)
-        st.pos = new
-        return self._estimate_one(new, b, event, flags, candidates)
-
-    def _exit_one(self, plus, minus, at, c, pred, C_true_world):
-        """Polish both candidates, drop implausible ones and choose.
-
-        Returns (position, flags, (plus, minus) polished)."""
-        cfg, k = self.config, self._k
-        pol = (*c, k, cfg.jclip, cfg.exit_refine_steps, cfg.max_newton_step)
-        plus, minus = polish(plus, *pol), polish(minus, *pol)
-        if cfg.exit_selection == "oracle":
-            target = tuple(self.cylinder.to_canonical(np.asarray(C_true_world, float)).tolist())
-        else:
-            target = pred
-        jump2 = cfg.max_exit_jump ** 2
-        best, best_d = None, math.inf
-        for cand in (plus, minus):
-            if sum((a - b) ** 2 for a, b in zip(cand, at)) < jump2:
-                d = sum((a - t) ** 2 for a, t in zip(cand, target))
-                if d < best_d:
-                    best, best_d = cand, d
-        if best is not None:
-            return best, 0, (plus, minus)
-        new = basic_iteration(*target, *c, k, cfg.jclip, cfg.newton_steps, cfg.max_newton_step)[:3]
-        if not (abs(new[0]) + abs(new[1]) + abs(new[2]) < DIVERGED_AT):
-            return tuple(target), DIVERGED, (plus, minus)
-        return new, 0, (plus, minus)
-
-    def _coast_one(self, pred):
-        if self._one.vel is not None:
-            self._one.smooth = pred
-
-    def _learn_one(self, new, pred):
-        """Alpha-beta update of the motion model with a well-conditioned estimate."""
-        st, cfg = self._one, self.config
-        if st.vel is None:
-            # the first velocity from two consecutive well-conditioned estimates, not from a
-            # guess after a lock or an exit (a wrong one would send the prediction anywhere)
-            if st.learned_at == st.frame - 1:
-                sx, sy, sz = st.smooth
-                st.vel = (new[0] - sx, new[1] - sy, new[2] - sz)
-            st.smooth = new
-            st.learned_at = st.frame
-            return
-        st.learned_at = st.frame
-        a, b = cfg.motion_alpha, cfg.motion_beta
-        r0, r1, r2 = new[0] - pred[0], new[1] - pred[1], new[2] - pred[2]
-        st.smooth = (pred[0] + a * r0, pred[1] + a * r1, pred[2] + a * r2)
-        st.vel = (st.vel[0] + b * r0, st.vel[1] + b * r1, st.vel[2] + b * r2)
-
-    def _to_world_one(self, p):
-        (ox, oy, oz), (ex, ey, ez) = self._origin, self._axes
-        x, y, z = p
-        return (ox + x * ex[0] + y * ey[0] + z * ez[0],
-                oy + x * ex[1] + y * ey[1] + z * ez[1],
-                oz + x * ex[2] + y * ey[2] + z * ez[2])
-
-    def _estimate_one(self, pos, bearings, event, flags, candidates) -> Estimate:
-        C = self._to_world_one(pos)
-        R = rotation_components(bearings, C, self._points_list)
-        cand = None
-        if candidates is not None:
-            cand = np.array([self._to_world_one(candidates[0]), self._to_world_one(candidates[1])])
-        state = LOCKED if self._one.locked else UNLOCKED
-        return Estimate(np.array(C), np.array(R), state, cand, event, flags)
-
-    # -- N tracks, (N,) arrays -----------------------------------------------------------------
+    # -- the state machine of Appendix A on (N,) arrays ----------------------------------------
     def _step_batch(self, bearings_cam, C_true_world) -> Estimate:
-        cfg, k, st = self.config, self._k, self._batch
-        n = len(st["pos"])
+        """One frame for all N tracks: the branching of Appendix A as masks (module docstring)."""
+        cfg, k, motion = self.config, self._k, self.motion
+        n = len(self._pos_can)
         B = check_bearings(bearings_cam, batch=True)
         if len(B) != n:
             raise TrackError(f"bearings_cam has {len(B)} frames but the tracker was reset with "
@@ -460,21 +361,15 @@ class RieckTracker:
         c1 = b2x * b3x + b2y * b3y + b2z * b3z
         c2 = b3x * b1x + b3y * b1y + b3z * b1z
         c3 = b1x * b2x + b1y * b2y + b1z * b2z
-        pos = st["pos"]
+        pos = self._pos_can
         flags = np.zeros(n, np.int64)
         event = np.zeros(n, np.int8)  # index into _EVENTS
         in_plane = eta_squared(c1, c2, c3) < ETA2_MIN
-        have = st["have_vel"]
-        pred = np.where(have[:, None], st["smooth"] + st["vel"], pos)
-        away = have & (np.sum((pred - pos) ** 2, axis=1) > cfg.max_exit_jump ** 2)
-        if np.any(away):  # coasted away from the estimates: restart from the last estimate
-            have = have & ~away
-            st["smooth"][away] = pos[away]
-            pred[away] = pos[away]
+        pred = motion.predict(pos)  # the motion model's prediction for this frame
         start = pred if cfg.predict else pos
         d_now = np.hypot(pos[:, 0], pos[:, 1]) - 1.0
         d_pred = np.hypot(start[:, 0], start[:, 1]) - 1.0
-        was_locked = st["locked"].copy()
+        was_locked = self._locked.copy()
         near = (was_locked | (np.abs(d_now) <= cfg.close) | (np.abs(d_pred) <= cfg.close)
                 | (d_now * d_pred < 0.0)) & ~in_plane & cfg.lock
         new = pos.copy()
@@ -488,7 +383,7 @@ class RieckTracker:
             (lx, ly, lz), _, (l1, l2, l3), _ = lock_onto_cylinder(
                 c1[idx], c2[idx], c3[idx], k, side[idx], cfg.lock_refine_steps)
             res = (l1 - c1[idx]) ** 2 + (l2 - c2[idx]) ** 2 + (l3 - c3[idx]) ** 2
-            if cfg.lock_follow:  # as in _step_one
+            if cfg.lock_follow:  # the track's own place on the cylinder, if the cosines fit
                 ref = start[idx]
                 (fx, fy, fz), fres, moved = follow_on_cylinder(ref[:, 0], ref[:, 1], ref[:, 2],
                                                                c1[idx], c2[idx], c3[idx], k,
@@ -509,16 +404,20 @@ class RieckTracker:
                     far = np.maximum(np.abs(np.hypot(plus[0], plus[1]) - 1.0),
                                      np.abs(np.hypot(minus[0], minus[1]) - 1.0)) > cfg.exit_distance
                     stay[held] &= ~far
-            fail = fits & ~stay  # as in _step_one
-            st["leaving"][idx[fail]] += 1
-            st["leaving"][idx[~fail]] = 0
+            fail = fits & ~stay  # the candidates are far, but the point still fits
+            leaving = self._leaving
+            leaving[idx[fail]] += 1
+            leaving[idx[~fail]] = 0
             if np.any(fail):
                 moved2 = ((lx - start[idx, 0]) ** 2 + (ly - start[idx, 1]) ** 2
                           + (lz - start[idx, 2]) ** 2)
-                stay |= (fail & (st["leaving"][idx] < cfg.exit_frames)
+                # not yet, if the prediction and the point on the cylinder stay where the track
+                # is: one frame's noise is no exit (a crossing that goes on, or a point that
+                # jumped away, says the camera has left)
+                stay |= (fail & (leaving[idx] < cfg.exit_frames)
                          & (np.abs(d_pred[idx]) <= cfg.exit_distance)
                          & (moved2 <= HOLD_WITHIN ** 2))
-            st["leaving"][idx[~stay]] = 0
+            leaving[idx[~stay]] = 0
             j = idx[stay]
             new[j] = np.stack([lx[stay], ly[stay], lz[stay]], axis=1)
             locked_now[j] = True
@@ -529,7 +428,9 @@ class RieckTracker:
             if j.size:
                 plus = tuple(p[leave] for p in plus)
                 minus = tuple(p[leave] for p in minus)
-                toward = np.where(have[:, None], pred, st["smooth"])  # as in _step_one
+                # without a velocity, the side the track came from: the last estimate the
+                # motion model learned (or the reset position), not the point on the cylinder
+                toward = np.where(motion.have_vel[:, None], pred, motion.smooth_can)
                 new[j], flags[j], (pp, mm) = self._exit_batch(j, plus, minus, pos, (c1, c2, c3),
                                                               toward, C_true_world)
                 event[j] = _EVENTS.index("exit")
@@ -556,31 +457,18 @@ class RieckTracker:
                               if cfg.lock else True)
             learn[j[far]] = True
 
-        # Motion model: learn from basic-iteration estimates outside the band, else coast; the
-        # first velocity from two consecutive such estimates.
-        st["frame"] += 1
-        begin = learn & ~have
-        first = begin & (st["learned_at"] == st["frame"] - 1)
-        st["vel"][first] = new[first] - st["smooth"][first]
-        st["smooth"][begin] = new[begin]
-        st["learned_at"][learn] = st["frame"]
-        more = learn & have
-        r = new[more] - pred[more]
-        st["smooth"][more] = pred[more] + cfg.motion_alpha * r
-        st["vel"][more] += cfg.motion_beta * r
-        coast = ~learn & have & ~in_plane
-        st["smooth"][coast] = pred[coast]
-        st["have_vel"] = have | first
+        # Motion model: learn from basic-iteration estimates outside the band, else coast.
+        motion.update(new, pred, learn, ~in_plane)
 
         flags[in_plane] |= IN_PLANE
         event[in_plane] = _EVENTS.index("coast")
-        st["locked"] = np.where(in_plane, was_locked, locked_now)
-        st["pos"] = new
+        self._locked = np.where(in_plane, was_locked, locked_now)
+        self._pos_can = new
         C = self.cylinder.to_world(new)
         rows = rotation_components(bc, tuple(np.ascontiguousarray(C[:, i]) for i in range(3)),
                                    self._points_list)
         R = np.stack([np.stack(r, axis=-1) for r in rows], axis=-2)
-        state = np.where(st["locked"], LOCKED, UNLOCKED)
+        state = np.where(self._locked, LOCKED, UNLOCKED)
         return Estimate(C, R, state, candidates, _EVENT_NAMES[event], flags)
 
     def _exit_batch(self, j, plus, minus, pos, c, pred, C_true_world):

@@ -62,29 +62,21 @@ def test_estimate_transforms_with_the_world():
         assert ea.state == eb.state and ea.event == eb.event
 
 
-def test_scalar_and_batched_calls_agree():
+def test_one_track_gets_one_tracks_shapes_and_types():
     cyl = DangerCylinder(PAPER)
-    paths = [straight_crossing(cyl, np.random.default_rng(s), 0.02 + 0.001 * s, frames_after=15)
-             for s in range(40)]
-    F = min(len(p.C_world) for p in paths)
-    C = np.stack([p.C_world[-F:] for p in paths], axis=1)            # (F, N, 3)
-    R = np.stack([p.R_world_cam[-F:] for p in paths], axis=1)
-    B = bearings(PAPER, C, R)
-    batch = RieckTracker(PAPER)
-    batch.reset(C[0])
-    singles = [RieckTracker(PAPER) for _ in paths]
-    for trk, c0 in zip(singles, C[0]):
-        trk.reset(c0)
+    cr = straight_crossing(cyl, np.random.default_rng(11), 0.02)
+    B = bearings(PAPER, cr.C_world, cr.R_world_cam)
+    trk = RieckTracker(PAPER)
+    trk.reset(cr.C_world[0])
+    assert trk.n_tracks is None
     events = set()
-    for f in range(1, F):
-        eb = batch.step(B[f])
-        for i, trk in enumerate(singles):
-            e = trk.step(B[f, i])
-            assert np.allclose(e.C_world, eb.C_world[i], atol=1e-9), (f, i, e.event)
-            assert np.allclose(e.R_world_cam, eb.R_world_cam[i], atol=1e-9)
-            assert e.state == eb.state[i] and e.event == eb.event[i]
-            events.add(e.event)
-    assert {"basic", "lock", "exit"} <= events  # every branch was exercised
+    for b in B[1:]:
+        e = trk.step(b)
+        assert e.C_world.shape == (3,) and e.R_world_cam.shape == (3, 3)
+        assert type(e.state) is str and type(e.event) is str and type(e.flags) is int
+        assert (e.candidates is None) == (e.event != "exit")
+        events.add(e.event)
+    assert {"basic", "lock", "exit"} <= events
 
 
 def test_exit_reports_both_candidates_and_unlocks():
@@ -204,30 +196,26 @@ def test_the_first_velocity_comes_from_two_consecutive_well_conditioned_estimate
     trk = RieckTracker(PAPER)
     trk.reset(C + 1e-7)
     trk.step(B[0])
-    assert trk._one.vel is None  # one estimate (after a reset, a lock or an exit) is not enough
-    trk.step(B[1])
-    assert trk._one.vel is not None and np.allclose(trk._one.vel, 0.0, atol=1e-9)
+    assert not trk.motion.have_vel.any()  # one estimate (after a reset, a lock or an exit) is
+    trk.step(B[1])                        # not enough
+    assert trk.motion.have_vel.all() and np.allclose(trk.motion.vel_can, 0.0, atol=1e-9)
     batch = RieckTracker(PAPER)
     batch.reset(np.stack([C + 1e-7, C - 1e-7]))
     batch.step(np.stack([B[0], B[0]]))
-    assert not batch._batch["have_vel"].any()
+    assert not batch.motion.have_vel.any()
     batch.step(np.stack([B[1], B[1]]))
-    assert batch._batch["have_vel"].all() and np.allclose(batch._batch["vel"], 0.0, atol=1e-9)
+    assert batch.motion.have_vel.all() and np.allclose(batch.motion.vel_can, 0.0, atol=1e-9)
 
 
 def _errors_tracking_static(trk, C, B, batched, velocity=None):
     """Errors of the tracker on frames B of a camera resting at C (world), one track or a batch
     of one; ``velocity`` (canonical, R per frame) replaces the motion model's after the reset."""
-    if batched:
-        trk.reset(C[None])
-        if velocity is not None:
-            trk._batch["vel"][:] = velocity
-            trk._batch["have_vel"][:] = True
-        return [np.linalg.norm(trk.step(b[None]).C_world[0] - C) for b in B]
-    trk.reset(C)
+    trk.reset(C[None] if batched else C)
     if velocity is not None:
-        trk._one.vel = tuple(velocity)
-        trk._one.smooth = tuple(trk.cylinder.to_canonical(C))
+        trk.motion.vel_can[:] = velocity
+        trk.motion.have_vel[:] = True
+    if batched:
+        return [np.linalg.norm(trk.step(b[None]).C_world[0] - C) for b in B]
     return [np.linalg.norm(trk.step(b).C_world - C) for b in B]
 
 
