@@ -109,7 +109,12 @@ class Branches:
     surprise : a best hypothesis whose MAP cost (chi-square, 3 dof) exceeds this no longer
         explains the cosines: the next frame tries every algebraic solution.
     prune : hypotheses less likely than this relative to the best are dropped.
-    merge : two hypotheses closer than this (Mahalanobis, in their summed covariance) merge.
+    tempering : the power of each frame's evidence in the weights (1: Bayes' rule). Two branches
+        that both explain every frame differ only by their prediction errors, which are not the
+        independent draws the evidence assumes; below 1 their weights drift apart more slowly,
+        so one frame's noise does not prune the true branch.
+    merge : two hypotheses closer than this in position and velocity (Mahalanobis, in their
+        summed covariance) merge.
     """
 
     max_hypotheses: int = 4
@@ -117,6 +122,7 @@ class Branches:
     gate: float = 0.3
     surprise: float = 30.0
     prune: float = 1e-5
+    tempering: float = 1.0
     merge: float = 1.0
 
 
@@ -156,7 +162,7 @@ class FilterConfig:
         if not (isinstance(b.max_hypotheses, int) and b.max_hypotheses >= 1):
             raise TrackError(f"Branches.max_hypotheses must be an integer >= 1, "
                              f"got {b.max_hypotheses!r}")
-        for name in ("band", "gate", "surprise", "prune", "merge"):
+        for name in ("band", "gate", "surprise", "prune", "tempering", "merge"):
             _check_positive(f"Branches.{name}", getattr(b, name))
         _check_positive("Start.position_std", self.start.position_std)
         _check_positive("Start.velocity_std", self.start.velocity_std)
@@ -300,22 +306,21 @@ def _modes(dens):
     return split
 
 
-def _replace_marginal(mean, P, u, q_new, var_new):
-    """Moments (M, 6), (M, 6, 6) whose position moves to q_new (M, 3) and whose variance along
-    u becomes var_new, the other components following through the joint covariance."""
-    dp = q_new - mean[:, :3]
+def _replace_position_moments(mean, P, p_new, Ppp_new):
+    """Moments (M, 6), (M, 6, 6) whose position marginal becomes N(p_new, Ppp_new) while the
+    velocity keeps its regression on the position (the conditional of v given p)."""
     Ppp = P[:, :3, :3]
-    reg = np.linalg.solve(Ppp, np.swapaxes(P[:, 3:, :3], -1, -2))       # Ppp^-1 Ppv
+    G = np.linalg.solve(Ppp, P[:, :3, 3:])                  # Ppp^-1 Ppv: v's regression on p
+    Gt = np.swapaxes(G, -1, -2)
     mean = mean.copy()
-    mean[:, :3] = q_new
-    mean[:, 3:] += np.einsum("mji,mj->mi", reg, dp)
-    hu = np.zeros((len(u), 6))
-    hu[:, :3] = u
-    Ph = np.einsum("mij,mj->mi", P, hu)
-    A = np.einsum("mi,mi->m", hu, Ph)
-    scale = (var_new - A) / (A * A)
-    P = P + scale[:, None, None] * Ph[:, :, None] * Ph[:, None, :]
-    return mean, 0.5 * (P + np.swapaxes(P, -1, -2))
+    mean[:, 3:] += np.einsum("mij,mj->mi", Gt, p_new - mean[:, :3])
+    mean[:, :3] = p_new
+    out = np.empty_like(P)
+    out[:, :3, :3] = Ppp_new
+    out[:, 3:, :3] = Gt @ Ppp_new
+    out[:, :3, 3:] = np.swapaxes(out[:, 3:, :3], -1, -2)
+    out[:, 3:, 3:] = P[:, 3:, 3:] - Gt @ P[:, :3, 3:] + Gt @ Ppp_new @ G
+    return mean, 0.5 * (out + np.swapaxes(out, -1, -2))
 
 
 class FilterTracker:
@@ -424,7 +429,7 @@ class FilterTracker:
         p_hat, f = _map_position(p0, prior_m[:, :3], Pinv, c_meas[tr], W[tr], k, cfg.iterations)
         post_m, post_P, loglik, Hp = self._update_moments(p_hat, f, prior_m, prior_P,
                                                           c_meas[tr], S_c[tr])
-        logw = st["logw"][tr, par] + loglik
+        logw = st["logw"][tr, par] + cfg.branches.tempering * loglik
         tr, par, post_m, post_P, logw, f = self._weak_posterior(
             tr, par, post_m, post_P, logw, f, Hp, prior_m, prior_P, Pinv, c_meas, W)
 
@@ -539,30 +544,34 @@ class FilterTracker:
                                                 self._k, span)
         split = _modes(dens)
         G = dens.shape[1]
-        cols = np.arange(G)[None, :]
-        pieces = [(np.ones_like(dens, bool), np.zeros(len(near)))]
         two = split >= 0
-        if np.any(two):
-            left = cols < split[:, None]
-            pieces = [(np.where(two[:, None], left, True), None), (~left, None)]
+        # one piece per hypothesis, or two where the profile splits: the left piece replaces
+        # the hypothesis, the right one becomes a new hypothesis with the same parent
+        left = np.arange(G)[None, :] < np.where(two, split, G)[:, None]
+        pieces = [(np.arange(len(near)), left), (np.nonzero(two)[0], ~left)]
         extra = []
         total = dens.sum(axis=1)
         mean0, P0, logw0 = mean.copy(), P.copy(), logw.copy()
-        for piece, (mask, _) in enumerate(pieces):
-            rows = np.arange(len(near)) if piece == 0 else np.nonzero(two)[0]
+        for piece, (rows, mask) in enumerate(pieces):
+            if rows.size == 0:
+                continue
             w = np.where(mask[rows], dens[rows], 0.0)
             mass = w.sum(axis=1)
             w = w / mass[:, None]
-            mu = np.einsum("mg,mg->m", w, alpha[rows])
-            var = np.einsum("mg,mg->m", w, (alpha[rows] - mu[:, None]) ** 2)
-            var += (2.0 * span[rows] / (G - 1)) ** 2 / 12.0            # the grid's own spread
-            # the valley point at mu (linear interpolation between grid points)
-            x = (mu / span[rows] + 1.0) * 0.5 * (G - 1)
-            i0 = np.clip(np.floor(x).astype(int), 0, G - 2)
-            t = (x - i0)[:, None]
-            qm = q[rows, i0] * (1 - t) + q[rows, i0 + 1] * t
             j = near[rows]
-            m_new, P_new = _replace_marginal(mean0[j], P0[j], u[rows], qm, var)
+            # the valley's points under the profile: their mean and spread, which bends with
+            # the valley (a straight ellipsoid along u alone would miss the truth across it)
+            qbar = np.einsum("mg,mgi->mi", w, q[rows])
+            dq = q[rows] - qbar[:, None, :]
+            spread = np.einsum("mg,mgi,mgj->mij", w, dq, dq)
+            step = 2.0 * span[rows] / (G - 1)
+            ur = u[rows]
+            spread += (step ** 2 / 12.0)[:, None, None] * ur[:, :, None] * ur[:, None, :]
+            Ppp = P0[j, :3, :3]
+            Pu = np.einsum("mij,mj->mi", Ppp, ur)
+            uPu = np.einsum("mi,mi->m", ur, Pu)
+            across = Ppp - Pu[:, :, None] * Pu[:, None, :] / uPu[:, None, None]
+            m_new, P_new = _replace_position_moments(mean0[j], P0[j], qbar, across + spread)
             lw = logw0[j] + np.log(np.maximum(mass / total[rows], 1e-300))
             if piece == 0:
                 mean[j], P[j], logw[j] = m_new, P_new, lw
@@ -596,8 +605,10 @@ class FilterTracker:
                     break
                 merged = False
                 for slot, i in enumerate(kept):
-                    d = mean[j, :3] - mean[i, :3]
-                    Psum = cov[i, :3, :3] + cov[j, :3, :3]
+                    # position and velocity: where two branches meet (a crossing and its
+                    # mirror touching on the cylinder) they move apart again, and stay two
+                    d = mean[j] - mean[i]
+                    Psum = cov[i] + cov[j]
                     if d @ np.linalg.solve(Psum, d) < cfg.merge ** 2:
                         if par[j] != par[i]:  # two branches met: one hypothesis, both weights
                             out_w[t, slot] = np.logaddexp(out_w[t, slot], logw[j])

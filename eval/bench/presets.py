@@ -15,6 +15,10 @@ them the table gives two medians: over the frames they answered (lost frames lef
 over every frame with a lost frame counted as a failure (an infinite error; "inf" when half or
 more are lost).
 
+A second table puts the trackers side by side within 0.01 R of the cylinder: the rule-based
+state machine (``rieck-rules``), the filter (``rieck``) and its offline smoother
+(``rieck+smooth``), with the filter's and the smoother's 95 % covariance coverage.
+
 Two diagnostics of rieck within 0.01 R explain its error there (see
 :func:`eval.metrics.weak_direction_split`): "along u", the median share of the error that lies
 along the weak direction, and "e / |d|", the median error over the camera's distance from the
@@ -61,13 +65,14 @@ def main(argv=None) -> int:
     parser.add_argument("--quality", default="clean", help="render quality (clean or shaded)")
     args = parser.parse_args(argv)
     names = args.presets or scenes.presets()
-    methods = ["rieck", "rieck-basic", *LOCKING, *ALGEBRAIC, *HOLD]
+    methods = ["rieck", "rieck-rules", "rieck-basic", *LOCKING, *ALGEBRAIC, *HOLD]
     cols = ["preset", "frames", "<0.01R", "rieck", "best alg", "ratio", "best +hold", "lost r/h",
             "ratio", "+hold, lost=fail", "ratio", "along u", "e / |d|", ">0.1R rieck", "best alg",
             "best +hold", "grunert-lock", "s"]
     print("| " + " | ".join(cols) + " |")
     print("|" + "---|" * len(cols))
     whole = []  # rieck over the whole run, per preset
+    trackers = []  # the trackers side by side near the cylinder
     for name in names:
         t = time.perf_counter()
         res = run(name, args.out / name, methods, frames=args.frames, quality=args.quality,
@@ -107,6 +112,16 @@ def main(argv=None) -> int:
                _fmt(med(best(ALGEBRAIC, far), far)), _fmt(med(best(HOLD, far), far)),
                _fmt(med("grunert-lock", near)), f"{time.perf_counter() - t:.0f}"]
         print("| " + " | ".join(row) + " |", flush=True)
+        m = ev.metrics["methods"]
+        trackers.append([name, str(int(near.sum())), _fmt(med("rieck-rules", near)),
+                         _fmt(r_near), _fmt(med("rieck+smooth", near)),
+                         _ratio(med("rieck+smooth", near), r_near),
+                         _ratio(r_near, med("rieck-rules", near)),
+                         *(f"{m[k]['covariance_coverage_95']:.1%}"
+                           if m[k].get("covariance_coverage_95") is not None else "-"
+                           for k in ("rieck", "rieck+smooth")),
+                         *(str(m[k]["ghost_events"]) for k in ("rieck-rules", "rieck",
+                                                                "rieck+smooth"))])
         e = ev.errors["rieck"]
         p = e.position / ev.radius
         whole.append([name, str(ev.metrics["methods"]["rieck"]["ghost_events"]),
@@ -118,6 +133,13 @@ def main(argv=None) -> int:
           "0.01 R by rieck / by that variant; lost=fail: lost frames counted as failures; "
           "along u, e / |d|: rieck's error near the cylinder along the weak direction and over "
           "the distance to the cylinder; s: seconds for the preset")
+    print()
+    print("The trackers within 0.01 R of the cylinder (median position error / R)")
+    print("| preset | frames | rieck-rules | rieck | rieck+smooth | smooth / rieck | "
+          "rieck / rules | cov95 rieck | cov95 smooth | ghosts rules / rieck / smooth |")
+    print("|---|---|---|---|---|---|---|---|---|---|")
+    for row in trackers:
+        print("| " + " | ".join(row[:9]) + " | " + " / ".join(row[9:]) + " |")
     print()
     print("rieck over the whole run (position error / R)")
     print("| preset | ghost events | frames > 0.1 R | p95 | worst | lost |")
