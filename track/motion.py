@@ -27,7 +27,7 @@ class ConstantVelocity:
     process_noise : q, the standard deviation of the acceleration per axis, in R per frame^2.
     """
 
-    process_noise: float = 2e-3
+    process_noise: float = 3e-3
 
     def __post_init__(self):
         q = self.process_noise
