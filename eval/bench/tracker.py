@@ -143,7 +143,7 @@ def time_filter(points, n_frames, rng):
     cyl = DangerCylinder(points)
     cfg = FilterConfig(measurement=MeasurementModel(bearing_noise_rad=1e-5))
     rows = []
-    for label, rho in (("far from the cylinder (rho = 1.5 R)", 1.5), ("on the cylinder", 1.0)):
+    for label, rho in (("far from the cylinder (1.5 R)", 1.5), ("on the cylinder", 1.0)):
         phi = np.linspace(0.0, 1.0, n_frames)
         Cp = cyl.to_world(np.stack([rho * np.cos(phi), rho * np.sin(phi), 2.0 + 0 * phi], axis=1))
         Bp = bearings(points, Cp, look_at(Cp, cyl.center_world, cyl.axis_world))
@@ -154,7 +154,7 @@ def time_filter(points, n_frames, rng):
             t0 = time.perf_counter()
             trk.step(Bp[i])
             ts.append(time.perf_counter() - t0)
-        rows.append((f"rieck (filter): step {label}", 1e6 * np.median(ts)))
+        rows.append((f"rieck: filter step {label}", 1e6 * np.median(ts)))
     return rows
 
 
