@@ -1,17 +1,19 @@
-"""Benchmark of Rieck's tracker against the peers, printed as tables.
+"""Benchmark of Rieck's trackers against the peers, printed as tables.
 
     python -m eval.bench.tracker [--frames 3000] [--batch 100000] [--crossings 1000]
 
 1. Time per frame from Python, on the same exact frames of the paper's layout (heights 1-4 R,
-   camera looking at the tags): the tracker's step (position and orientation) on each path of
-   its state machine, beside cv2.solveP3P (P3P, AP3P) and poselib.p3p called once per frame.
-2. The batched step at N tracks: microseconds per track.
+   camera looking at the tags): the state machine's step (``rieck-rules``, position and
+   orientation) on each of its paths and the filter's (``rieck``) far from the cylinder and on
+   it, beside cv2.solveP3P (P3P, AP3P) and poselib.p3p called once per frame.
+2. The batched step at N tracks, of both: microseconds per track.
 3. Crossings: share of random straight crossings on the true solution 20 frames after the
-   crossing, per speed band, for the full tracker, the paper's algorithm as printed, and
+   crossing, per speed band, for the state machine, the paper's algorithm as printed, and
    basic-iteration alone.
-4. Cameras moving along the cylinder (on it, or 0.02 R outside), with bearing noise: the
-   cameras' median errors and the share of cameras the track loses at some frame (one of
-   ``--crossings`` / 20 cameras per row).
+4. Cameras moving along the cylinder (on it, or 0.02 R outside), with bearing noise, for the
+   state machine: the cameras' median errors and the share of cameras the track loses at some
+   frame (one of ``--crossings`` / 20 cameras per row). ``python -m eval.bench.motions``
+   measures the filter on such motions and six others.
 Timings are medians over frames, wall-clock, on whatever machine runs this: compare rows of one
 run, not numbers across machines.
 """
@@ -251,15 +253,15 @@ def main(argv=None) -> int:
     print(f"Batched FilterTracker.step (rieck), N = {args.batch:,}: {us:.3f} us per track")
     print()
     configs = [
-        ("rieck (motion exit selection)", TrackerConfig()),
-        ("rieck (oracle exit selection)", TrackerConfig(exit_selection="oracle")),
+        ("rieck-rules (motion exit selection)", TrackerConfig()),
+        ("rieck-oracle (oracle exit selection)", TrackerConfig(exit_selection="oracle")),
         ("paper as printed (no prediction, COSTOL exit)", TrackerConfig.as_printed()),
         ("basic-iteration alone, with prediction", TrackerConfig(lock=False)),
         ("basic-iteration alone, as printed", TrackerConfig(lock=False, predict=False,
                                                              max_newton_step=None)),
     ]
     bands = [(0.01, 0.05), (0.05, 0.10)]
-    noisy = [("rieck", TrackerConfig()),
+    noisy = [("rieck-rules", TrackerConfig()),
              ("paper as printed", TrackerConfig.as_printed()),
              ("basic-iteration alone, with prediction", TrackerConfig(lock=False))]
     print(f"On the true solution 20 frames after a straight crossing ({args.crossings} crossings "
