@@ -49,6 +49,7 @@ class FrameInput:
     usable: bool
     bearings: np.ndarray | None          # (3, 3)
     detections: object | None            # detect.FrameDetections
+    reason: str | None = None            # why the frame is not usable
 
 
 def load_inputs(dataset_dir):
@@ -63,8 +64,14 @@ def load_inputs(dataset_dir):
         raise EvalError(str(exc)) from None
     frames = []
     for d in dets:
-        b = d.bearings_cam(camera)
-        frames.append(FrameInput(d.index, b is not None, b, d))
+        # one frame's bad record (a non-finite centre, say) loses that frame, not the sequence
+        try:
+            b = d.bearings_cam(camera)
+        except DetectError as exc:
+            frames.append(FrameInput(d.index, False, None, d, f"bad detection record: {exc}"))
+            continue
+        frames.append(FrameInput(d.index, b is not None, b, d,
+                                 None if b is not None else "detections unusable"))
     return frames, camera
 
 
@@ -191,7 +198,8 @@ def track_method(name, frames, timestamps, camera, tags, gt, init="tag", smooth=
     for k, f in enumerate(frames):
         ts = timestamps[k]
         if not f.usable:
-            records.append(_estimate_record(f.index, ts, lost_reason="detections unusable"))
+            records.append(_estimate_record(f.index, ts,
+                                            lost_reason=f.reason or "detections unusable"))
             need_init = True
             continue
         try:

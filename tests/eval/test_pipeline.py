@@ -102,3 +102,25 @@ def test_bad_input_is_one_clear_line(tmp_path, capsys, dataset_copy):
     bad_scene.write_text('name = "bad"\n[layout]\nkind = "circle"\nradius_m = -1\n')
     code, err = run_cli(capsys, "run", "--scene", str(bad_scene), "--out", str(tmp_path / "o"))
     assert code == 2 and err.count("\n") == 1 and "Traceback" not in err
+
+
+def test_one_bad_detection_record_loses_that_frame_only(dataset_copy):
+    """A non-finite tag centre in one line of detections.jsonl: that frame is lost with its
+    reason, every other frame is tracked."""
+    import json
+
+    from eval.cli import main
+    from eval.tracking import read_estimates
+
+    path = dataset_copy / "detections.jsonl"
+    lines = path.read_text().splitlines()
+    rec = json.loads(lines[5])
+    first = sorted(rec["tags"])[0]
+    rec["tags"][first]["center_px"] = [float("nan"), 100.0]
+    lines[5] = json.dumps(rec)
+    path.write_text("\n".join(lines) + "\n")
+    assert main(["track", str(dataset_copy), "--methods", "rieck-basic", "--init", "gt",
+                 "--no-progress"]) == 0
+    rows = read_estimates(dataset_copy, "rieck-basic")
+    assert rows[5]["state"] == "lost" and "bad detection record" in rows[5]["reason"]
+    assert all(r["C_world"] is not None for i, r in enumerate(rows) if i != 5)
