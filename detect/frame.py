@@ -36,6 +36,9 @@ class FrameDetections:
         Sorted; see the module docstring.
     usable : bool
         All three control tags seen exactly once.
+    reason : str or None
+        Why the frame could not be searched at all (an unreadable or wrong-sized image); such a
+        frame has no tags and is not usable. Written to the file only when set.
     control_ids : tuple[int, int, int] or None
         Ids of P1, P2, P3 (not written to the file; known from ``tags.json``).
     """
@@ -48,10 +51,11 @@ class FrameDetections:
     duplicate_ids: list[int] = field(default_factory=list)
     usable: bool = False
     control_ids: tuple[int, int, int] | None = None
+    reason: str | None = None
 
     def to_json(self) -> dict:
         """The frame's line of ``detections.jsonl``."""
-        return {
+        out = {
             "index": int(self.index),
             "image": str(self.image),
             "tags": {str(i): self.tags[i].to_json() for i in sorted(self.tags)},
@@ -60,6 +64,9 @@ class FrameDetections:
             "duplicate_ids": [int(i) for i in self.duplicate_ids],
             "usable": bool(self.usable),
         }
+        if self.reason is not None:
+            out["reason"] = str(self.reason)
+        return out
 
     @classmethod
     def from_json(cls, obj: dict, *, family: str = "tag36h11",
@@ -70,7 +77,8 @@ class FrameDetections:
                    unexpected_ids=list(obj.get("unexpected_ids", [])),
                    duplicate_ids=list(obj.get("duplicate_ids", [])),
                    usable=bool(obj["usable"]),
-                   control_ids=tuple(control_ids) if control_ids is not None else None)
+                   control_ids=tuple(control_ids) if control_ids is not None else None,
+                   reason=None if obj.get("reason") is None else str(obj["reason"]))
 
     def bearings_cam(self, camera: Camera) -> np.ndarray | None:
         """(3, 3) unit bearings of P1, P2, P3 (rows), or None when the frame is not usable."""

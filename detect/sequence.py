@@ -14,7 +14,8 @@ Writes ``DIR/detections.jsonl`` atomically, one line per frame::
     {"index": int, "image": str,
      "tags": {"<id>": {"center_px": [u, v], "corners_px": [[u, v] x 4],
                        "decision_margin": float, "hamming": int}},
-     "missing_ids": [...], "unexpected_ids": [...], "duplicate_ids": [...], "usable": bool}
+     "missing_ids": [...], "unexpected_ids": [...], "duplicate_ids": [...], "usable": bool,
+     "reason": str}  # reason: only on a frame whose image could not be read or has the wrong size
 
 in OpenCV's pixel convention, corners in :data:`detect.detection.CORNER_ORDER`.
 """
@@ -192,8 +193,9 @@ def detect_frames(dataset: Dataset, *, backend: str = "apriltag", options: dict 
                   progress: bool = False):
     """Yield :class:`FrameDetections` for each frame of ``dataset``, in order.
 
-    Per-frame problems with tags (missing, duplicated, foreign) are statuses; an image that
-    cannot be read, or whose size is not the camera's, raises :class:`DetectError`. With lens
+    Per-frame problems are statuses: tags missing, duplicated or foreign, and an image that
+    cannot be read or whose size is not the camera's (a frame with no tags, not usable, its
+    ``reason`` saying what was wrong). With lens
     distortion, tags are detected in the undistorted image (see :class:`Rectifier`). With
     ``regions``, frames after the first are searched around the previous frame's tags only
     (see :class:`detect.roi.RoiDetector`; the whole frame at least every ``full_every``).
@@ -211,10 +213,16 @@ def detect_frames(dataset: Dataset, *, backend: str = "apriltag", options: dict 
     cam = dataset.camera
     rectifier = Rectifier(cam) if cam.has_distortion else None
     for index, rel in frames:
-        image = read_gray_image(dataset.root / rel)
-        if image.shape != (cam.height, cam.width):
-            raise DetectError(f"{dataset.root / rel} is {image.shape[1]}x{image.shape[0]} but "
-                              f"camera.json says {cam.width}x{cam.height}")
+        try:
+            image = read_gray_image(dataset.root / rel)
+            if image.shape != (cam.height, cam.width):
+                raise DetectError(f"{dataset.root / rel} is {image.shape[1]}x{image.shape[0]} "
+                                  f"but camera.json says {cam.width}x{cam.height}")
+        except DetectError as exc:
+            frame = classify_frame(index, rel, [], control_ids, known)
+            frame.reason = str(exc)
+            yield frame
+            continue
         if rectifier is not None:
             found = rectifier.detect(image, detectors)
         else:
@@ -253,17 +261,24 @@ def detect_sequence(dataset_dir, *, backend: str = "apriltag", options: dict | N
         Where to write; default ``dataset_dir/detections.jsonl``.
 
     Returns the path written. The file appears only when every frame is done (written to a
-    temporary file, then renamed).
+    temporary file, then renamed). A frame whose image cannot be read is recorded as not usable
+    with its ``reason``; when no frame's image can be read, :class:`DetectError` names the first.
     """
     dataset = read_dataset(dataset_dir)
     out = Path(output) if output is not None else dataset.root / DETECTIONS_FILE
     tmp = out.with_name(out.name + ".tmp")
     try:
+        n, failed = 0, []
         with open(tmp, "w") as f:
             for frame in detect_frames(dataset, backend=backend, options=options,
                                        preset=preset, regions=regions, full_every=full_every,
                                        progress=progress):
+                n += 1
+                if frame.reason is not None:
+                    failed.append(frame.reason)
                 f.write(json.dumps(frame.to_json(), separators=(",", ":")) + "\n")
+        if n and len(failed) == n:
+            raise DetectError(f"no frame's image could be read: {failed[0]}")
         os.replace(tmp, out)
     finally:
         if tmp.exists():

@@ -297,7 +297,10 @@ def _run_detect(args) -> int:
                           output=args.output)
     frames = read_detections(args.dir, out)
     usable = sum(f.usable for f in frames)
-    print(f"wrote {out}: {len(frames)} frames, {usable} usable, {len(frames) - usable} not")
+    unreadable = sum(f.reason is not None for f in frames)
+    extra = f" ({unreadable} with an image that could not be read)" if unreadable else ""
+    print(f"wrote {out}: {len(frames)} frames, {usable} usable, {len(frames) - usable} not"
+          + extra)
     return 0
 
 

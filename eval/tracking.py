@@ -71,7 +71,7 @@ def load_inputs(dataset_dir):
             frames.append(FrameInput(d.index, False, None, d, f"bad detection record: {exc}"))
             continue
         frames.append(FrameInput(d.index, b is not None, b, d,
-                                 None if b is not None else "detections unusable"))
+                                 None if b is not None else (d.reason or "detections unusable")))
     return frames, camera
 
 

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from detect import (Camera, DetectError, check_gray_image, detect_sequence, make_detector,
-                    read_dataset, read_gray_image)
+                    read_dataset, read_detections, read_gray_image)
 
 
 @pytest.mark.parametrize("image,message", [
@@ -117,16 +117,31 @@ def test_bad_dataset_folders_are_clear_errors(tmp_path, dataset_dir):
         read_dataset(bad_tags)
 
 
-def test_an_unreadable_or_wrong_sized_frame_stops_the_run_and_leaves_no_output(tmp_path,
-                                                                             dataset_dir):
+def test_an_unreadable_or_wrong_sized_frame_is_lost_with_its_reason_and_the_run_goes_on(
+        tmp_path, dataset_dir):
     broken = tmp_path / "broken"
     shutil.copytree(dataset_dir, broken)
     (broken / "detections.jsonl").unlink(missing_ok=True)
     (broken / "images" / "000002.png").write_bytes(b"\x89PNG truncated")
-    with pytest.raises(DetectError, match="000002.png could not be decoded"):
+    cv2.imwrite(str(broken / "images" / "000003.png"), np.zeros((240, 320), np.uint8))
+    out = detect_sequence(broken, progress=False)
+    frames = read_detections(broken, out)
+    by_index = {f.index: f for f in frames}
+    assert "000002.png could not be decoded" in by_index[2].reason
+    assert "is 320x240 but camera.json says 640x480" in by_index[3].reason
+    for i in (2, 3):
+        assert not by_index[i].usable and not by_index[i].tags
+    others = [f for f in frames if f.index not in (2, 3)]
+    assert others and all(f.usable and f.reason is None for f in others)
+
+
+def test_a_folder_whose_images_all_fail_is_an_error_and_leaves_no_output(tmp_path, dataset_dir):
+    broken = tmp_path / "broken"
+    shutil.copytree(dataset_dir, broken)
+    (broken / "detections.jsonl").unlink(missing_ok=True)
+    for png in (broken / "images").glob("*.png"):
+        png.write_bytes(b"\x89PNG truncated")
+    with pytest.raises(DetectError, match="no frame's image could be read: .*could not be decoded"):
         detect_sequence(broken, progress=False)
     assert not (broken / "detections.jsonl").exists()
     assert not (broken / "detections.jsonl.tmp").exists()
-    cv2.imwrite(str(broken / "images" / "000002.png"), np.zeros((240, 320), np.uint8))
-    with pytest.raises(DetectError, match="is 320x240 but camera.json says 640x480"):
-        detect_sequence(broken, progress=False)
