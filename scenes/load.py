@@ -41,24 +41,31 @@ def presets() -> list[str]:
 def load(scene: str | os.PathLike | dict) -> Scene:
     """Load a scene from a preset name, a TOML file path, or a parsed dict; validate it.
 
-    Raises :class:`SceneError` naming the field that is missing, unknown or impossible.
+    A name is a path when it ends in ``.toml`` or holds a path separator, and a preset
+    otherwise (so a folder or file named like a preset in the working directory does not hide
+    the preset; write ``./default`` for it). Raises :class:`SceneError` naming the field that is
+    missing, unknown or impossible, or saying why the file cannot be read.
     """
     if isinstance(scene, dict):
         return _build(copy.deepcopy(scene), source="<dict>", default_name="scene")
     text = str(scene)
     path = Path(text)
-    if not (path.suffix == ".toml" or os.sep in text or path.exists()):
+    if not (path.suffix == ".toml" or os.sep in text or "/" in text):
         candidate = PRESET_DIR / f"{text}.toml"
         if not candidate.exists():
-            raise SceneError(f"no preset named {text!r} and no such file; presets are: "
-                             f"{', '.join(presets())} (or give a path to a .toml file)")
+            raise SceneError(f"no preset named {text!r}; presets are: {', '.join(presets())} "
+                             "(or give a path to a .toml file, e.g. ./my_scene.toml)")
         path = candidate
+    if path.is_dir():
+        raise SceneError(f"scene {str(path)!r} is a folder; give a preset name or a .toml file")
     if not path.exists():
         raise SceneError(f"scene file {str(path)!r} does not exist")
     try:
         data = tomllib.loads(path.read_text(encoding="utf-8"))
     except tomllib.TOMLDecodeError as exc:
         raise SceneError(f"{path}: not valid TOML: {exc}") from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise SceneError(f"scene file {str(path)!r} cannot be read as UTF-8 text: {exc}") from None
     source = f"preset {path.stem!r}" if path.parent == PRESET_DIR else str(path)
     return _build(data, source=source, default_name=path.stem)
 

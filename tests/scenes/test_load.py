@@ -278,3 +278,31 @@ def test_the_scene_as_loaded_reloads_to_the_same_scene(name):
     assert np.array_equal(a.trajectory.R_world_cam, b.trajectory.R_world_cam)
     assert np.array_equal(a.control_points_world, b.control_points_world)
     assert b.config == a.config
+
+
+def test_a_name_is_a_preset_unless_it_looks_like_a_path(tmp_path, monkeypatch):
+    """A folder or file named like a preset in the working directory does not hide it; a path
+    is a name ending in .toml or holding a separator; a folder given as a scene is an error."""
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "default").mkdir()
+    assert scenes.load("default").name == scenes.load(scenes.PRESET_DIR / "default.toml").name
+    with pytest.raises(SceneError, match="is a folder; give a preset name or a .toml file"):
+        scenes.load("./default")
+    (tmp_path / "paper-orbit").write_text("not toml at all [")
+    assert scenes.load("paper-orbit").name == "paper-orbit"
+    with pytest.raises(SceneError, match="no preset named 'mine'"):
+        scenes.load("mine")
+    (tmp_path / "bad.toml").write_bytes(b"\xff\xfe\x00 binary")
+    with pytest.raises(SceneError, match="cannot be read as UTF-8 text"):
+        scenes.load("bad.toml")
+
+
+def test_p3p_render_given_a_folder_as_the_scene_is_a_one_line_error(tmp_path, monkeypatch,
+                                                                      capsys):
+    from eval.cli import main
+
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "default").mkdir()
+    assert main(["render", "--scene", "./default", "--out", "out"]) == 2
+    err = capsys.readouterr().err
+    assert "is a folder" in err and len(err.strip().splitlines()) == 1
