@@ -156,8 +156,11 @@ def _estimate_record(index, timestamp, est=None, error=None, lost_reason=None) -
                 "C_world": None, "R_world_cam": None, "event": None, "candidates": None,
                 "flags": [], "covariance": None, "hypotheses": None, "reason": lost_reason,
                 **({"error": error} if error else {})}
-    from track.estimate import describe_flags
+    from track.estimate import BAD_BEARINGS, describe_flags
 
+    if isinstance(est.flags, (int, np.integer)) and est.flags & BAD_BEARINGS:
+        return _estimate_record(index, timestamp, lost_reason="bearings not finite or not "
+                                "unit length; the tracker did not use the frame")
     cand = est.candidates
     return {
         "index": int(index), "timestamp": float(timestamp), "state": str(est.state),

@@ -98,6 +98,31 @@ def check_bearings(bearings_cam, *, batch: bool | None = None,
     return B
 
 
+def screen_bearings(bearings_cam, *, batch: bool, name: str = "bearings_cam"):
+    """Bearings for a tracker's step: (B, bad), B (N, 3, 3) and bad (N,) bool.
+
+    The shape must be right ((3, 3) for ``batch=False``, (N, 3, 3) for ``batch=True``; else
+    :class:`TrackError`), but a frame whose bearings are not finite or not unit length is not
+    an error: it is marked ``bad`` and its rows are replaced by the axes (three valid, mutually
+    orthogonal bearings), so the tracker can compute on it and then discard the result.
+    """
+    B = np.asarray(bearings_cam, dtype=float)
+    want = (3, 3) if not batch else None
+    if (batch and not (B.ndim == 3 and B.shape[1:] == (3, 3))) or (not batch and B.shape != want):
+        shape = "(N, 3, 3)" if batch else "(3, 3)"
+        raise TrackError(f"{name} must have shape {shape} (rows = unit bearings of P1, P2, P3), "
+                         f"got {B.shape}")
+    B = B.reshape(-1, 3, 3)
+    with np.errstate(invalid="ignore"):
+        norms = np.sqrt(np.einsum("nji,nji->nj", B, B))
+        bad = ~np.all(np.isfinite(B), axis=(1, 2)) | np.any(np.abs(norms - 1.0) > UNIT_TOLERANCE,
+                                                            axis=1)
+    if np.any(bad):
+        B = B.copy()
+        B[bad] = np.eye(3)
+    return B, bad
+
+
 def cosines_from_bearings(bearings_cam: np.ndarray) -> np.ndarray:
     """(..., 3, 3) unit bearings -> (..., 3) cosines (c1, c2, c3) = (b2.b3, b3.b1, b1.b2)."""
     B = np.asarray(bearings_cam, dtype=float)

@@ -13,7 +13,9 @@ LOCKED = "locked"
 IN_PLANE = 1        # eta ~ 0: camera in the control points' plane; frame not used, pose kept
 NEGATIVE_Z = 2      # system (2) gave z^2 < 0; clamped to the plane (z = 0)
 DIVERGED = 4        # the Newton step was not finite; the prediction was kept
-FLAG_NAMES = {IN_PLANE: "in-plane", NEGATIVE_Z: "negative-Z", DIVERGED: "diverged"}
+BAD_BEARINGS = 8    # bearings not finite or not unit length; frame not used, pose kept
+FLAG_NAMES = {IN_PLANE: "in-plane", NEGATIVE_Z: "negative-Z", DIVERGED: "diverged",
+              BAD_BEARINGS: "bad-bearings"}
 
 
 def describe_flags(flags: int) -> tuple[str, ...]:
@@ -60,7 +62,9 @@ class Estimate:
         the cosines did not match: basic-iteration), ``"exit"`` (exit-cylinder), ``"coast"``
         (frame unusable, pose kept).
     flags : int bitmask (or (N,) array) of :data:`IN_PLANE`, :data:`NEGATIVE_Z`,
-        :data:`DIVERGED`; :func:`describe_flags` names them.
+        :data:`DIVERGED`, :data:`BAD_BEARINGS`; :func:`describe_flags` names them. A frame with
+        bad bearings (not finite, not unit) is not used: event ``"coast"``, the position kept
+        and R_world_cam NaN.
     covariance : (3, 3) or (N, 3, 3) world-frame covariance of C_world (world units squared),
         or None for trackers that carry no uncertainty.
     hypotheses : :class:`Hypotheses`, the competing positions other than the one reported, or

@@ -42,11 +42,11 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .conventions import check_bearings, check_control_points, cosines_from_bearings
+from .conventions import check_control_points, cosines_from_bearings, screen_bearings
 from .cosines import cosines, distances, eta_squared, jacobian
 from .cylinder import DangerCylinder
 from .errors import TrackError
-from .estimate import IN_PLANE, LOCKED, UNLOCKED, Estimate, Hypotheses
+from .estimate import BAD_BEARINGS, IN_PLANE, LOCKED, UNLOCKED, Estimate, Hypotheses
 from .exit import exit_points, polish
 from .lock import lock_onto_cylinder
 from .motion import ConstantVelocity
@@ -394,15 +394,15 @@ class FilterTracker:
         if self._state is None:
             raise TrackError("call reset(C_world) before step()")
         st, cfg, k = self._state, self.config, self._k
-        B = check_bearings(bearings_cam, batch=st["batch"])
-        if not st["batch"]:
-            B = B[None]
+        B, bad = screen_bearings(bearings_cam, batch=st["batch"])
         n, H = st["mean"].shape[:2]
         if len(B) != n:
             raise TrackError(f"bearings_cam has {len(B)} frames but the tracker was reset with "
                              f"{n} tracks")
         c_meas = cosines_from_bearings(B)
-        in_plane = eta_squared(c_meas[:, 0], c_meas[:, 1], c_meas[:, 2]) < ETA2_MIN
+        # frames in the points' plane, or with bad bearings, are not used: predict only
+        in_plane = (eta_squared(c_meas[:, 0], c_meas[:, 1], c_meas[:, 2]) < ETA2_MIN) | bad
+        self._bad = bad
         S_c = cosine_covariance(c_meas, self.sigma_rad)
         W = np.linalg.inv(S_c)
 
@@ -444,7 +444,7 @@ class FilterTracker:
         if self._history is not None:
             self._history.append(dict(prior_m=mean_p, prior_P=cov_p, parent=new["parent"],
                                       mean=new["mean"], cov=new["cov"], logw=new["logw"],
-                                      bearings=B))
+                                      bearings=B, bad=bad))
         st.update(mean=new["mean"], cov=new["cov"], logw=new["logw"], surprised=new["surprised"])
         return self._estimate(B, st["mean"], st["cov"], st["logw"], in_plane)
 
@@ -665,6 +665,7 @@ class FilterTracker:
         R = rotation_components(bc, tuple(np.ascontiguousarray(C[:, i]) for i in range(3)),
                                 self._points_list)
         R = np.stack([np.stack(row, axis=-1) for row in R], axis=-2)
+        R[np.concatenate([h["bad"] for h in hist])] = np.nan  # frames not used
         dist = np.abs(np.hypot(xs[:, 0], xs[:, 1]) - 1.0)
         return [Estimate(C[t], R[t], LOCKED if dist[t] <= self.config.close else UNLOCKED,
                          None, "smooth", 0, P_world[t]) for t in range(T)]
@@ -695,7 +696,8 @@ class FilterTracker:
         state = np.where(dist <= self.config.close, LOCKED, UNLOCKED)
         event = np.where(in_plane, "coast", np.where(dist <= self.config.branches.band, "lock",
                                                      "basic"))
-        flags = np.where(in_plane, IN_PLANE, 0).astype(np.int64)
+        flags = np.where(self._bad, BAD_BEARINGS, np.where(in_plane, IN_PLANE, 0)).astype(np.int64)
+        R[self._bad] = np.nan
         # the other hypotheses, most likely first
         others = np.argsort(-logw, axis=1)[:, 1:]
         ow = np.take_along_axis(w, others, axis=1)

@@ -93,11 +93,11 @@ from dataclasses import dataclass
 import numpy as np
 
 from .basic import basic_iteration
-from .conventions import check_bearings, check_control_points
+from .conventions import check_control_points, screen_bearings
 from .cosines import eta_squared
 from .cylinder import DangerCylinder
 from .errors import TrackError
-from .estimate import DIVERGED, IN_PLANE, LOCKED, NEGATIVE_Z, UNLOCKED, Estimate
+from .estimate import BAD_BEARINGS, DIVERGED, IN_PLANE, LOCKED, NEGATIVE_Z, UNLOCKED, Estimate
 from .exit import exit_points, polish
 from .lock import follow_on_cylinder, lock_onto_cylinder
 from .orientation import rotation_components
@@ -338,9 +338,9 @@ class RieckTracker:
         if n is not None:
             return self._step_batch(bearings_cam, C_true_world)
         # one track: the batch of one, returned with one track's shapes and types
-        B = check_bearings(bearings_cam, batch=False)[None]
+        B, _ = screen_bearings(bearings_cam, batch=False)
         C_true = None if C_true_world is None else np.asarray(C_true_world, float).reshape(1, 3)
-        e = self._step_batch(B, C_true)
+        e = self._step_batch(np.asarray(bearings_cam, float)[None], C_true)
         event = str(e.event[0])
         cand = e.candidates[0] if event == "exit" else None
         return Estimate(e.C_world[0], e.R_world_cam[0], str(e.state[0]), cand, event,
@@ -351,7 +351,7 @@ class RieckTracker:
         """One frame for all N tracks: the branching of Appendix A as masks (module docstring)."""
         cfg, k, motion = self.config, self._k, self.motion
         n = len(self._pos_can)
-        B = check_bearings(bearings_cam, batch=True)
+        B, unusable = screen_bearings(bearings_cam, batch=True)
         if len(B) != n:
             raise TrackError(f"bearings_cam has {len(B)} frames but the tracker was reset with "
                              f"{n} tracks")
@@ -364,7 +364,8 @@ class RieckTracker:
         pos = self._pos_can
         flags = np.zeros(n, np.int64)
         event = np.zeros(n, np.int8)  # index into _EVENTS
-        in_plane = eta_squared(c1, c2, c3) < ETA2_MIN
+        # frames in the points' plane, or with bad bearings, are not used: the pose is kept
+        in_plane = (eta_squared(c1, c2, c3) < ETA2_MIN) | unusable
         pred = motion.predict(pos)  # the motion model's prediction for this frame
         start = pred if cfg.predict else pos
         d_now = np.hypot(pos[:, 0], pos[:, 1]) - 1.0
@@ -460,7 +461,8 @@ class RieckTracker:
         # Motion model: learn from basic-iteration estimates outside the band, else coast.
         motion.update(new, pred, learn, ~in_plane)
 
-        flags[in_plane] |= IN_PLANE
+        flags[in_plane & ~unusable] |= IN_PLANE
+        flags[unusable] |= BAD_BEARINGS
         event[in_plane] = _EVENTS.index("coast")
         self._locked = np.where(in_plane, was_locked, locked_now)
         self._pos_can = new
@@ -468,6 +470,7 @@ class RieckTracker:
         rows = rotation_components(bc, tuple(np.ascontiguousarray(C[:, i]) for i in range(3)),
                                    self._points_list)
         R = np.stack([np.stack(r, axis=-1) for r in rows], axis=-2)
+        R[unusable] = np.nan
         state = np.where(self._locked, LOCKED, UNLOCKED)
         return Estimate(C, R, state, candidates, _EVENT_NAMES[event], flags)
 

@@ -34,10 +34,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from .conventions import check_bearings, check_control_points, cosines_from_bearings
+from .conventions import check_control_points, cosines_from_bearings, screen_bearings
 from .cylinder import DangerCylinder
 from .errors import TrackError
-from .estimate import LOCKED, UNLOCKED, Estimate
+from .estimate import BAD_BEARINGS, LOCKED, UNLOCKED, Estimate
 from .lock import lock_onto_cylinder
 from .orientation import rotation_from_bearings
 from .paper import CLOSE, COSTOL
@@ -128,9 +128,7 @@ class SolverTracker:
         """One frame: (3, 3) bearings after a (3,) reset, (N, 3, 3) after an (N, 3) reset."""
         if self._C is None:
             raise TrackError("call reset(C_world) before step()")
-        B = check_bearings(bearings_cam, batch=self._batch)
-        if not self._batch:
-            B = B[None]
+        B, bad = screen_bearings(bearings_cam, batch=self._batch)
         n = len(self._C)
         if len(B) != n:
             raise TrackError(f"bearings_cam has {len(B)} frames but the tracker was reset with "
@@ -140,7 +138,7 @@ class SolverTracker:
             ref = 2 * self._C - self._C_prev
         else:
             ref = self._C
-        k = select_nearest(sol.C_world, sol.valid, ref)
+        k = select_nearest(sol.C_world, sol.valid & ~bad[:, None], ref)  # bad frames: no solution
         rows = np.arange(n)
         if self.max_jump is not None:
             far = np.linalg.norm(sol.C_world[rows, np.maximum(k, 0)] - ref, axis=1) \
@@ -152,21 +150,24 @@ class SolverTracker:
         event = np.where(have, "solve", "coast").astype(object)
         locked = np.zeros(n, bool)
         if self.lock:
-            C_new, R_new, event, locked = self._try_lock(B, C_new, R_new, event)
+            C_new, R_new, event, locked = self._try_lock(B, C_new, R_new, event, bad)
         if not np.all(have):  # keep the previous pose's position; orientation from the bearings
             R_keep = self._rotation(B, self._C)
             R_new = np.where(have[:, None, None] | locked[:, None, None], R_new, R_keep)
         self._C_prev, self._C, self._locked = self._C, C_new, locked
         state = np.where(locked, LOCKED, UNLOCKED)
         event = event.astype(str)
+        R_new = np.where(bad[:, None, None], np.nan, R_new)
+        flags = np.where(bad, BAD_BEARINGS, 0).astype(np.int64)
         if self._batch:
-            return Estimate(C_new.copy(), R_new.copy(), state, None, event, np.zeros(n, np.int64))
-        return Estimate(C_new[0].copy(), R_new[0].copy(), str(state[0]), None, str(event[0]), 0)
+            return Estimate(C_new.copy(), R_new.copy(), state, None, event, flags)
+        return Estimate(C_new[0].copy(), R_new[0].copy(), str(state[0]), None, str(event[0]),
+                        int(flags[0]))
 
     # -- section 5.4's locking -----------------------------------------------------------------
-    def _try_lock(self, B, C_new, R_new, event):
+    def _try_lock(self, B, C_new, R_new, event, bad):
         can = self.cylinder.to_canonical(self._C)
-        near = np.abs(1.0 - np.hypot(can[:, 0], can[:, 1])) <= self.close
+        near = (np.abs(1.0 - np.hypot(can[:, 0], can[:, 1])) <= self.close) & ~bad
         locked = np.zeros(len(B), bool)
         if not np.any(near):
             return C_new, R_new, event, locked

@@ -120,17 +120,11 @@ def test_camera_in_the_plane_is_reported_not_divided_by():
         trk.reset(C)
 
 
-@pytest.mark.parametrize("bad, what", [
-    (np.zeros((2, 3)), "shape"),
-    (np.full((3, 3), np.nan), "NaN"),
-    (np.eye(3) * 2, "unit"),
-    ([[1, 0, 0], [0, 1, 0], [0, 0, 1.1]], "unit"),
-])
-def test_bad_bearings_get_a_clear_error(bad, what):
+def test_bearings_of_the_wrong_shape_get_a_clear_error():
     trk = RieckTracker(PAPER)
     trk.reset([3.0, 0.0, 4.0])
-    with pytest.raises(TrackError, match=what):
-        trk.step(bad)
+    with pytest.raises(TrackError, match="shape"):
+        trk.step(np.zeros((2, 3)))
 
 
 def test_bad_use_gets_a_clear_error():

@@ -5,6 +5,7 @@ import numpy as np
 import pytest
 
 from track import DangerCylinder, TrackError
+from track.estimate import describe_flags
 from track.select import SolverTracker, select_nearest
 from track.synthetic import bearings, points_on_circle, straight_crossing
 
@@ -125,8 +126,10 @@ def test_factories_and_bad_arguments():
     with pytest.raises(TrackError, match="shape"):
         trk.reset(np.zeros(2))
     trk.reset(np.array([0.0, 0.0, 2.0]))
-    with pytest.raises(TrackError):
-        trk.step(np.zeros((3, 3)))
+    with pytest.raises(TrackError, match=r"must have shape \(3, 3\)"):
+        trk.step(np.zeros((2, 3)))
+    e = trk.step(np.zeros((3, 3)))          # not unit: the frame is lost, not an error
+    assert e.event == "coast" and "bad-bearings" in describe_flags(e.flags)
 
 
 def test_a_frame_without_a_nearby_solution_coasts_instead_of_jumping():
