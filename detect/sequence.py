@@ -264,15 +264,21 @@ def detect_sequence(dataset_dir, *, backend: str = "apriltag", options: dict | N
     temporary file, then renamed). A frame whose image cannot be read is recorded as not usable
     with its ``reason``; when no frame's image can be read, :class:`DetectError` names the first.
     """
+    from render.lock import folder_lock
+
     dataset = read_dataset(dataset_dir)
     out = Path(output) if output is not None else dataset.root / DETECTIONS_FILE
+    with folder_lock(out.parent, "p3p detect", DetectError):
+        return _write_detections(dataset, out, backend=backend, options=options, preset=preset,
+                                 regions=regions, full_every=full_every, progress=progress)
+
+
+def _write_detections(dataset, out, **kw) -> Path:
     tmp = out.with_name(out.name + ".tmp")
     try:
         n, failed = 0, []
         with open(tmp, "w") as f:
-            for frame in detect_frames(dataset, backend=backend, options=options,
-                                       preset=preset, regions=regions, full_every=full_every,
-                                       progress=progress):
+            for frame in detect_frames(dataset, **kw):
                 n += 1
                 if frame.reason is not None:
                     failed.append(frame.reason)

@@ -305,17 +305,20 @@ def track_sequence(dataset_dir, methods, init: str = "tag", progress: bool = Tru
                         "rerun p3p detect")
     from tqdm import tqdm
 
+    from render.lock import folder_lock
+
     written = []
-    for name in tqdm(methods, desc="track", unit="method", disable=not progress):
-        records, smoothed = track_method(name, frames, gt.timestamp, camera, tags, gt, init,
-                                         smooth)
-        write_estimates(root / ESTIMATES, name, records)
-        written.append(name)
-        if smoothed is None:
-            remove_estimates(root, smoothed_name(name))
-        else:
-            write_estimates(root / ESTIMATES, smoothed_name(name), smoothed)
-            written.append(smoothed_name(name))
+    with folder_lock(root, "p3p track", EvalError):   # one writer per dataset folder
+        for name in tqdm(methods, desc="track", unit="method", disable=not progress):
+            records, smoothed = track_method(name, frames, gt.timestamp, camera, tags, gt, init,
+                                             smooth)
+            write_estimates(root / ESTIMATES, name, records)
+            written.append(name)
+            if smoothed is None:
+                remove_estimates(root, smoothed_name(name))
+            else:
+                write_estimates(root / ESTIMATES, smoothed_name(name), smoothed)
+                written.append(smoothed_name(name))
     return written
 
 

@@ -33,6 +33,7 @@ from scenes import Scene
 from .errors import RenderError
 from .files import atomic_write_bytes, atomic_write_json, atomic_write_text, remove_stale_temporaries
 from .groundtruth import camera_record, frame_record, tags_record, tum_line
+from .lock import LOCK_NAME, folder_lock
 from .mitsuba_scene import QUALITIES
 from .sensor import add_noise, apply_distortion, distortion_maps, to_gray_uint8
 
@@ -145,7 +146,7 @@ def _prepare(out_dir: Path, job: dict, fingerprint: str, overwrite: bool) -> Non
             _clear(out_dir)
     elif out_dir.is_dir() and any(out_dir.iterdir()):
         if not overwrite and any(out_dir.iterdir()):
-            known = set(DATASET_FILES) | {"images"}
+            known = set(DATASET_FILES) | {"images", LOCK_NAME}
             stray = [p.name for p in out_dir.iterdir() if p.name not in known]
             images = out_dir / "images"
             if stray or (images.is_dir() and any(images.iterdir())) or images.is_file():
@@ -186,8 +187,17 @@ def render_sequence(scene: Scene | str | os.PathLike, out_dir: str | os.PathLike
     threads : Dr.Jit worker threads (default: all cores).
 
     Returns a :class:`RenderResult`. Raises :class:`RenderError` (or :class:`scenes.SceneError`
-    for a bad scene) with a message that says what to change.
+    for a bad scene) with a message that says what to change, also when another process is
+    writing into ``out_dir`` (:mod:`render.lock`).
     """
+    with folder_lock(out_dir, "p3p render", RenderError):
+        return _render_sequence(scene, out_dir, frames=frames, quality=quality,
+                                variant=variant, spp=spp, progress=progress,
+                                overwrite=overwrite, threads=threads, _after_frame=_after_frame)
+
+
+def _render_sequence(scene, out_dir, *, frames, quality, variant, spp, progress, overwrite,
+                     threads, _after_frame) -> RenderResult:
     t_start = time.perf_counter()
     if not isinstance(scene, Scene):
         scene = scenes.load(scene)

@@ -124,3 +124,28 @@ def test_one_bad_detection_record_loses_that_frame_only(dataset_copy):
     rows = read_estimates(dataset_copy, "rieck-basic")
     assert rows[5]["state"] == "lost" and "bad detection record" in rows[5]["reason"]
     assert all(r["C_world"] is not None for i, r in enumerate(rows) if i != 5)
+
+
+def test_p3p_track_refuses_a_folder_another_process_writes(dataset_copy, capsys):
+    """One writer per dataset folder: a live holder's lock refuses p3p track in one line;
+    p3p eval, a reader, needs no lock."""
+    import json
+    import socket
+    import subprocess
+    import sys
+
+    from eval.cli import main
+    from render.lock import LOCK_NAME
+
+    sleeper = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(30)"])
+    try:
+        (dataset_copy / LOCK_NAME).write_text(json.dumps({
+            "host": socket.gethostname(), "pid": sleeper.pid, "command": "p3p render",
+            "started": "2026-01-01 00:00:00"}))
+        assert main(["track", str(dataset_copy), "--methods", "rieck-basic", "--no-progress"]) == 2
+        err = capsys.readouterr().err
+        assert "is being written by p3p render" in err and len(err.strip().splitlines()) == 1
+        assert main(["eval", str(dataset_copy)]) == 0
+    finally:
+        sleeper.kill()
+        sleeper.wait()
