@@ -70,14 +70,9 @@ def check_control_points(points_world, *, name: str = "points_world") -> np.ndar
     return P
 
 
-def check_bearings(bearings_cam, *, batch: bool | None = None,
-                   name: str = "bearings_cam") -> np.ndarray:
-    """Validate unit bearings, (3, 3) or (N, 3, 3), and return them as a float array.
-
-    ``batch=True`` demands the (N, 3, 3) form, ``batch=False`` the (3, 3) form, ``None`` accepts
-    either. Raises :class:`TrackError` naming the problem: wrong shape, NaN or infinity, or a
-    vector whose length is not 1 (normalise pixel rays before calling).
-    """
+def _bearings_of_shape(bearings_cam, batch: bool | None, name: str) -> np.ndarray:
+    """The bearings as a float array, or :class:`TrackError` when the shape is not (3, 3)
+    (``batch=False``), (N, 3, 3) (``batch=True``) or either (``None``)."""
     B = np.asarray(bearings_cam, dtype=float)
     ok_shape = (B.ndim == 2 and B.shape == (3, 3)) if batch is False else \
                (B.ndim == 3 and B.shape[1:] == (3, 3)) if batch is True else \
@@ -86,6 +81,18 @@ def check_bearings(bearings_cam, *, batch: bool | None = None,
         want = {False: "(3, 3)", True: "(N, 3, 3)", None: "(3, 3) or (N, 3, 3)"}[batch]
         raise TrackError(f"{name} must have shape {want} (rows = unit bearings of P1, P2, P3), "
                          f"got {B.shape}")
+    return B
+
+
+def check_bearings(bearings_cam, *, batch: bool | None = None,
+                   name: str = "bearings_cam") -> np.ndarray:
+    """Validate unit bearings, (3, 3) or (N, 3, 3), and return them as a float array.
+
+    ``batch=True`` demands the (N, 3, 3) form, ``batch=False`` the (3, 3) form, ``None`` accepts
+    either. Raises :class:`TrackError` naming the problem: wrong shape, NaN or infinity, or a
+    vector whose length is not 1 (normalise pixel rays before calling).
+    """
+    B = _bearings_of_shape(bearings_cam, batch, name)
     if not np.all(np.isfinite(B)):
         bad = np.argwhere(~np.isfinite(B))[0].tolist()
         raise TrackError(f"{name} contains NaN or infinite values (first at index {bad})")
@@ -106,13 +113,7 @@ def screen_bearings(bearings_cam, *, batch: bool, name: str = "bearings_cam"):
     an error: it is marked ``bad`` and its rows are replaced by the axes (three valid, mutually
     orthogonal bearings), so the tracker can compute on it and then discard the result.
     """
-    B = np.asarray(bearings_cam, dtype=float)
-    want = (3, 3) if not batch else None
-    if (batch and not (B.ndim == 3 and B.shape[1:] == (3, 3))) or (not batch and B.shape != want):
-        shape = "(N, 3, 3)" if batch else "(3, 3)"
-        raise TrackError(f"{name} must have shape {shape} (rows = unit bearings of P1, P2, P3), "
-                         f"got {B.shape}")
-    B = B.reshape(-1, 3, 3)
+    B = _bearings_of_shape(bearings_cam, bool(batch), name).reshape(-1, 3, 3)
     with np.errstate(invalid="ignore"):
         norms = np.sqrt(np.einsum("nji,nji->nj", B, B))
         bad = ~np.all(np.isfinite(B), axis=(1, 2)) | np.any(np.abs(norms - 1.0) > UNIT_TOLERANCE,

@@ -59,8 +59,6 @@ DETECTOR_PIXEL_NOISE_PX = 0.03
 DEFAULT_BEARING_NOISE_RAD = 4e-5
 #: Hypotheses with at least this weight make up the reported covariance.
 SIGNIFICANT = 0.05
-#: 95 % quantile of chi-square with 3 degrees of freedom.
-CHI2_3_95 = 7.814728
 ETA2_MIN = 1e-12
 
 
@@ -656,21 +654,28 @@ class FilterTracker:
             xp[t], Pp[t] = h["prior_m"][0, parent], h["prior_P"][0, parent]
             slot = parent
         xs, Ps = rts_smooth(self.config.motion.F, xf, Pf, xp, Pp)
-        r = self.cylinder.radius
-        Rc = self.cylinder.R_can_world
-        C = self.cylinder.to_world(xs[:, :3])
-        P_world = r * r * np.einsum("ki,nkl,lj->nij", Rc, Ps[:, :3, :3], Rc)
         B = np.concatenate([h["bearings"] for h in hist])
-        bc = [tuple(np.ascontiguousarray(B[:, j, i]) for i in range(3)) for j in range(3)]
-        R = rotation_components(bc, tuple(np.ascontiguousarray(C[:, i]) for i in range(3)),
-                                self._points_list)
-        R = np.stack([np.stack(row, axis=-1) for row in R], axis=-2)
-        R[np.concatenate([h["bad"] for h in hist])] = np.nan  # frames not used
+        bad = np.concatenate([h["bad"] for h in hist])
+        C, R, P_world = self._world_pose(xs[:, :3], Ps[:, :3, :3], B, bad)
         dist = np.abs(np.hypot(xs[:, 0], xs[:, 1]) - 1.0)
         return [Estimate(C[t], R[t], LOCKED if dist[t] <= self.config.close else UNLOCKED,
                          None, "smooth", 0, P_world[t]) for t in range(T)]
 
     # -- out -----------------------------------------------------------------------------------
+    def _world_pose(self, p_can, P_can, B, bad):
+        """World centres (N, 3), orientations from the bearings (N, 3, 3; NaN where the frame's
+        bearings were bad) and position covariances (N, 3, 3) of canonical moments."""
+        Rc = self.cylinder.R_can_world  # world -> canonical rows
+        r = self.cylinder.radius
+        P_world = r * r * np.einsum("ki,nkl,lj->nij", Rc, P_can, Rc)
+        C = self.cylinder.to_world(p_can)
+        bc = [tuple(np.ascontiguousarray(B[:, j, i]) for i in range(3)) for j in range(3)]
+        R = rotation_components(bc, tuple(np.ascontiguousarray(C[:, i]) for i in range(3)),
+                                self._points_list)
+        R = np.stack([np.stack(row, axis=-1) for row in R], axis=-2)
+        R[bad] = np.nan
+        return C, R, P_world
+
     def _estimate(self, B, mean, cov, logw, in_plane) -> Estimate:
         n = len(mean)
         w = np.exp(logw)
@@ -684,20 +689,12 @@ class FilterTracker:
         ws = np.where(sig, w, 0.0)
         ws /= ws.sum(axis=1, keepdims=True)
         P_can = np.einsum("nh,nhij->nij", ws, cov[:, :, :3, :3] + d[..., :, None] * d[..., None, :])
-        Rc = self.cylinder.R_can_world  # world -> canonical rows
-        r = self.cylinder.radius
-        P_world = r * r * np.einsum("ki,nkl,lj->nij", Rc, P_can, Rc)
-        C = self.cylinder.to_world(p)
-        bc = [tuple(np.ascontiguousarray(B[:, j, i]) for i in range(3)) for j in range(3)]
-        R = rotation_components(bc, tuple(np.ascontiguousarray(C[:, i]) for i in range(3)),
-                                self._points_list)
-        R = np.stack([np.stack(row, axis=-1) for row in R], axis=-2)
+        C, R, P_world = self._world_pose(p, P_can, B, self._bad)
         dist = np.abs(np.hypot(p[:, 0], p[:, 1]) - 1.0)
         state = np.where(dist <= self.config.close, LOCKED, UNLOCKED)
         event = np.where(in_plane, "coast", np.where(dist <= self.config.branches.band, "lock",
                                                      "basic"))
         flags = np.where(self._bad, BAD_BEARINGS, np.where(in_plane, IN_PLANE, 0)).astype(np.int64)
-        R[self._bad] = np.nan
         # the other hypotheses, most likely first
         others = np.argsort(-logw, axis=1)[:, 1:]
         ow = np.take_along_axis(w, others, axis=1)

@@ -53,6 +53,7 @@ import time
 
 import numpy as np
 
+from eval.metrics import CHI2_3DOF_95
 from track import DangerCylinder
 from track.synthetic import bearings, look_at
 
@@ -68,9 +69,6 @@ DEFAULT_NOISE_RAD = (1e-5, 5e-5)
 
 #: Heights of the camera above the control points' plane (units of R).
 HEIGHTS_R = (1.5, 3.5)
-
-#: Chi-square 95 % quantile with 3 degrees of freedom.
-CHI2_3DOF_95 = 7.8147
 
 #: Error thresholds (units of R) of the frame and run shares.
 FRAME_OFF_R = 0.1
@@ -201,22 +199,21 @@ def position_errors(C_est_world, C_true_world, radius: float) -> np.ndarray:
 
 
 def mahalanobis_sq(e_world, covariance_world) -> np.ndarray:
-    """e^T Sigma^-1 e (...,) for errors (..., 3) and covariances (..., 3, 3), world units.
+    """e^T Sigma^-1 e (...,) for errors (..., 3) and covariances (..., 3, 3), world units
+    (:func:`eval.metrics.mahalanobis_sq` frame by frame).
 
-    A singular or non-finite covariance, or a non-finite error, gives inf.
+    A non-finite covariance or error gives inf, as does an error outside a singular
+    covariance's range.
     """
+    from eval.metrics import mahalanobis_sq as one_frame
+
     e = np.asarray(e_world, dtype=float)
     S = np.asarray(covariance_world, dtype=float)
     flat_e, flat_S = e.reshape(-1, 3), S.reshape(-1, 3, 3)
     out = np.full(len(flat_e), np.inf)
-    ok = np.isfinite(flat_e).all(axis=1) & np.isfinite(flat_S).all(axis=(1, 2))
-    for i in np.nonzero(ok)[0]:
-        try:
-            x = np.linalg.solve(flat_S[i], flat_e[i])
-        except np.linalg.LinAlgError:
-            continue
-        d2 = float(flat_e[i] @ x)
-        if np.isfinite(d2) and d2 >= 0:
+    for i in np.nonzero(np.isfinite(flat_e).all(axis=1))[0]:
+        d2 = one_frame(flat_e[i], flat_S[i])
+        if np.isfinite(d2):
             out[i] = d2
     return out.reshape(e.shape[:-1])
 

@@ -12,8 +12,6 @@ from track.motion import ConstantVelocity
 from track.smoother import rts_smooth
 from track.synthetic import bearings, look_at, points_on_circle
 
-CHI2_3_95 = 7.814728
-
 
 def _noisy(rng, B, sigma):
     B = B + rng.normal(scale=sigma, size=B.shape)
