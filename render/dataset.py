@@ -21,7 +21,8 @@ from pathlib import Path
 import scenes
 
 from .errors import RenderError
-from .files import atomic_write_json
+from .files import TMP_MARK, atomic_write_json, remove_stale_temporaries
+from .lock import folder_lock
 
 INJECTED_FAILURE = "injected failure (test hook)"
 
@@ -100,9 +101,9 @@ def check_output_root(root) -> Path:
         raise RenderError(f"--out {root} is a file; give a folder (created when missing)")
     try:
         root.mkdir(parents=True, exist_ok=True)
-        probe = root / f".write-check-{os.getpid()}"
+        probe = root / f".write-check{TMP_MARK}{os.getpid()}"  # a temporary: see below
         probe.write_bytes(b"")
-        probe.unlink()
+        probe.unlink(missing_ok=True)
     except OSError as exc:
         raise RenderError(f"--out {root} cannot be written here ({exc.strerror or exc}); give "
                           "a folder this user can write") from None
@@ -131,11 +132,10 @@ def render_dataset(planned, root, *, engine: str = "local", jobs: int | None = N
     finishes. Raises :class:`RenderError` after all ran if any failed, naming each.
     ``_inject_failures`` (ids whose first attempt fails) and ``_stop_after`` (raise
     KeyboardInterrupt after that many sequences finished) are test hooks.
-    """
-    from .engines import make_engine
-    from .manifest import Manifest
-    from .sequence import completed_render
 
+    The run holds ``root``'s write lock (:mod:`render.lock`): a second ``render_dataset`` (or
+    ``p3p dataset``) into the same root is refused with :class:`RenderError` naming the holder.
+    """
     t_start = time.perf_counter()
     if retries < 0:
         raise RenderError(f"--retries must be >= 0, got {retries}")
@@ -149,6 +149,20 @@ def render_dataset(planned, root, *, engine: str = "local", jobs: int | None = N
         dup = next(i for i in ids if ids.count(i) > 1)
         raise RenderError(f"two sequences have the id {dup!r}")
     root = check_output_root(root)
+    with folder_lock(root, "p3p dataset", RenderError):   # one writer per dataset root
+        return _render_dataset(planned, root, ids, t_start, engine=engine, jobs=jobs,
+                               address=address, cpus_per_task=cpus_per_task, retries=retries,
+                               progress=progress, _inject_failures=_inject_failures,
+                               _stop_after=_stop_after)
+
+
+def _render_dataset(planned, root, ids, t_start, *, engine, jobs, address, cpus_per_task,
+                    retries, progress, _inject_failures, _stop_after) -> DatasetRun:
+    from .engines import make_engine
+    from .manifest import Manifest
+    from .sequence import completed_render
+
+    remove_stale_temporaries(root)  # what a killed run was writing (the lock is ours)
     manifest = Manifest(root, ids)
 
     def record(p, status, *, error=None, result=None, attempts=0, seconds=None, node=None):
@@ -268,10 +282,16 @@ def render_datasets(scene_names, out_root, *, jobs: int = 1, frames=None, qualit
         raise RenderError(f"--jobs must be >= 1, got {jobs}")
     planned = plan_scenes(scene_names, out_root, frames=frames, quality=quality,
                           variant=variant, spp=spp)
+    root = check_output_root(out_root)
+    with folder_lock(root, "p3p dataset", RenderError):   # datasets.json too
+        return _render_datasets(planned, out_root, engine=engine, jobs=jobs, address=address,
+                                cpus_per_task=cpus_per_task, retries=retries, progress=progress)
+
+
+def _render_datasets(planned, out_root, **engine) -> list[dict]:
     error = None
     try:
-        run = render_dataset(planned, out_root, engine=engine, jobs=jobs, address=address,
-                             cpus_per_task=cpus_per_task, retries=retries, progress=progress)
+        run = render_dataset(planned, out_root, **engine)
         records = run.records
     except RenderError as exc:
         from .manifest import Manifest
