@@ -305,10 +305,12 @@ def track_sequence(dataset_dir, methods, init: str = "tag", progress: bool = Tru
                         "rerun p3p detect")
     from tqdm import tqdm
 
+    from render.files import remove_stale_temporaries
     from render.lock import folder_lock
 
     written = []
     with folder_lock(root, "p3p track", EvalError):   # one writer per dataset folder
+        remove_stale_temporaries(root / ESTIMATES)    # what a killed run was writing
         for name in tqdm(methods, desc="track", unit="method", disable=not progress):
             records, smoothed = track_method(name, frames, gt.timestamp, camera, tags, gt, init,
                                              smooth)

@@ -1,0 +1,115 @@
+"""Crash safety: render, detect, track and the local dataset engine killed with SIGKILL at
+random points; the rerun finishes with the files of an uninterrupted run, byte for byte (run
+statistics such as seconds aside), with no partial, duplicated or left-over record or file.
+
+The default suite kills each stage twice in one chain (at a random file operation, then at a
+random moment of the resumed run); ``-m slow`` runs more chains and every kind of file operation
+each stage does. Set ``P3P_CRASH_SEED`` to draw other points."""
+
+import os
+import random
+import pytest
+
+from .crash import (DATASET_ARGS, DETECT_ARGS, RENDER_ARGS, TINY_SCENE, TINY_SWEEP, TRACK_ARGS,
+                    KillPoint, assert_same_files, copy_dataset, crash_and_resume, draw_plan,
+                    run_stage)
+from .killer import MODES
+
+SEED = int(os.environ.get("P3P_CRASH_SEED", "17"))
+ARGS = {"render": RENDER_ARGS, "detect": DETECT_ARGS, "track": TRACK_ARGS,
+        "dataset": DATASET_ARGS}
+
+
+@pytest.fixture(scope="module")
+def inputs(tmp_path_factory, llvm_variant):
+    """What detect and track start from: the tiny scene rendered, and then detected, once
+    (uninterrupted): {stage: folder holding ds/}."""
+    out = {}
+    base = tmp_path_factory.mktemp("inputs")
+    (base / "render").mkdir()
+    (base / "render" / "tiny.toml").write_text(TINY_SCENE)
+    for stage, before in (("render", None), ("detect", "render")):
+        work = base / stage
+        if before is not None:
+            copy_dataset(out[before] / "ds", work)
+        run = run_stage(work, ARGS[stage])
+        assert run.returncode == 0, f"uninterrupted {stage} failed: {run.stderr}"
+        out[stage] = work
+    return out
+
+
+def start_from(inputs, stage, workdir):
+    """A work folder holding what the stage starts from: the scene files, and the previous
+    stage's output for detect and track."""
+    before = {"detect": "render", "track": "detect"}.get(stage)
+    if before is None:
+        workdir.mkdir(parents=True)
+        (workdir / "tiny.toml").write_text(TINY_SCENE)
+        (workdir / "sweep.toml").write_text(TINY_SWEEP)
+    else:
+        copy_dataset(inputs[before] / "ds", workdir)
+
+
+def uninterrupted(inputs, stage, workdir):
+    """The stage run once without a kill, now (so on the code the killed runs use): its
+    folder, and its file operations to draw kill points from."""
+    start_from(inputs, stage, workdir)
+    run = run_stage(workdir, ARGS[stage])
+    assert run.returncode == 0, f"uninterrupted {stage} failed: {run.stderr}"
+    assert run.events, f"{stage} wrote nothing under ds/"
+    return workdir / "ds", run
+
+
+def crash_test(inputs, stage, tmp_path, plan, expected):
+    work = tmp_path / stage
+    start_from(inputs, stage, work)
+    outcome, final = crash_and_resume(work, ARGS[stage], plan)
+    context = f"{stage} killed at " + ", ".join(map(str, plan))
+    assert final.returncode == 0, f"{context}: the rerun failed: {final.stderr}"
+    assert_same_files(expected, work / "ds", context)
+    return outcome
+
+
+@pytest.mark.parametrize("stage", list(ARGS))
+def test_a_stage_killed_twice_resumes_to_the_files_of_an_uninterrupted_run(
+        inputs, stage, tmp_path):
+    expected, reference = uninterrupted(inputs, stage, tmp_path / "uninterrupted")
+    rng = random.Random(f"{SEED}:{stage}")
+    outcome = crash_test(inputs, stage, tmp_path, draw_plan(reference, rng, 2), expected)
+    assert outcome.killed[0]  # the first kill point is an event, always reached
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("chain", range(6))
+@pytest.mark.parametrize("stage", list(ARGS))
+def test_more_kill_chains(inputs, stage, chain, tmp_path):
+    expected, reference = uninterrupted(inputs, stage, tmp_path / "uninterrupted")
+    rng = random.Random(f"{SEED}:{stage}:{chain}")
+    crash_test(inputs, stage, tmp_path, draw_plan(reference, rng, rng.randint(1, 4)), expected)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("stage", list(ARGS))
+def test_every_kind_of_file_operation_is_a_safe_kill_point(inputs, stage, tmp_path):
+    """For each kind of operation the stage does on each kind of file (its first, a middle and
+    its last occurrence), a kill before, after and in the middle of it."""
+    expected, reference = uninterrupted(inputs, stage, tmp_path / "uninterrupted")
+    groups: dict = {}
+    for e in reference.events:
+        groups.setdefault((e.kind, _file_kind(e.path)), []).append(e)
+    points = []
+    for (kind, _), group in sorted(groups.items()):
+        for e in {group[0].n: group[0], group[len(group) // 2].n: group[len(group) // 2],
+                  group[-1].n: group[-1]}.values():
+            points += [KillPoint(event=e.n, when=w) for w in MODES[kind]]
+    for k, point in enumerate(points):
+        outcome = crash_test(inputs, stage, tmp_path / str(k), [point], expected)
+        assert outcome.killed == [True]
+
+
+def _file_kind(path: str) -> str:
+    """images/000003.png -> images/*.png; estimates/rieck.jsonl -> estimates/*.jsonl."""
+    head, _, name = path.rpartition("/")
+    if head.startswith("images") or head.startswith("estimates") or "/images" in head:
+        return f"{head.split('/')[0]}/*{os.path.splitext(name)[1]}"
+    return path
