@@ -24,7 +24,8 @@ def _cmd_run(args) -> int:
     from .pipeline import run, summary_table
 
     res = run(args.scene, args.out, args.methods, frames=args.frames, quality=args.quality,
-              init=args.init, progress=not args.no_progress, smooth=args.smooth)
+              init=args.init, progress=not args.no_progress, smooth=args.smooth,
+              screenshots=not args.no_screenshots, lossless=args.lossless)
     print(summary_table(res.evaluation))
     print()
     print("time per stage: " + ", ".join(f"{k} {v:.1f} s" for k, v in res.seconds.items())
@@ -32,8 +33,21 @@ def _cmd_run(args) -> int:
     print(f"report:    {res.report}")
     print(f"metrics:   {res.metrics}")
     if res.recording:
-        print(f"recording: {res.recording}  (open it with: p3p view {res.out_dir})")
+        print(f"recording: {res.recording}  (open it with: p3p view {res.out_dir}; without a "
+              f"display: p3p view {res.out_dir} --screenshot OUT.png, or --web)")
+    _print_pictures(res.pictures)
     return 0
+
+
+def _print_pictures(pictures) -> None:
+    if pictures is None:
+        return
+    if pictures.reason:
+        print(f"viewer pictures: none ({pictures.reason})")
+        return
+    print(f"viewer pictures: {len(pictures.shots)} in the report (the viewer loaded the "
+          f"recording in {pictures.load_s:.1f} s; {', '.join(f'{s:.1f}' for s in pictures.screenshot_s)}"
+          " s per picture)")
 
 
 def _cmd_track(args) -> int:
@@ -48,9 +62,11 @@ def _cmd_track(args) -> int:
 def _cmd_eval(args) -> int:
     from .pipeline import evaluate_and_report, summary_table
 
-    ev, metrics, report = evaluate_and_report(args.dir, args.methods)
+    ev, metrics, report, pictures = evaluate_and_report(args.dir, args.methods,
+                                                        screenshots=not args.no_screenshots)
     print(summary_table(ev))
     print(f"report:  {report}\nmetrics: {metrics}")
+    _print_pictures(pictures)
     return 0
 
 
@@ -87,7 +103,15 @@ def add_pipeline_commands(sub) -> None:
                           "default) or gt (ground truth)")
     run.add_argument("--smooth", action=argparse.BooleanOptionalAction, default=True,
                      help=smooth_help + " (default: on; --no-smooth turns it off)")
-    run.add_argument("--no-progress", action="store_true", help="no progress bars")
+    run.add_argument("--no-screenshots", action="store_true",
+                     help="leave the viewer's pictures out of the report (by default the "
+                          "recording is shown in the headless rerun viewer entering, on and "
+                          "leaving the cylinder's 0.05 R band)")
+    run.add_argument("--lossless", action="store_true",
+                     help="keep the recording's images as PNG (larger) instead of JPEG")
+    run.add_argument("--no-progress", action="store_true",
+                     help="no progress output (when stderr is not a terminal, progress is "
+                          "one line per stage at most every 10 %%)")
     run.set_defaults(func=_cmd_run)
 
     p = sub.add_parser("track", help="run tracking methods on a dataset's detections",
@@ -104,10 +128,15 @@ def add_pipeline_commands(sub) -> None:
 
     p = sub.add_parser("eval", help="evaluate a dataset's estimates: metrics, report, plots",
                        description="Compare DIR/estimates/* with the ground truth and write "
-                                   "DIR/metrics.json, DIR/report.md and DIR/plots/*.png.")
+                                   "DIR/metrics.json, DIR/report.md and DIR/plots/*.png; the "
+                                   "report shows DIR/run.rrd (p3p log) in the headless rerun "
+                                   "viewer entering, on and leaving the cylinder's 0.05 R band, "
+                                   "or says why it cannot.")
     p.add_argument("dir", metavar="DIR", help="dataset folder (after p3p track)")
     p.add_argument("--methods", nargs="+", default=None, metavar="METHOD",
                    help="evaluate only these (default: every method with estimates)")
+    p.add_argument("--no-screenshots", action="store_true",
+                   help="leave the viewer's pictures out of the report")
     p.set_defaults(func=_cmd_eval)
 
     demo = sub.add_parser(
@@ -304,42 +333,90 @@ def _run_detect(args) -> int:
     return 0
 
 
-# -- p3p log / p3p view: thin wrappers over eval.rerun_log ------------------------------------
+# -- p3p log / p3p view: thin wrappers over eval.rerun_log and eval.viewer -------------------
 def add_log_commands(sub) -> None:
     """Register ``p3p log DIR`` (write the rerun recording) and ``p3p view DIR`` (open it)."""
+    from .rerun_log import JPEG_QUALITY
+
     p = sub.add_parser(
         "log", help="write the rerun recording DIR/run.rrd",
         description="Write DIR/run.rrd, a rerun recording of the sequence: the tags, the danger "
-                    "cylinder, the ground-truth camera with its images, the detections, every "
-                    "method's estimated camera and trajectory, and their errors over time.")
+                    "cylinder, the ground-truth camera (magenta) with its images, the detections, "
+                    "every method's estimated camera and path in its colour (the same as in the "
+                    "report's plots), the 95 %% ellipsoids and other hypotheses of the methods "
+                    "that have them, the weak direction near the cylinder, the errors on a log "
+                    "scale, the lock state and the trackers' events, with a layout for them.")
     p.add_argument("dir", metavar="DIR", help="dataset folder (after p3p render; detections "
                    "and estimates are shown when p3p detect and p3p track have run)")
     p.add_argument("--out", default=None, metavar="FILE", help="where to write "
                    "(default DIR/run.rrd)")
     p.add_argument("--methods", nargs="+", default=None, metavar="METHOD",
                    help="methods to show (default: every method in DIR/estimates)")
-    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.add_argument("--lossless", action="store_true",
+                   help="keep the images as the PNG files on disk (larger) instead of JPEG")
+    p.add_argument("--jpeg-quality", type=int, default=JPEG_QUALITY, metavar="Q",
+                   help=f"JPEG quality of the images, 1-100 (default {JPEG_QUALITY})")
+    p.add_argument("--no-progress", action="store_true", help="no progress output")
     p.set_defaults(func=_cmd_log)
 
-    p = sub.add_parser("view", help="open DIR/run.rrd in the rerun viewer",
-                       description="Open DIR/run.rrd (or a .rrd file) in the rerun viewer "
-                                   "shipped with rerun-sdk; needs a display.")
+    p = sub.add_parser(
+        "view", help="open DIR/run.rrd in the rerun viewer, in a browser, or as a picture",
+        description="Open DIR/run.rrd (or a .rrd file) in the rerun viewer shipped with "
+                    "rerun-sdk. Without options it opens a window and needs a display. On a "
+                    "machine without one: --screenshot OUT.png runs the real viewer headless "
+                    "(on the CPU through Mesa's software Vulkan driver, package "
+                    "mesa-vulkan-drivers, when there is no GPU) and saves a picture; --web "
+                    "serves rerun's web viewer on a local port (forward it with ssh -L).")
     p.add_argument("dir", metavar="DIR", help="dataset folder holding run.rrd, or a .rrd file")
+    how = p.add_mutually_exclusive_group()
+    how.add_argument("--screenshot", default=None, metavar="OUT.png",
+                     help="save a picture of the viewer to OUT.png instead of opening a window")
+    how.add_argument("--web", action="store_true",
+                     help="serve rerun's web viewer at http://127.0.0.1:PORT until Ctrl-C")
+    p.add_argument("--frame", type=int, default=None, metavar="N",
+                   help="--screenshot: the frame to show (default: the last)")
+    p.add_argument("--view", default=None, metavar="NAME",
+                   help="--screenshot: only this view, by the start of its name (scene, image, "
+                        "position error, rotation error, signed distance, lock state, tracker "
+                        "events; default: the whole viewer)")
+    p.add_argument("--size", default="1600x1000", metavar="WxH",
+                   help="--screenshot: the viewer's window size in pixels (default 1600x1000)")
+    p.add_argument("--port", type=int, default=None, metavar="PORT",
+                   help="--web: the port (default 9090)")
     p.set_defaults(func=_cmd_view)
 
 
 def _cmd_log(args) -> int:
     from .rerun_log import log_sequence
 
-    out = log_sequence(args.dir, args.out, args.methods, progress=not args.no_progress)
+    out = log_sequence(args.dir, args.out, args.methods, progress=not args.no_progress,
+                       lossless=args.lossless, jpeg_quality=args.jpeg_quality)
     print(f"wrote {out}")
     return 0
 
 
 def _cmd_view(args) -> int:
-    from .rerun_log import view_recording
+    from . import viewer
 
-    return view_recording(args.dir)
+    given = [f"--{k}" for k in ("frame", "view") if getattr(args, k) is not None]
+    if args.size != "1600x1000":
+        given.append("--size")
+    if given and not args.screenshot:
+        raise EvalError(f"{' and '.join(given)} go with --screenshot OUT.png")
+    if args.port is not None and not args.web:
+        raise EvalError("--port goes with --web")
+    if args.screenshot:
+        shot = viewer.save_screenshot(args.dir, args.screenshot, frame=args.frame,
+                                      view=args.view, size=viewer.parse_size(args.size))
+        print(f"wrote {shot['path']} (frame {shot['frame']}; the viewer loaded the recording in "
+              f"{shot['load_s']:.1f} s, the picture took {shot['screenshot_s']:.1f} s)")
+        return 0
+    if args.web:
+        port = viewer.WEB_PORT if args.port is None else args.port
+        if not 1 <= port <= 65535:
+            raise EvalError(f"--port must be 1 to 65535, got {port}")
+        return viewer.serve_web(args.dir, port)
+    return viewer.view_recording(args.dir)
 
 
 def add_simulate_command(sub) -> None:
@@ -394,8 +471,11 @@ def main(argv: list[str] | None = None) -> int:
     from render import RenderError
     from scenes import SceneError
 
+    from .progress import lines_when_piped
+
     try:
-        return int(args.func(args) or 0)
+        with lines_when_piped():
+            return int(args.func(args) or 0)
     except (TrackError, EvalError, SceneError, RenderError, DetectError) as exc:
         print(f"p3p {args.command}: error: {exc}", file=sys.stderr)
         return 2

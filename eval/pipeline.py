@@ -24,27 +24,35 @@ class RunResult:
     metrics: Path | None = None
     recording: Path | None = None
     evaluation: object | None = None
+    pictures: object | None = None
 
 
-def evaluate_and_report(dataset_dir, methods=None):
-    """``p3p eval``: metrics.json, report.md and plots; returns (Evaluation, metrics, report)."""
+def evaluate_and_report(dataset_dir, methods=None, screenshots: bool = True):
+    """``p3p eval``: metrics.json, report.md and plots, and with ``screenshots`` the report's
+    pictures of DIR/run.rrd in the headless viewer (:func:`eval.report.take_viewer_pictures`:
+    or why there are none); returns (Evaluation, metrics, report, pictures or None)."""
     from track import DangerCylinder
 
     from .metrics import evaluate, write_metrics
-    from .report import write_report
+    from .report import take_viewer_pictures, write_report
     from .sequence import read_control_tags
 
     ev = evaluate(dataset_dir, methods)
     cyl = DangerCylinder(read_control_tags(dataset_dir).points_world)
-    return ev, write_metrics(dataset_dir, ev), write_report(dataset_dir, ev, cyl)
+    metrics = write_metrics(dataset_dir, ev)
+    pictures = take_viewer_pictures(dataset_dir, ev) if screenshots else None
+    return ev, metrics, write_report(dataset_dir, ev, cyl, pictures=pictures), pictures
 
 
 def run(scene=DEFAULT_SCENE, out_dir=None, methods=None, *, frames=None, quality="clean",
-        init="tag", progress=True, record=True, smooth=True) -> RunResult:
-    """Render, detect, track, evaluate and (with ``record``) log ``scene`` into ``out_dir``.
+        init="tag", progress=True, record=True, smooth=True, screenshots=True,
+        lossless=False) -> RunResult:
+    """Render, detect, track, (with ``record``) log and evaluate ``scene`` into ``out_dir``.
 
     With ``smooth`` (the default), methods whose tracker has ``smooth()`` are also evaluated
-    and shown as ``<method>+smooth`` (see :func:`eval.tracking.track_sequence`).
+    and shown as ``<method>+smooth`` (see :func:`eval.tracking.track_sequence`). With
+    ``screenshots`` (and ``record``) the report shows the recording in the headless viewer;
+    ``lossless`` keeps the recording's images as PNG.
     """
     import render
     from detect import DetectError, detect_sequence
@@ -75,19 +83,17 @@ def run(scene=DEFAULT_SCENE, out_dir=None, methods=None, *, frames=None, quality
     methods = track_sequence(out, methods, init=init, progress=progress, smooth=smooth)
     res.seconds["track"] = time.perf_counter() - t
 
-    t = time.perf_counter()
-    res.evaluation, res.metrics, res.report = evaluate_and_report(out, methods)
-    res.seconds["eval"] = time.perf_counter() - t
-
     if record:
-        try:
-            from .rerun_log import log_sequence
-        except ImportError:
-            log_sequence = None
-        if log_sequence is not None:
-            t = time.perf_counter()
-            res.recording = log_sequence(out, methods=methods, progress=progress)
-            res.seconds["log"] = time.perf_counter() - t
+        from .rerun_log import log_sequence
+
+        t = time.perf_counter()
+        res.recording = log_sequence(out, methods=methods, progress=progress, lossless=lossless)
+        res.seconds["log"] = time.perf_counter() - t
+
+    t = time.perf_counter()
+    res.evaluation, res.metrics, res.report, res.pictures = evaluate_and_report(
+        out, methods, screenshots=screenshots and record)
+    res.seconds["eval"] = time.perf_counter() - t
     return res
 
 

@@ -1,11 +1,21 @@
-"""``DIR/report.md`` and its plots from an :class:`eval.metrics.Evaluation`."""
+"""``DIR/report.md`` and its plots from an :class:`eval.metrics.Evaluation`.
+
+The plots take their colours from :mod:`eval.palette`, as the rerun recording does: the ground
+truth magenta, each method its own colour. The report also shows the recording in the real rerun
+viewer (headless) at three moments chosen from the camera's distance to the cylinder
+(:func:`viewer_moments`); where the viewer cannot run, it says why instead.
+"""
 
 from __future__ import annotations
 
+import contextlib
+import time
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
+from . import palette
 from .metrics import (BANDS, CHI2_3DOF_95, SAME_SOLUTION_R, WEAK_SPLIT_R, ghost_events,
                       weak_direction_split)
 from .tracking import SMOOTH_SUFFIX
@@ -37,13 +47,17 @@ def plot_error_by_frame(ev, path: Path) -> Path:
                     color="0.9", label="within 0.05 R of the cylinder")
     for k in _crossings(ev.distance_R):
         ax.axvline(k, color="0.5", lw=0.8, ls="--")
+    for t in THRESHOLDS_R:
+        ax.axhline(t, color=palette.mpl(palette.THRESHOLD), lw=0.8)
+    colours = palette.method_colours(ev.errors)
     for name, e in ev.errors.items():
         err = np.maximum(e.position / ev.radius, 1e-12)
-        ax.semilogy(frames, err, lw=1.2, label=name)
+        ax.semilogy(frames, err, lw=1.2, label=name, color=palette.mpl(colours[name]))
         lost = np.nonzero(e.lost)[0]
         if lost.size:
-            ax.plot(lost, np.full(lost.size, 1.0), "x", ms=4)
-    ax.set_xlabel("frame (dashed: the camera crosses the danger cylinder)")
+            ax.plot(lost, np.full(lost.size, 1.0), "x", ms=4, color=palette.mpl(colours[name]))
+    ax.set_xlabel("frame (dashed: the camera crosses the danger cylinder; grey lines: 0.01 R "
+                  "and 0.1 R)")
     ax.set_ylabel("position error / R")
     ax.set_title("Position error per frame")
     ax.legend(fontsize=8, ncol=3)
@@ -57,8 +71,10 @@ def plot_error_by_distance(ev, path: Path) -> Path:
     plt = _plt()
     fig, ax = plt.subplots(figsize=(7, 4.5))
     d = np.maximum(np.abs(ev.distance_R), 1e-5)
+    colours = palette.method_colours(ev.errors)
     for name, e in ev.errors.items():
-        ax.loglog(d, np.maximum(e.position / ev.radius, 1e-12), ".", ms=3, label=name)
+        ax.loglog(d, np.maximum(e.position / ev.radius, 1e-12), ".", ms=3, label=name,
+                  color=palette.mpl(colours[name]))
     for _, lo, _ in BANDS[1:]:
         ax.axvline(lo, color="0.6", lw=0.8, ls=":")
     ax.set_xlabel("|distance to the danger cylinder| / R")
@@ -83,10 +99,12 @@ def plot_trajectories(ev, cylinder, path: Path) -> Path:
     for j, p in enumerate(P):
         ax.annotate(f"P{j + 1}", p[:2], textcoords="offset points", xytext=(5, 5))
     g = cylinder.to_canonical(ev.gt.C_world) * R
-    ax.plot(g[:, 0], g[:, 1], color="k", lw=2.5, alpha=0.35, label="ground truth")
+    colours = palette.method_colours(ev.errors)
     for name, e in ev.errors.items():
         c = cylinder.to_canonical(e.C_world) * R
-        ax.plot(c[:, 0], c[:, 1], lw=1, label=name)
+        ax.plot(c[:, 0], c[:, 1], lw=1, label=name, color=palette.mpl(colours[name]))
+    ax.plot(g[:, 0], g[:, 1], color=palette.mpl(palette.GROUND_TRUTH), lw=3.0, zorder=5,
+            label="ground truth")
     ax.set_aspect("equal")
     ax.set_xlabel("x in the tags' plane (world units)")
     ax.set_ylabel("y in the tags' plane (world units)")
@@ -96,6 +114,104 @@ def plot_trajectories(ev, cylinder, path: Path) -> Path:
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return path
+
+
+# -- the viewer's pictures -----------------------------------------------------------------------
+#: The band the viewer's pictures are chosen from (in R).
+NEAR_R = 0.05
+#: Lines drawn in the error plot (in R), as in the recording's.
+THRESHOLDS_R = (0.01, 0.1)
+VIEWER_SIZE = (1600, 1000)
+
+
+@dataclass(frozen=True)
+class Moment:
+    key: str          # file name part: plots/viewer_<key>.png
+    caption: str
+    frame: int        # row of the sequence (0-based)
+
+
+def viewer_moments(distance_R, near_R: float = NEAR_R) -> list[Moment]:
+    """Three moments of the first stretch of frames within ``near_R`` of the cylinder: its first
+    frame (entering the band), the frame nearest the cylinder, and its last frame (leaving it).
+    Empty when the camera never comes that near."""
+    d = np.asarray(distance_R, float)
+    inside = np.abs(d) <= near_R
+    if not inside.any():
+        return []
+    a = int(np.argmax(inside))
+    b = a + int(np.argmin(inside[a:])) - 1 if not inside[a:].all() else len(d) - 1
+    on = a + int(np.argmin(np.abs(d[a:b + 1])))
+    return [Moment("enter", f"entering the {near_R:g} R band (frame {a}, d = {d[a]:+.4f} R)", a),
+            Moment("on", f"on the cylinder (frame {on}, d = {d[on]:+.4f} R)", on),
+            Moment("leave", f"leaving the band (frame {b}, d = {d[b]:+.4f} R)", b)]
+
+
+@dataclass
+class ViewerPictures:
+    """The report's viewer screenshots: (moment, path) pairs, or why there are none."""
+
+    shots: list = field(default_factory=list)
+    reason: str | None = None
+    load_s: float | None = None
+    screenshot_s: list = field(default_factory=list)
+
+
+def take_viewer_pictures(dataset_dir, ev, size=VIEWER_SIZE, viewer=None) -> ViewerPictures:
+    """Screenshots of ``dataset_dir/run.rrd`` in the headless rerun viewer at
+    :func:`viewer_moments`, saved as ``plots/viewer_<moment>.png``; a reason instead where there
+    is no recording, no moment or no viewer. ``viewer``: a running :class:`HeadlessViewer` to
+    use (default: one started for these pictures)."""
+    from .errors import EvalError
+    from .viewer import HeadlessViewer, headless_unavailable, recording_path
+
+    root = Path(dataset_dir)
+    rrd = recording_path(root)
+    if not rrd.is_file():
+        return ViewerPictures(reason=f"there is no recording {rrd.name} yet: write it with "
+                                     f"p3p log {root}, then rerun p3p eval {root}")
+    moments = viewer_moments(ev.distance_R)
+    if not moments:
+        return ViewerPictures(reason=f"the camera never comes within {NEAR_R:g} R of the "
+                                     "cylinder")
+    reason = None if viewer is not None else headless_unavailable()
+    if reason:
+        return ViewerPictures(reason=f"the headless viewer cannot run here: {reason}")
+    (root / PLOTS).mkdir(exist_ok=True)
+    pictures = ViewerPictures()
+    try:
+        with (contextlib.nullcontext(viewer) if viewer is not None
+              else HeadlessViewer(size)) as v:
+            pictures.load_s = v.open(rrd)
+            for m in moments:
+                t0 = time.perf_counter()
+                v.show_frame(int(ev.gt.index[m.frame]))
+                png = v.screenshot()
+                pictures.screenshot_s.append(time.perf_counter() - t0)
+                path = root / PLOTS / f"viewer_{m.key}.png"
+                path.write_bytes(png)
+                pictures.shots.append((m, path))
+    except EvalError as exc:
+        return ViewerPictures(reason=str(exc))
+    return pictures
+
+
+def _viewer_section(root: Path, pictures: ViewerPictures | None) -> list[str]:
+    lines = ["", "## In the rerun viewer", ""]
+    if pictures is None:
+        return lines + ["Not taken (--no-screenshots). `p3p view DIR --screenshot OUT.png "
+                        "--frame N` takes one."]
+    if pictures.reason:
+        return lines + [f"No pictures: {pictures.reason}."]
+    lines.append("The recording (`run.rrd`) in the real rerun viewer, headless: the scene "
+                 "(ground truth magenta, each method in its colour, the weak direction in "
+                 "yellow near the cylinder, 95 % ellipsoids and other hypotheses where a "
+                 "method has them), the image with the detections, the errors on a log scale, "
+                 "the distance to the cylinder, the lock state and the trackers' events.")
+    for m, path in pictures.shots:
+        lines += ["", f"**{m.caption[0].upper() + m.caption[1:]}**", "",
+                  f"![viewer, {m.caption}]({path.relative_to(root).as_posix()})"]
+    return lines
 
 
 def _fmt(v, scale=1.0, digits=3):
@@ -135,7 +251,10 @@ def _method_notes(names) -> list[str]:
     return ["", " ".join(notes)] if notes else []
 
 
-def write_report(dataset_dir, ev, cylinder, title: str | None = None) -> Path:
+def write_report(dataset_dir, ev, cylinder, title: str | None = None,
+                 pictures: ViewerPictures | None = None) -> Path:
+    """Write ``DIR/report.md`` with its plots; ``pictures`` are the viewer's screenshots
+    (:func:`take_viewer_pictures`), or None where they were not asked for."""
     from render.files import atomic_write_text
 
     root = Path(dataset_dir)
@@ -202,6 +321,7 @@ def write_report(dataset_dir, ev, cylinder, title: str | None = None) -> Path:
     for p in plots:
         lines.append(f"![{p.stem}]({PLOTS}/{p.name})")
         lines.append("")
+    lines += _viewer_section(root, pictures)
     path = root / "report.md"
     atomic_write_text(path, "\n".join(lines) + "\n", fsync=False)
     return path

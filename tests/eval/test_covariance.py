@@ -180,14 +180,14 @@ def test_the_recording_draws_the_95_percent_ellipsoid_of_the_covariance(uncertai
         np.testing.assert_allclose(centres[i][0], r["C_world"], atol=1e-6)
         R = rotation_matrix(quats[i][0])
         np.testing.assert_allclose(np.abs(R), np.eye(3), atol=1e-6)  # the eigenvectors: axes
-    # a frame without a covariance clears the ellipsoid
+    # a frame without a covariance shows no ellipsoid (an empty batch at that frame)
     mixed = {r["index"]: r for r in read_estimates(uncertain_dataset, PLUGINS[2])}
     path = method_path(PLUGINS[2], "covariance")
     drawn = read_entity(rrd, path, "Ellipsoids3D:half_sizes")
-    cleared = read_entity(rrd, path, "Clear:is_recursive")
-    assert {i for i, v in drawn.items() if v is not None} == {
+    assert set(drawn) == set(mixed)
+    assert {i for i, v in drawn.items() if v} == {
         i for i, r in mixed.items() if r["covariance"] is not None}
-    assert {i for i, v in cleared.items() if v is not None} == {
+    assert {i for i, v in drawn.items() if v == []} == {
         i for i, r in mixed.items() if r["covariance"] is None}
 
 

@@ -22,7 +22,8 @@ def test_rieck_tracks_the_rendered_crossing_without_ghost_events(tracked_dataset
 
 
 def test_every_output_file_exists_and_parses(dataset_copy):
-    ev, metrics, report = evaluate_and_report(dataset_copy)
+    ev, metrics, report, pictures = evaluate_and_report(dataset_copy, screenshots=False)
+    assert pictures is None
     data = json.loads(metrics.read_text())
     for name in ("rieck", "rieck-basic"):
         m = data["methods"][name]
@@ -60,10 +61,10 @@ def test_each_stage_rerun_alone_gives_the_same_outputs(dataset_copy):
     track_sequence(dataset_copy, ["rieck", "rieck-basic"], init="gt", progress=False)
     again = {p.name: p.read_bytes() for p in (dataset_copy / "estimates").iterdir()}
     assert first == again
-    evaluate_and_report(dataset_copy)
+    evaluate_and_report(dataset_copy, screenshots=False)
     m1 = (dataset_copy / "metrics.json").read_bytes()
     r1 = (dataset_copy / "report.md").read_bytes()
-    assert main(["eval", str(dataset_copy)]) == 0
+    assert main(["eval", str(dataset_copy), "--no-screenshots"]) == 0
     assert (dataset_copy / "metrics.json").read_bytes() == m1
     assert (dataset_copy / "report.md").read_bytes() == r1
 

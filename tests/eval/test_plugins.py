@@ -112,7 +112,7 @@ def test_a_plugin_runs_through_p3p_run_into_metrics_and_recording(tmp_path):
 
     name = f"{HERE}:DampedTracker"
     res = run(scenes.load(small_crossing_dict()), tmp_path / "run", ["rieck", name], frames=16,
-              init="gt", progress=False)
+              init="gt", progress=False, screenshots=False)
     assert name in res.evaluation.metrics["methods"]
     assert (tmp_path / "run" / "estimates" / f"{HERE}__DampedTracker.txt").is_file()
     paths = entity_paths(res.recording)

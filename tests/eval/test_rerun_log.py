@@ -13,7 +13,7 @@ import pytest
 import render
 import scenes
 from detect import detect_sequence
-from eval import rerun_log
+from eval import rerun_log, viewer
 from eval.cli import main
 from eval.errors import EvalError
 from eval.tracking import track_sequence
@@ -92,17 +92,31 @@ def entity_paths(rrd_path) -> set[str]:
 
 def test_the_recording_lays_out_the_scene_in_entity_paths(rrd):
     expected = {
-        "/world", "/world/tags/0", "/world/tags/1", "/world/tags/2", "/world/tags/0/centre",
+        "/world", "/world/tags", "/world/tags/centres", "/world/legend",
         "/world/cylinder", "/world/camera/gt", "/world/camera/gt/image",
         "/world/camera/gt/image/detections/centres", "/world/camera/gt/image/detections/corners",
         "/world/camera/gt/image/groundtruth/centres", "/world/camera/gt/image/groundtruth/corners",
-        "/world/trajectory/gt", "/plots/cylinder_distance",
+        "/world/trajectory/gt", "/world/weak_direction", "/plots/cylinder_distance",
+        "/plots/band", "/plots/error", "/plots/thresholds", "/plots/rotation_error",
+        "/plots/lock", "/events",
     }
     for m in METHODS:
-        expected |= {f"/world/methods/{m}/camera", f"/world/methods/{m}/camera/frustum",
-                     f"/world/methods/{m}/trajectory", f"/plots/error/{m}",
-                     f"/plots/rotation_error/{m}", f"/plots/locked/{m}"}
+        expected |= {f"/world/methods/{m}/camera", f"/world/methods/{m}/trajectory"}
+    expected |= {"/world/methods/rieck/covariance"}     # the filter has a covariance
     assert expected <= entity_paths(rrd)
+    assert "/world/methods/rieck-basic/covariance" not in entity_paths(rrd)
+
+
+def test_every_entity_is_sent_in_one_or_two_chunks_and_the_images_in_pieces(rrd, dataset):
+    from rerun.chunk import RrdReader
+
+    counts = {}
+    for chunk in RrdReader(rrd).stream():
+        counts[chunk.entity_path] = counts.get(chunk.entity_path, 0) + 1
+    frames = len(lines(dataset / "frames.jsonl"))
+    images = counts.pop("/world/camera/gt/image")
+    assert images <= 1 + -(-frames // rerun_log.IMAGE_CHUNK_FRAMES)   # + the static pinhole
+    assert max(counts.values()) <= 2, {p: n for p, n in counts.items() if n > 2}
 
 
 def test_the_ground_truth_camera_is_frames_pose_at_every_frame(rrd, dataset):
@@ -130,31 +144,96 @@ def test_both_timelines_follow_the_frames(rrd, dataset):
                 assert t / 1e9 == pytest.approx(truth[f], abs=1e-9)
 
 
-def test_the_error_series_are_the_distances_between_estimate_and_truth(rrd, dataset):
+def radius(dataset) -> float:
+    return json.loads((dataset / "tags.json").read_text())["cylinder"]["radius"]
+
+
+def test_the_error_plot_is_log10_of_the_distance_between_estimate_and_truth_in_R(rrd, dataset):
     truth = {f["index"]: np.array(f["C_world"]) for f in lines(dataset / "frames.jsonl")}
+    names = read_entity(rrd, "/plots/error", "SeriesLines:names")[None]
+    assert names == METHODS
+    series = read_entity(rrd, "/plots/error", "Scalars:scalars")
+    for j, m in enumerate(METHODS):
+        est = {r["index"]: r for r in lines(dataset / "estimates" / f"{m}.jsonl")}
+        assert est[LOST_FRAME]["C_world"] is None and np.isnan(series[LOST_FRAME][j])
+        for i, r in est.items():
+            if r["C_world"] is not None:
+                e = np.linalg.norm(np.subtract(r["C_world"], truth[i])) / radius(dataset)
+                assert series[i][j] == pytest.approx(np.log10(max(e, rerun_log.ERROR_FLOOR_R)))
+
+
+def test_the_error_plot_draws_the_0_01_and_0_1_R_lines(rrd):
+    levels = read_entity(rrd, "/plots/thresholds", "Scalars:scalars")
+    assert all(np.allclose(v, [-2.0, -1.0]) for v in levels.values()) and len(levels) == 2
+    assert read_entity(rrd, "/plots/thresholds", "SeriesLines:names")[None] == ["0.01 R", "0.1 R"]
+
+
+def test_the_lock_plot_puts_each_method_on_its_lane_raised_while_locked(rrd, dataset):
+    series = read_entity(rrd, "/plots/lock", "Scalars:scalars")
+    for j, m in enumerate(METHODS):
+        lane = len(METHODS) - 1 - j
+        for r in lines(dataset / "estimates" / f"{m}.jsonl"):
+            state = "lost" if r["C_world"] is None else r["state"]
+            assert series[r["index"]][j] == pytest.approx(lane + rerun_log.LANE[state])
+
+
+def read_rows(rrd_path, entity: str, component: str) -> list[tuple[int, object]]:
+    """Every (frame, value) row of a temporal component, several per frame where logged so."""
+    from rerun.chunk import RrdReader
+
+    rows = []
+    for chunk in RrdReader(rrd_path).stream():
+        if chunk.entity_path == entity and not chunk.is_static:
+            batch = chunk.to_record_batch()
+            if component in batch.schema.names:
+                rows += zip(batch.column("frame").to_pylist(),
+                            batch.column(component).to_pylist())
+    return sorted(rows, key=lambda r: r[0])
+
+
+def test_the_events_say_each_change_of_a_trackers_event_or_state(rrd, dataset):
+    text = [(i, t) for i, v in read_rows(rrd, "/events", "TextLog:text") for t in v]
     for m in METHODS:
         est = lines(dataset / "estimates" / f"{m}.jsonl")
-        series = read_entity(rrd, f"/plots/error/{m}", "Scalars:scalars")
-        with_pose = {r["index"]: r for r in est if r["C_world"] is not None}
-        assert set(series) == set(with_pose)
-        assert LOST_FRAME not in series
-        for i, r in with_pose.items():
-            assert series[i][0] == pytest.approx(np.linalg.norm(np.subtract(r["C_world"],
-                                                                              truth[i])))
+        said = {i: t for i, t in text if t.startswith(f"{m}: ")}
+        changes = [r["index"] for k, r in enumerate(est)
+                   if k == 0 or (r["event"], r["state"]) != (est[k - 1]["event"],
+                                                            est[k - 1]["state"])]
+        assert sorted(said) == changes
+        assert said[LOST_FRAME].startswith(f"{m}: lost (")
+        assert said[0] == f"{m}: {est[0]['event']} ({est[0]['state']})"
 
 
-def test_the_locked_series_is_the_tracker_state(rrd, dataset):
-    for m in METHODS:
-        est = lines(dataset / "estimates" / f"{m}.jsonl")
-        series = read_entity(rrd, f"/plots/locked/{m}", "Scalars:scalars")
-        assert {i: v[0] for i, v in series.items()} == {
-            r["index"]: float(r["state"] == "locked") for r in est}
-
-
-def test_the_cylinder_distance_series_is_the_ground_truth(rrd, dataset):
+def test_the_cylinder_distance_series_is_the_ground_truth_in_R(rrd, dataset):
     series = read_entity(rrd, "/plots/cylinder_distance", "Scalars:scalars")
     for f in lines(dataset / "frames.jsonl"):
-        assert series[f["index"]][0] == pytest.approx(f["cylinder_distance"])
+        assert series[f["index"]][0] == pytest.approx(f["cylinder_distance"] / radius(dataset))
+
+
+def test_the_weak_direction_is_drawn_both_ways_only_within_0_05_R(rrd, dataset):
+    from track import DangerCylinder
+    from track.cosines import weak_direction
+
+    from eval.sequence import read_control_tags
+
+    cyl = DangerCylinder(read_control_tags(dataset).points_world)
+    origins = read_entity(rrd, "/world/weak_direction", "Arrows3D:origins")
+    vectors = read_entity(rrd, "/world/weak_direction", "Arrows3D:vectors")
+    near = 0
+    for f in lines(dataset / "frames.jsonl"):
+        i = f["index"]
+        if abs(f["cylinder_distance"]) / radius(dataset) > rerun_log.NEAR_R:
+            assert not vectors.get(i)
+            continue
+        near += 1
+        X = cyl.to_canonical(np.array(f["C_world"]))
+        u_can = np.array(weak_direction(*X, cyl.canonical)[:3])
+        v = np.array(vectors[i])
+        np.testing.assert_allclose(origins[i], [f["C_world"]] * 2, atol=1e-6)
+        np.testing.assert_allclose(v[0], -v[1])
+        along = cyl.directions_to_canonical(v[0]) / np.linalg.norm(v[0])
+        assert abs(along @ u_can) == pytest.approx(1.0, abs=1e-6)
+    assert near > 0
 
 
 def test_a_method_camera_follows_its_estimates_and_is_cleared_when_lost(rrd, dataset):
@@ -164,6 +243,8 @@ def test_a_method_camera_follows_its_estimates_and_is_cleared_when_lost(rrd, dat
         path = f"/world/methods/{m}/camera"
         translation = read_entity(rrd, path, "Transform3D:translation")
         cleared = read_entity(rrd, path, "Clear:is_recursive")
+        frustum = read_entity(rrd, path, "Pinhole:image_from_camera")
+        assert set(frustum) == {i for i, v in translation.items() if v is not None}
         assert {i for i, v in translation.items() if v is not None} == {
             i for i, r in est.items() if r["C_world"] is not None}
         assert {i for i, v in cleared.items() if v is not None} == {
@@ -173,14 +254,23 @@ def test_a_method_camera_follows_its_estimates_and_is_cleared_when_lost(rrd, dat
                 np.testing.assert_allclose(v[0], est[i]["C_world"], atol=1e-6)
 
 
-def test_the_trajectories_grow_frame_by_frame_and_break_where_lost(rrd, dataset):
+def test_the_trajectories_grow_a_segment_a_frame_and_break_where_lost(rrd, dataset):
     truth = lines(dataset / "frames.jsonl")
     gt = read_entity(rrd, "/world/trajectory/gt", "LineStrips3D:strips")
-    last = truth[-1]["index"]
-    np.testing.assert_allclose(np.concatenate(gt[last]), [f["C_world"] for f in truth],
-                               atol=1e-6)
+    for a, b in zip(truth, truth[1:]):
+        np.testing.assert_allclose(gt[b["index"]], [[a["C_world"], b["C_world"]]], atol=1e-6)
+    assert not gt[truth[0]["index"]]
     est = read_entity(rrd, "/world/methods/rieck/trajectory", "LineStrips3D:strips")
-    assert len(est[last]) == 2      # before and after the lost frame
+    drawn = {i for i, v in est.items() if v}
+    assert LOST_FRAME not in drawn and LOST_FRAME + 1 not in drawn     # broken where lost
+    assert {f["index"] for f in truth[1:]} - {LOST_FRAME, LOST_FRAME + 1} == drawn
+
+
+def test_the_3d_view_shows_the_paths_up_to_the_cursor():
+    bp = rerun_log.blueprint(["rieck"])
+    scene = bp.root_container.contents[0].contents[0]
+    assert set(scene.visualizer_overrides) == {"/world/trajectory/gt",
+                                              "/world/methods/rieck/trajectory"}
 
 
 def test_projecting_a_tag_through_the_logged_camera_lands_on_its_logged_image_point(rrd, dataset):
@@ -224,7 +314,8 @@ def test_the_recording_carries_a_blueprint_with_the_views(rrd):
             views.add((batch.column("ViewBlueprint:class_identifier").to_pylist()[0][0],
                        batch.column("ViewBlueprint:space_origin").to_pylist()[0][0]))
     assert {("3D", "/world"), ("2D", "/world/camera/gt/image"), ("TimeSeries", "/plots/error"),
-            ("TimeSeries", "/plots/cylinder_distance"), ("TimeSeries", "/plots/locked")} <= views
+            ("TimeSeries", "/plots/rotation_error"), ("TimeSeries", "/plots/cylinder_distance"),
+            ("TimeSeries", "/plots/lock"), ("TextLog", "/events")} <= views
 
 
 def test_the_cylinder_wireframe_lies_on_the_cylinder():
@@ -254,7 +345,7 @@ def test_method_names_that_are_not_plain_path_parts_are_escaped(dataset, tmp_pat
     shutil.copy(d / "estimates" / "rieck.jsonl", d / "estimates" / "grunert+cv.jsonl")
     paths = entity_paths(rerun_log.log_sequence(d, methods=["grunert+cv"], progress=False))
     part = rr.escape_entity_path_part("grunert+cv")
-    assert {f"/world/methods/{part}/camera", f"/plots/error/{part}"} <= paths
+    assert {f"/world/methods/{part}/camera", f"/world/methods/{part}/trajectory"} <= paths
 
 
 def test_an_unknown_method_names_the_command_that_writes_it(dataset, tmp_path):
@@ -279,15 +370,16 @@ def test_p3p_log_on_a_missing_folder_is_one_line_and_exit_2(tmp_path, capsys):
     assert err.count("\n") == 1 and "does not exist" in err
 
 
-def test_p3p_view_without_a_display_says_so_and_opens_nothing(rrd, dataset, monkeypatch,
-                                                              capsys):
+def test_p3p_view_without_a_display_says_so_and_names_the_ways_without_one(rrd, dataset,
+                                                                          monkeypatch, capsys):
     monkeypatch.setattr(sys, "platform", "linux")
     monkeypatch.delenv("DISPLAY", raising=False)
     monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
-    monkeypatch.setattr(rerun_log, "viewer_command", lambda rrd: pytest.fail("viewer started"))
+    monkeypatch.setattr(viewer, "viewer_command", lambda rrd: pytest.fail("viewer started"))
     assert main(["view", str(dataset)]) == 2
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "no display" in err
+    assert "--screenshot" in err and "--web" in err
 
 
 def test_p3p_view_without_a_recording_names_p3p_log(tmp_path, capsys):
@@ -298,12 +390,71 @@ def test_p3p_view_without_a_recording_names_p3p_log(tmp_path, capsys):
 def test_p3p_view_opens_the_recording_in_the_viewer(rrd, dataset, monkeypatch):
     opened = []
     monkeypatch.setenv("DISPLAY", ":99")
-    monkeypatch.setattr(rerun_log, "viewer_command",
+    monkeypatch.setattr(viewer, "viewer_command",
                         lambda path: opened.append(path) or [sys.executable, "-c", "pass"])
     assert main(["view", str(dataset)]) == 0
     assert opened == [rrd]
 
 
 def test_the_viewer_is_the_one_shipped_with_rerun_sdk(tmp_path):
-    cmd = rerun_log.viewer_command(tmp_path)
+    cmd = viewer.viewer_command(tmp_path)
     assert cmd[:3] == [sys.executable, "-m", "rerun"] and cmd[-1] == str(tmp_path)
+
+
+def media_types(rrd_path) -> set[str]:
+    return {t for v in read_entity(rrd_path, "/world/camera/gt/image",
+                                   "EncodedImage:media_type").values() for t in v}
+
+
+def test_the_images_are_jpeg_unless_lossless_which_keeps_the_png_files(rrd, dataset, tmp_path):
+    import cv2
+
+    assert media_types(rrd) == {"image/jpeg"}
+    blobs = read_entity(rrd, "/world/camera/gt/image", "EncodedImage:blob")
+    first = lines(dataset / "frames.jsonl")[0]
+    png = cv2.imread(str(dataset / first["image"]), cv2.IMREAD_UNCHANGED)
+    jpeg = cv2.imdecode(np.asarray(blobs[first["index"]][0], np.uint8), cv2.IMREAD_UNCHANGED)
+    assert jpeg.shape == png.shape
+    assert np.mean(np.abs(jpeg.astype(int) - png)) < 8      # the same picture, lossy
+    lossless = rerun_log.log_sequence(dataset, tmp_path / "png.rrd", progress=False,
+                                      lossless=True)
+    assert media_types(lossless) == {"image/png"}
+    blobs = read_entity(lossless, "/world/camera/gt/image", "EncodedImage:blob")
+    assert bytes(blobs[first["index"]][0]) == (dataset / first["image"]).read_bytes()
+
+
+def test_a_jpeg_quality_outside_1_to_100_is_one_line_and_exit_2(dataset, tmp_path, capsys):
+    assert main(["log", str(dataset), "--out", str(tmp_path / "x.rrd"), "--jpeg-quality", "0",
+                 "--no-progress"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "1 to 100" in err
+
+
+def test_the_eye_sees_every_point_of_the_scene_from_above_it():
+    rng = np.random.default_rng(3)
+    up = np.array([0.0, 0.0, 1.0])
+    for _ in range(20):
+        pts = rng.normal(size=(50, 3)) * rng.uniform(0.2, 3.0, size=3) + rng.normal(size=3)
+        eye = rerun_log.scene_eye(pts, up, fov_y_deg=55.0)
+        position, target = np.array(eye.position), np.array(eye.look_target)
+        forward = (target - position) / np.linalg.norm(target - position)
+        assert forward @ up < 0                                  # looking down onto it
+        d = pts - position
+        depth = d @ forward
+        assert np.all(depth > 0)
+        right = np.cross(forward, up)
+        right /= np.linalg.norm(right)
+        screen_up = np.cross(right, forward)
+        tan_half = np.tan(np.radians(55.0 / 2))
+        assert np.all(np.abs(d @ screen_up) / depth <= tan_half)   # inside the picture
+        assert np.all(np.abs(d @ right) / depth <= 1.4 * tan_half)
+
+
+def test_the_legend_stands_left_of_the_scene_as_the_eye_sees_it():
+    pts = np.array([[-1.0, -1.0, 0.0], [1.0, 1.0, 0.0], [0.0, 1.3, 2.5]])
+    eye = rerun_log.scene_eye(pts, [0.0, 0.0, 1.0])
+    legend = rerun_log.legend_positions(eye, pts, 5)
+    forward = np.subtract(eye.look_target, eye.position)
+    right = np.cross(forward, eye.up)
+    assert np.all(legend @ right < (pts @ right).min())
+    assert np.all(np.diff(legend[:, 2]) < 0)                      # top to bottom

@@ -162,7 +162,7 @@ def test_p3p_run_evaluates_and_records_the_smoothed_method(tmp_path):
     from .conftest import small_crossing_dict
 
     res = run(scenes.load(small_crossing_dict()), tmp_path / "run", ["rieck-basic", NAME], frames=8,
-              init="gt", progress=False)
+              init="gt", progress=False, screenshots=False)
     assert NAME + "+smooth" in res.evaluation.metrics["methods"]
     assert method_path(NAME + "+smooth", "camera") in entity_paths(res.recording)
     res = run(scenes.load(small_crossing_dict()), tmp_path / "run", ["rieck-basic", NAME], frames=8,
