@@ -6,8 +6,10 @@
 #   ./dev.sh setup                    only set up
 #
 # Set-up is idempotent and quick when nothing changed: it installs Debian's libllvm19 (Mitsuba's
-# LLVM backend needs LLVM >= 19) when it is missing and we are root, creates .venv and installs the
-# project with its dev extras there, and reinstalls only when pyproject.toml changes.
+# LLVM backend needs LLVM >= 19) and mesa-vulkan-drivers (a software Vulkan driver, so the rerun
+# viewer runs headless without a GPU: p3p view --screenshot, the report's viewer pictures and
+# their tests) when they are missing and we are root, creates .venv and installs the project with
+# its dev extras there, and reinstalls only when pyproject.toml changes.
 set -euo pipefail
 cd "$(dirname "${BASH_SOURCE[0]}")"
 
@@ -23,18 +25,45 @@ have_llvm19() {
     ls /usr/lib/*/libLLVM*.so.* /usr/lib/libLLVM*.so.* 2>/dev/null | grep -Eq 'libLLVM(-|\.so\.)(19|[2-9][0-9])'
 }
 
+have_vulkan_driver() {
+    # The Vulkan loader finds drivers through their manifests (or VK_ICD_FILENAMES).
+    [ -n "${VK_ICD_FILENAMES:-}" ] && return 0
+    local f
+    for f in /usr/share/vulkan/icd.d/*.json /etc/vulkan/icd.d/*.json /usr/local/share/vulkan/icd.d/*.json; do
+        [ -e "$f" ] && return 0
+    done
+    return 1
+}
+
+can_apt_install() { [ "$(id -u)" -eq 0 ] && command -v apt-get >/dev/null 2>&1; }
+
+apt_install() {  # apt_install PACKAGE: quietly, updating the lists once if the first try fails
+    DEBIAN_FRONTEND=noninteractive apt-get install -y -q "$1" >/dev/null 2>&1 || {
+        apt-get update -q >/dev/null 2>&1 || true
+        DEBIAN_FRONTEND=noninteractive apt-get install -y -q "$1" >/dev/null 2>&1
+    }
+}
+
 ensure_system_packages() {
-    if have_llvm19; then return 0; fi
-    if [ "$(id -u)" -eq 0 ] && command -v apt-get >/dev/null 2>&1; then
-        say "installing libllvm19 (Mitsuba's llvm_ad_rgb variant needs LLVM >= 19)"
-        DEBIAN_FRONTEND=noninteractive apt-get install -y -q libllvm19 >/dev/null 2>&1 || {
-            apt-get update -q >/dev/null 2>&1 || true
-            DEBIAN_FRONTEND=noninteractive apt-get install -y -q libllvm19 >/dev/null 2>&1 ||
+    if ! have_llvm19; then
+        if can_apt_install; then
+            say "installing libllvm19 (Mitsuba's llvm_ad_rgb variant needs LLVM >= 19)"
+            apt_install libllvm19 ||
                 say "could not install libllvm19; rendering falls back to the slow scalar_rgb variant"
-        }
-    else
-        say "libLLVM >= 19 not found and not root: rendering will fall back to the slow scalar_rgb variant."
-        say "  fix: sudo apt-get install libllvm19   (or set DRJIT_LIBLLVM_PATH to a libLLVM.so >= 19)"
+        else
+            say "libLLVM >= 19 not found and not root: rendering will fall back to the slow scalar_rgb variant."
+            say "  fix: sudo apt-get install libllvm19   (or set DRJIT_LIBLLVM_PATH to a libLLVM.so >= 19)"
+        fi
+    fi
+    if ! have_vulkan_driver; then
+        if can_apt_install; then
+            say "installing mesa-vulkan-drivers (the rerun viewer's headless pictures need a Vulkan driver)"
+            apt_install mesa-vulkan-drivers ||
+                say "could not install mesa-vulkan-drivers; the report will say why it has no viewer pictures"
+        else
+            say "no Vulkan driver found and not root: no headless viewer pictures (p3p view --screenshot, the report's)."
+            say "  fix: sudo apt-get install mesa-vulkan-drivers"
+        fi
     fi
 }
 
