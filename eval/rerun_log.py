@@ -229,14 +229,18 @@ def quaternion_xyzw(R) -> np.ndarray:
 
 
 def ellipsoid_95(cov_world) -> tuple[np.ndarray, np.ndarray]:
-    """The 95 % ellipsoid of a (3, 3) world-frame position covariance: (3,) half sizes
-    sqrt(CHI2_3DOF_95 * eigenvalues) along the eigenvectors, and the (4,) quaternion (x, y, z,
-    w) that turns the world axes onto those eigenvectors (a right-handed frame)."""
+    """The 95 % ellipsoid of a (3, 3) world-frame position covariance (or a batch (N, 3, 3)):
+    (3,) half sizes sqrt(CHI2_3DOF_95 * eigenvalues) along the eigenvectors, and the (4,)
+    quaternion (x, y, z, w) that turns the world axes onto those eigenvectors (a right-handed
+    frame); (N, 3) and (N, 4) for a batch."""
     cov_world = np.asarray(cov_world, float)
-    w, V_world_ell = np.linalg.eigh(0.5 * (cov_world + cov_world.T))
-    if np.linalg.det(V_world_ell) < 0:
-        V_world_ell[:, 2] *= -1.0
-    return np.sqrt(CHI2_3DOF_95 * np.maximum(w, 0.0)), quaternion_xyzw(V_world_ell)
+    w, V_world_ell = np.linalg.eigh(0.5 * (cov_world + np.swapaxes(cov_world, -1, -2)))
+    flip = np.linalg.det(V_world_ell) < 0
+    V_world_ell[..., :, 2] *= np.where(flip, -1.0, 1.0)[..., None]
+    half = np.sqrt(CHI2_3DOF_95 * np.maximum(w, 0.0))
+    if V_world_ell.ndim == 2:
+        return half, quaternion_xyzw(V_world_ell)
+    return half, np.array([quaternion_xyzw(V) for V in V_world_ell]).reshape(-1, 4)
 
 
 def weak_directions_world(C_world: np.ndarray, points_world) -> np.ndarray:
@@ -499,15 +503,15 @@ def _log_overlays(rec, frames: _Frames, base: str, per_frame: list[dict], colour
     corners_px}}) under ``base``; a frame without tags shows none. The detections are drawn
     thin over the thicker ground truth, so both show where they agree."""
     ids = [list(t) for t in per_frame]
-    centres, n = _batches([[_to_rerun_px(t[i]["center_px"]) for i in row]
-                           for t, row in zip(per_frame, ids)])
-    outlines, _ = _batches([[np.vstack([_to_rerun_px(t[i]["corners_px"]),
-                                        _to_rerun_px(t[i]["corners_px"])[:1]]) for i in row]
-                            for t, row in zip(per_frame, ids)])
+    n = np.array([len(row) for row in ids], int)
+    flat = [t[i] for t, row in zip(per_frame, ids) for i in row]
+    centres = _to_rerun_px([f["center_px"] for f in flat]).reshape(-1, 2)
+    corners = _to_rerun_px([f["corners_px"] for f in flat]).reshape(-1, 4, 2)
+    outlines = np.concatenate([corners, corners[:, :1]], axis=1)      # closed: (k, 5, 2)
     labels = [str(i) for row in ids for i in row]
     k = len(labels)
     frames.send(rec, f"{base}/centres",
-                rr.Points2D.columns(positions=np.reshape(centres, (-1, 2)), labels=labels,
+                rr.Points2D.columns(positions=centres, labels=labels,
                                     colors=[colour] * k, radii=[radius_px] * k,
                                     draw_order=[draw_order] * k).partition(n))
     frames.send(rec, f"{base}/corners",
@@ -573,11 +577,10 @@ def _log_method(rec, frames: _Frames, m: str, records: list[dict | None], colour
     cov = _rows(records, "covariance", (3, 3))
     with_cov = ~np.isnan(cov[:, 0, 0]) & ~np.isnan(C[:, 0])
     if with_cov.any():
-        ell = [ellipsoid_95(c) for c in cov[with_cov]]
-        k = len(ell)
+        half, q_xyzw = ellipsoid_95(cov[with_cov])
+        k = len(half)
         frames.send(rec, method_path(m, "covariance"), rr.Ellipsoids3D.columns(
-            centers=C[with_cov], half_sizes=np.array([h for h, _ in ell]),
-            quaternions=[rr.Quaternion(xyzw=q) for _, q in ell],
+            centers=C[with_cov], half_sizes=half, quaternions=q_xyzw,
             colors=[palette.with_alpha(colour, ELLIPSOID_ALPHA)] * k,
             line_radii=[rr.Radius.ui_points(1.0)] * k,
             fill_mode=["MajorWireframe"] * k).partition(with_cov.astype(int)))
