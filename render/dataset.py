@@ -191,7 +191,7 @@ def _render_dataset(planned, root, ids, t_start, *, engine, jobs, address, cpus_
             # complete on disk but not (or not so) in the manifest: a run stopped in between
             manifest.records[p.id] = record(
                 p, "done", result={"frames": meta.get("frames"), "rendered": 0,
-                                   "variant": meta.get("variant")},
+                                   "variant": meta.get("variant"), "node": meta.get("node")},
                 seconds=meta.get("render_seconds", 0.0))
             changed = True
     if changed:
@@ -301,11 +301,12 @@ def _render_datasets(planned, out_root, **engine) -> list[dict]:
         error = exc
         m = Manifest(out_root, [p.id for p in planned])
         records = [m.get(p.id) for p in planned]
-    results = [{"scene": p.source, "out_dir": p.job.out_dir, "frames": r["frames"],
-                "rendered": r["rendered"], "variant": r["variant"], "seconds": r["seconds"],
-                "node": r["node"]}
-               for p, r in zip(planned, records) if r and r["status"] == "done"]
-    failures = [f"{r['id']}: {r['error']}" for r in records if r and r["status"] != "done"]
+    results = [{"scene": p.source, "out_dir": p.job.out_dir, "frames": r.get("frames"),
+                "rendered": r.get("rendered"), "variant": r.get("variant"),
+                "seconds": r.get("seconds"), "node": r.get("node")}
+               for p, r in zip(planned, records) if r and r.get("status") == "done"]
+    failures = [f"{r['id']}: {r.get('error')}" for r in records
+                if r and r.get("status") != "done"]
     atomic_write_json(Path(out_root) / "datasets.json",
                       {"sequences": results, "jobs": [asdict(p.job) for p in planned],
                        "failed": failures})

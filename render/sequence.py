@@ -1,6 +1,7 @@
 """Render a scene's sequence into a dataset folder, resumably.
 
-    DIR/metadata.json    scene as loaded, seed, package versions, Mitsuba variant, settings
+    DIR/metadata.json    scene as loaded, seed, package versions, Mitsuba variant, the host that
+                         rendered, settings
     DIR/camera.json      width, height, K, distortion, pixel-centre convention
     DIR/tags.json        per tag: id, family, size, control point, centre and corners (world)
     DIR/groundtruth.txt  TUM: timestamp tx ty tz qx qy qz qw (camera-to-world)
@@ -21,6 +22,7 @@ import hashlib
 import json
 import os
 import platform
+import socket
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -227,6 +229,12 @@ def _render_sequence(scene, out_dir, *, frames, quality, variant, spp, progress,
     if not todo and meta.get("complete") and meta.get("fingerprint") == fingerprint:
         return RenderResult(out_dir, len(indices), 0, len(indices), None,
                             time.perf_counter() - t_start)
+    if not todo and meta.get("fingerprint") == fingerprint and "variant" in meta:
+        # every image is there but the run stopped before it said so: the variant that
+        # rendered them stays on record, as in an uninterrupted run's metadata
+        metadata["variant"] = meta["variant"]
+        metadata["variant_reason"] = meta.get("variant_reason")
+        metadata["node"] = meta.get("node")
     # metadata first: a folder with metadata.json is a dataset this function may resume
     atomic_write_json(out_dir / "metadata.json", metadata)
     tr = scene.trajectory
@@ -254,6 +262,7 @@ def _render_sequence(scene, out_dir, *, frames, quality, variant, spp, progress,
             variants_used.append(choice.name)
         metadata["variant"] = choice.name
         metadata["variant_reason"] = choice.reason
+        metadata["node"] = socket.gethostname()  # the host that rendered (the last images)
         metadata["variants_used"] = variants_used
         atomic_write_json(out_dir / "metadata.json", metadata)
 

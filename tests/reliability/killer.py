@@ -60,6 +60,15 @@ def main(argv: list[str]) -> int:
     def die() -> None:
         os.kill(os.getpid(), signal.SIGKILL)
 
+    def attempt(when, op, *args, **kw):
+        """``op(*args, **kw)``, then SIGKILL when ``when`` is "after", also when it raised
+        (an unlink of a file that is not there)."""
+        try:
+            return op(*args, **kw)
+        finally:
+            if when == "after":
+                die()
+
     def event(kind: str, path: str) -> str | None:
         n = state["n"]
         state["n"] += 1
@@ -112,10 +121,7 @@ def main(argv: list[str]) -> int:
             when = event("open", path)
             if when == "before":
                 die()
-            f = original(file, mode, *args, **kw)
-            if when == "after":
-                die()
-            return Writer(f, path)
+            return Writer(attempt(when, original, file, mode, *args, **kw), path)
         return hooked
 
     def os_open(path, flags, *args, **kw):
@@ -125,10 +131,12 @@ def main(argv: list[str]) -> int:
         when = event("create", p)
         if when == "before":
             die()
-        fd = _os_open(path, flags, *args, **kw)
+        try:
+            fd = _os_open(path, flags, *args, **kw)
+        finally:
+            if when == "after":
+                die()
         created_fds[fd] = p
-        if when == "after":
-            die()
         return fd
 
     def fdopen(fd, mode="r", *args, **kw):
@@ -144,10 +152,7 @@ def main(argv: list[str]) -> int:
             when = event(kind, p)
             if when == "before":
                 die()
-            out = original(src, dst, *args, **kw)
-            if when == "after":
-                die()
-            return out
+            return attempt(when, original, src, dst, *args, **kw)
         return hooked
 
     def unlink(path, *args, **kw):
@@ -157,10 +162,7 @@ def main(argv: list[str]) -> int:
         when = event("unlink", p)
         if when == "before":
             die()
-        out = _unlink(path, *args, **kw)
-        if when == "after":
-            die()
-        return out
+        return attempt(when, _unlink, path, *args, **kw)
 
     builtins.open = io.open = make_open(_open)
     os.open, os.fdopen, os.unlink = os_open, fdopen, unlink

@@ -8,6 +8,7 @@ each stage does. Set ``P3P_CRASH_SEED`` to draw other points."""
 
 import os
 import random
+
 import pytest
 
 from .crash import (DATASET_ARGS, DETECT_ARGS, RENDER_ARGS, TINY_SCENE, TINY_SWEEP, TRACK_ARGS,
@@ -18,24 +19,6 @@ from .killer import MODES
 SEED = int(os.environ.get("P3P_CRASH_SEED", "17"))
 ARGS = {"render": RENDER_ARGS, "detect": DETECT_ARGS, "track": TRACK_ARGS,
         "dataset": DATASET_ARGS}
-
-
-@pytest.fixture(scope="module")
-def inputs(tmp_path_factory, llvm_variant):
-    """What detect and track start from: the tiny scene rendered, and then detected, once
-    (uninterrupted): {stage: folder holding ds/}."""
-    out = {}
-    base = tmp_path_factory.mktemp("inputs")
-    (base / "render").mkdir()
-    (base / "render" / "tiny.toml").write_text(TINY_SCENE)
-    for stage, before in (("render", None), ("detect", "render")):
-        work = base / stage
-        if before is not None:
-            copy_dataset(out[before] / "ds", work)
-        run = run_stage(work, ARGS[stage])
-        assert run.returncode == 0, f"uninterrupted {stage} failed: {run.stderr}"
-        out[stage] = work
-    return out
 
 
 def start_from(inputs, stage, workdir):
