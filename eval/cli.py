@@ -45,9 +45,9 @@ def _print_pictures(pictures) -> None:
     if pictures.reason:
         print(f"viewer pictures: none ({pictures.reason})")
         return
+    per_picture = ", ".join(f"{s:.1f}" for s in pictures.screenshot_s)
     print(f"viewer pictures: {len(pictures.shots)} in the report (the viewer loaded the "
-          f"recording in {pictures.load_s:.1f} s; {', '.join(f'{s:.1f}' for s in pictures.screenshot_s)}"
-          " s per picture)")
+          f"recording in {pictures.load_s:.1f} s; {per_picture} s per picture)")
 
 
 def _cmd_track(args) -> int:

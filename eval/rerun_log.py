@@ -377,13 +377,13 @@ def blueprint(methods=(), eye: Eye | None = None):
     rotation = rrb.TimeSeriesView(name="rotation error: log10(deg)",
                                   origin="/plots/rotation_error",
                                   axis_y=rrb.ScalarAxis(range=(np.log10(ROTATION_FLOOR_DEG), 2.5)),
-                                  plot_legend=rrb.PlotLegend(corner="RightBottom"))
+                                  plot_legend=rrb.PlotLegend(visible=False))
     distance = rrb.TimeSeriesView(
         name=f"signed distance to the cylinder / R (lines at +-{NEAR_R:g} R)",
         origin="/plots/cylinder_distance", contents=["$origin", "/plots/band/**"],
         plot_legend=rrb.PlotLegend(visible=False))
     lock = rrb.TimeSeriesView(
-        name="lock state: a lane per method, top to bottom as in the legend (up: locked, "
+        name="lock state: a lane per method, top to bottom as in the scene's legend (up: locked, "
              "down: lost)", origin="/plots/lock", plot_legend=rrb.PlotLegend(visible=False))
     events = rrb.TextLogView(name="tracker events", origin="/events", columns=rrb.TextLogColumns(
         timeline_columns=[rrb.components.TimelineColumn("frame")],
@@ -394,7 +394,7 @@ def blueprint(methods=(), eye: Eye | None = None):
                          row_shares=[3, 1]),
             rrb.Vertical(rrb.Spatial2DView(name="image (orange: detected, green: true)",
                                            origin="/world/camera/gt/image"),
-                         rrb.Tabs(error, rotation), distance, row_shares=[4, 4, 2]),
+                         error, rotation, distance, row_shares=[4, 4, 2, 2]),
             column_shares=[5, 4],
         ),
         rrb.BlueprintPanel(state="collapsed"),
@@ -444,7 +444,8 @@ def _log_static_scene(rec, tags: list[dict], cylinder: dict, s_range: tuple[floa
             static=True)
     names = list(legend)
     rec.log("/world/legend",
-            rr.Points3D(legend_at, colors=[legend[n] for n in names], labels=names, show_labels=True,
+            rr.Points3D(legend_at, colors=[legend[n] for n in names], labels=names,
+                        show_labels=True,
                         radii=[rr.Radius.ui_points(6.0)]), static=True)
     rec.log("/world/camera/gt/image", _pinhole(camera, palette.GROUND_TRUTH, cylinder["radius"]),
             static=True)
@@ -500,8 +501,9 @@ def _log_images(rec, frames: _Frames, image_paths: list[Path], lossless: bool, q
 def _log_overlays(rec, frames: _Frames, base: str, per_frame: list[dict], colour,
                   radius_px: float, line_px: float, draw_order: float) -> None:
     """Centres (labelled by id) and closed outlines of each frame's tags ({id: {center_px,
-    corners_px}}) under ``base``; a frame without tags shows none. The detections are drawn
-    thin over the thicker ground truth, so both show where they agree."""
+    corners_px}}) under ``base``; a frame without tags shows none. Where the two agree both
+    show: the true outline is drawn thick under the detected one, the detected centre as a
+    disc under the true one."""
     ids = [list(t) for t in per_frame]
     n = np.array([len(row) for row in ids], int)
     flat = [t[i] for t, row in zip(per_frame, ids) for i in row]
@@ -513,11 +515,11 @@ def _log_overlays(rec, frames: _Frames, base: str, per_frame: list[dict], colour
     frames.send(rec, f"{base}/centres",
                 rr.Points2D.columns(positions=centres, labels=labels,
                                     colors=[colour] * k, radii=[radius_px] * k,
-                                    draw_order=[draw_order] * k).partition(n))
+                                    draw_order=[draw_order + 10.0] * k).partition(n))
     frames.send(rec, f"{base}/corners",
                 rr.LineStrips2D.columns(strips=outlines, colors=[colour] * k,
                                         radii=[line_px] * k,
-                                        draw_order=[draw_order] * k).partition(n))
+                                        draw_order=[50.0 - draw_order] * k).partition(n))
 
 
 def _log_path(rec, frames: _Frames, path: str, C_world: np.ndarray, colour, width_pt) -> None:
@@ -709,11 +711,11 @@ def log_sequence(dataset_dir, rrd_path=None, methods=None, *, progress: bool = T
             _log_images(rec, frames, image_paths, lossless, jpeg_quality, bar)
         _log_overlays(rec, frames, "/world/camera/gt/image/groundtruth",
                       [{i: t for i, t in row.get("tags", {}).items() if t.get("visible", True)}
-                       for row in frames_rows], palette.PROJECTIONS, 3.5, 1.6, 30.0)
+                       for row in frames_rows], palette.PROJECTIONS, 1.5, 1.8, 30.0)
         if detections:
             _log_overlays(rec, frames, "/world/camera/gt/image/detections",
                           [detections.get(int(i), {}).get("tags", {}) for i in gt.index],
-                          palette.DETECTIONS, 2.0, 0.7, 40.0)
+                          palette.DETECTIONS, 3.5, 0.9, 20.0)
         _log_path(rec, frames, "/world/trajectory/gt", gt.C_world, palette.GROUND_TRUTH,
                   GT_LINE_PT)
         distance_R = np.asarray(gt.cylinder_distance, float) / R

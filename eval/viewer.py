@@ -203,7 +203,11 @@ class HeadlessViewer:
     def open(self, rrd) -> float:
         """Open ``rrd`` and wait until the viewer has loaded it; returns the seconds it took."""
         t0 = time.perf_counter()
-        self._viewer.open(str(Path(rrd).resolve()))
+        try:
+            self._viewer.open(str(Path(rrd).resolve()))
+        except (ConnectionError, RuntimeError, TimeoutError) as exc:
+            raise EvalError(f"the headless viewer did not answer ({str(exc).splitlines()[0]}); "
+                            f"if it found no graphics adapter: {VULKAN_FIX}") from None
         while True:
             state = self._viewer.get_state()
             rec = next((r for r in state.recordings if r.store_id == state.active_recording),
@@ -247,9 +251,18 @@ class HeadlessViewer:
     def screenshot(self, view=None, settle_tries: int = 20) -> bytes:
         """A PNG of the whole viewer, or of the view with id ``view``, once what it shows has
         settled (two successive pictures alike, or ``settle_tries`` taken)."""
-        last = None
-        for _ in range(settle_tries):
-            png = self._viewer.take_screenshot(view)
+        last, taken, t0 = None, 0, time.perf_counter()
+        while taken < settle_tries:
+            try:
+                png = self._viewer.take_screenshot(view)
+            except (ConnectionError, RuntimeError) as exc:
+                # a view is known to the viewer only once it has been laid out and painted
+                if "not found" in str(exc).lower() and time.perf_counter() - t0 < 10.0:
+                    time.sleep(0.3)
+                    continue
+                raise EvalError(f"the viewer took no screenshot: {str(exc).splitlines()[0]}"
+                                ) from None
+            taken += 1
             if png == last:
                 break
             last = png

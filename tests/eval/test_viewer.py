@@ -110,8 +110,8 @@ def test_the_image_view_shows_the_rendered_frame_with_the_detection_overlays(ses
     # near-black background around the picture)
     assert (grey & (value > 25) & (value < 90)).sum() > 0.1 * grey.size
     assert (grey & (value > 110)).sum() > 0.1 * grey.size
-    assert pixels_of(img, palette.DETECTIONS, tol=20) > 20
-    assert pixels_of(img, palette.PROJECTIONS, tol=20) > 20
+    assert pixels_of(img, palette.DETECTIONS, tol=30) > 15
+    assert pixels_of(img, palette.PROJECTIONS, tol=30) > 15
 
 
 def test_the_plots_are_not_empty(session, on_frame):
@@ -120,10 +120,16 @@ def test_the_plots_are_not_empty(session, on_frame):
     for m, c in colours.items():
         assert pixels_of(error, c) > 30, m
     assert pixels_of(error, palette.THRESHOLD, tol=6) > 100       # the 0.01 R and 0.1 R lines
+    rotation = shot(session, "rotation error", on_frame)
+    for m, c in colours.items():
+        assert pixels_of(rotation, c) > 30, m
     assert pixels_of(shot(session, "signed distance", on_frame), palette.GROUND_TRUTH) > 100
     lock = shot(session, "lock state", on_frame)
     for m, c in colours.items():
         assert pixels_of(lock, c) > 30, m
+    events = shot(session, "tracker events", 0)          # each method's first event, in colour
+    for m, c in colours.items():
+        assert pixels_of(events, c, tol=40) > 10, m
 
 
 def test_the_report_shows_the_viewer_entering_on_and_leaving_the_band(session, recorded):
@@ -152,11 +158,11 @@ def test_p3p_view_screenshot_writes_one_view_at_the_frame_asked_for(recorded, tm
     out = tmp_path / "image.png"
     frame = int(ev.gt.index[2])
     assert main(["view", str(d), "--screenshot", str(out), "--view", "image", "--frame",
-                 str(frame), "--size", "1000x700"]) == 0
+                 str(frame), "--size", "1500x900"]) == 0
     assert f"frame {frame}" in capsys.readouterr().out
     img = rgb(out.read_bytes())
-    assert img.shape[0] < 700 and img.shape[1] < 1000             # the image view alone
-    assert pixels_of(img, palette.DETECTIONS, tol=20) > 20
+    assert img.shape[0] < 900 and img.shape[1] < 1500             # the image view alone
+    assert pixels_of(img, palette.DETECTIONS, tol=30) > 15
     assert main(["view", str(d), "--screenshot", str(tmp_path / "x.png"), "--frame",
                  "100000"]) == 2
     err = capsys.readouterr().err
