@@ -484,18 +484,16 @@ def _image_bytes(path: Path, lossless: bool, quality: int) -> tuple[bytes, str]:
     return buf.tobytes(), "image/jpeg"
 
 
-def _log_images(rec, frames: _Frames, image_paths: list[Path], lossless: bool, quality: int,
-                bar) -> None:
-    with ThreadPoolExecutor(max_workers=max(1, min(4, os.cpu_count() or 1))) as pool:
-        for a in range(0, len(image_paths), IMAGE_CHUNK_FRAMES):
-            part = image_paths[a:a + IMAGE_CHUNK_FRAMES]
-            encoded = list(pool.map(lambda p: _image_bytes(p, lossless, quality), part))
-            sel = np.arange(a, a + len(part))
-            frames.send(rec, "/world/camera/gt/image",
-                        rr.EncodedImage.columns(blob=[b for b, _ in encoded],
-                                                media_type=[m for _, m in encoded]),
-                        where=sel)
-            bar.update(len(part))
+def _log_images(rec, frames: _Frames, encoding: list, bar) -> None:
+    """Send the images, in pieces of IMAGE_CHUNK_FRAMES, as their encodings (futures of
+    :func:`_image_bytes`) finish."""
+    for a in range(0, len(encoding), IMAGE_CHUNK_FRAMES):
+        encoded = [f.result() for f in encoding[a:a + IMAGE_CHUNK_FRAMES]]
+        frames.send(rec, "/world/camera/gt/image",
+                    rr.EncodedImage.columns(blob=[b for b, _ in encoded],
+                                            media_type=[m for _, m in encoded]),
+                    where=np.arange(a, a + len(encoded)))
+        bar.update(len(encoded))
 
 
 def _log_overlays(rec, frames: _Frames, base: str, per_frame: list[dict], colour,
@@ -700,6 +698,9 @@ def log_sequence(dataset_dir, rrd_path=None, methods=None, *, progress: bool = T
     tmp = out.with_name(f".{out.name}.{os.getpid()}.tmp")
     rec = rr.RecordingStream(APPLICATION_ID)
     frames = _Frames(gt.index, gt.timestamp)
+    # the images are decoded and encoded on other threads while the rest is logged
+    pool = ThreadPoolExecutor(max_workers=max(1, min(4, os.cpu_count() or 1)))
+    encoding = [pool.submit(_image_bytes, p, lossless, int(jpeg_quality)) for p in image_paths]
     try:
         rec.save(tmp, default_blueprint=blueprint(methods, eye))
         rec.send_recording_name(root.resolve().name)
@@ -707,8 +708,6 @@ def log_sequence(dataset_dir, rrd_path=None, methods=None, *, progress: bool = T
                           legend_positions(eye, pts, len(legend)))
         frames.send(rec, "/world/camera/gt",
                     rr.Transform3D.columns(translation=gt.C_world, mat3x3=gt.R_world_cam))
-        with progress_bar(len(image_paths), "log", "frame", enabled=progress) as bar:
-            _log_images(rec, frames, image_paths, lossless, jpeg_quality, bar)
         _log_overlays(rec, frames, "/world/camera/gt/image/groundtruth",
                       [{i: t for i, t in row.get("tags", {}).items() if t.get("visible", True)}
                        for row in frames_rows], palette.PROJECTIONS, 1.5, 1.8, 30.0)
@@ -742,10 +741,15 @@ def log_sequence(dataset_dir, rrd_path=None, methods=None, *, progress: bool = T
                 [lock_lane(lock_states(estimates[m]), len(methods) - 1 - j)
                  for j, m in enumerate(methods)], axis=1), cols, methods, step=True)
             _log_events(rec, frames, estimates, colours)
+        with progress_bar(len(image_paths), "log", "frame", enabled=progress) as bar:
+            _log_images(rec, frames, encoding, bar)
         rec.flush()
         rec.disconnect()
         os.replace(tmp, out)
     finally:
+        for f in encoding:
+            f.cancel()
+        pool.shutdown(wait=True)
         if tmp.exists():
             rec.disconnect()
             tmp.unlink()
