@@ -394,7 +394,7 @@ def blueprint(methods=(), eye: Eye | None = None):
                          row_shares=[3, 1]),
             rrb.Vertical(rrb.Spatial2DView(name="image (orange: detected, green: true)",
                                            origin="/world/camera/gt/image"),
-                         error, rotation, distance, row_shares=[4, 4, 2, 2]),
+                         error, rotation, distance, row_shares=[4, 5, 2, 2]),
             column_shares=[5, 4],
         ),
         rrb.BlueprintPanel(state="collapsed"),
