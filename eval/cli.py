@@ -343,7 +343,7 @@ def add_log_commands(sub) -> None:
         description="Write DIR/run.rrd, a rerun recording of the sequence: the tags, the danger "
                     "cylinder, the ground-truth camera (magenta) with its images, the detections, "
                     "every method's estimated camera and path in its colour (the same as in the "
-                    "report's plots), the 95 %% ellipsoids and other hypotheses of the methods "
+                    "report's plots), the 95 % ellipsoids and other hypotheses of the methods "
                     "that have them, the weak direction near the cylinder, the errors on a log "
                     "scale, the lock state and the trackers' events, with a layout for them.")
     p.add_argument("dir", metavar="DIR", help="dataset folder (after p3p render; detections "
