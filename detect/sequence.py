@@ -105,8 +105,16 @@ def _read_tags(path: Path) -> tuple[TagSpec, ...]:
         cp = t.get("control_point")
         if cp is not None and cp not in (1, 2, 3):
             raise DetectError(f"{path}: tags[{k}].control_point must be 1, 2 or 3, got {cp!r}")
-        specs.append(TagSpec(int(t["id"]), str(t.get("family", "tag36h11")),
-                             None if t.get("size") is None else float(t["size"]), cp))
+        try:
+            size = None if t.get("size") is None else float(t["size"])
+            if isinstance(t["id"], bool) or int(t["id"]) != t["id"]:
+                raise ValueError
+            spec = TagSpec(int(t["id"]), str(t.get("family", "tag36h11")), size, cp)
+        except (TypeError, ValueError, OverflowError):
+            raise DetectError(f'{path}: tags[{k}] needs an integer "id" and a numeric "size" '
+                              f'(metres), got id {t["id"]!r:.40} and size '
+                              f'{t.get("size")!r:.40}') from None
+        specs.append(spec)
     if all(s.control_point is None for s in specs):
         if len(specs) < 3:
             raise DetectError(f"{path}: names {len(specs)} tag(s); P3P needs three control "
@@ -211,8 +219,8 @@ def detect_frames(dataset: Dataset, *, backend: str = "apriltag", options: dict 
         from tqdm import tqdm
         frames = tqdm(frames, desc="detect", unit="frame", dynamic_ncols=True)
     cam = dataset.camera
-    rectifier = Rectifier(cam) if cam.has_distortion else None
-    for index, rel in frames:
+    rectifier = None  # made for the first image of the camera's size (not for a camera.json
+    for index, rel in frames:  # whose size no image has, which may be too large to map)
         try:
             image = read_gray_image(dataset.root / rel)
             if image.shape != (cam.height, cam.width):
@@ -223,7 +231,8 @@ def detect_frames(dataset: Dataset, *, backend: str = "apriltag", options: dict 
             frame.reason = str(exc)
             yield frame
             continue
-        if rectifier is not None:
+        if cam.has_distortion:
+            rectifier = rectifier or Rectifier(cam)
             found = rectifier.detect(image, detectors)
         else:
             found = [d for det in detectors for d in det.detect(image)]
@@ -305,14 +314,22 @@ def read_detections(dataset_dir, path=None) -> list[FrameDetections]:
         control = (by_cp[1], by_cp[2], by_cp[3])
     family = tags[0].family if tags else "tag36h11"
     frames = []
-    for n, line in enumerate(path.read_text().splitlines(), 1):
+    try:
+        lines = path.read_text(encoding="utf-8").splitlines()
+    except (OSError, UnicodeDecodeError) as exc:
+        raise DetectError(f"{path} cannot be read as UTF-8 text ({exc}); rerun p3p detect") from None
+    for n, line in enumerate(lines, 1):
         if not line.strip():
             continue
         try:
             obj = json.loads(line)
+            if not isinstance(obj, dict):
+                raise TypeError(f"a JSON {type(obj).__name__}, not an object")
             frame = FrameDetections.from_json(obj, family=family, control_ids=control)
-        except (json.JSONDecodeError, KeyError, TypeError, ValueError) as exc:
-            raise DetectError(f"{path} line {n} is not a detections record: {exc}") from None
+        except (json.JSONDecodeError, KeyError, TypeError, ValueError, AttributeError,
+                OverflowError) as exc:
+            raise DetectError(f"{path} line {n} is not a detections record: "
+                              f"{type(exc).__name__}: {exc}; rerun p3p detect") from None
         if control is None and frame.usable:
             frame.control_ids = tuple(sorted(frame.tags))
         frames.append(frame)

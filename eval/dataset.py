@@ -11,7 +11,6 @@ Only the per-frame records (small JSON lines) are read up front; images are read
 
 from __future__ import annotations
 
-import json
 from dataclasses import dataclass
 from functools import cached_property
 from pathlib import Path
@@ -74,14 +73,17 @@ class Frame:
     @property
     def bearings_cam(self) -> np.ndarray | None:
         """(3, 3) unit bearings of P1, P2, P3 from the detections, or None (no detections, or
-        the frame was not usable)."""
+        the frame was not usable, or its detection record holds a centre that is not finite)."""
         if self.detection is None:
             return None
-        from detect import FrameDetections
+        from detect import DetectError, FrameDetections
 
         fd = FrameDetections.from_json(self.detection, family=self._dataset.family,
                                        control_ids=self._dataset.control_ids)
-        return fd.bearings_cam(self._dataset.camera)
+        try:
+            return fd.bearings_cam(self._dataset.camera)
+        except DetectError:  # a centre that is not finite: the frame cannot be used
+            return None
 
     def __repr__(self) -> str:
         return (f"Frame(index={self.index}, timestamp={self.timestamp:.3f}, "
@@ -99,40 +101,51 @@ class Dataset:
             if not (self.root / name).is_file():
                 raise EvalError(f"{self.root / name} is missing; a dataset folder holds "
                                 "camera.json, tags.json, frames.jsonl and images/ (p3p render)")
-        from .sequence import read_jsonl
+        from detect import Camera, DetectError, FrameDetections
 
-        self._records = read_jsonl(self.root / "frames.jsonl")
+        from .sequence import (read_control_tags, read_frame_records, read_json, read_jsonl,
+                               read_tag_records)
+
+        self._records = read_frame_records(self.root)
+        self.camera_json = read_json(self.root / "camera.json", "the camera (p3p render's "
+                                     "camera.json)")
+        try:
+            self.camera = Camera.from_dict(self.camera_json)
+        except DetectError as exc:
+            raise EvalError(f"{self.root / 'camera.json'}: {exc}") from None
+        self.K = np.asarray(self.camera_json["K"], float)
+        self.tags_json = {"tags": read_tag_records(self.root)}
+        self._control = read_control_tags(self.root)
+        family = self.tags_json["tags"][0].get("family", "tag36h11")
+        if not isinstance(family, str):
+            raise EvalError(f"{self.root / 'tags.json'}: tags[0].family must be a tag family "
+                            f"name such as 'tag36h11', got {family!r:.40}")
+        self._family = family
         det = self.root / "detections.jsonl"
         self._detections = None
         if det.is_file():
-            rows = read_jsonl(det)
-            by_index = {int(r["index"]): r for r in rows}
+            by_index = {}
+            for n, r in enumerate(read_jsonl(det), 1):
+                try:  # the same check as p3p track's reader
+                    FrameDetections.from_json(r, family=family)
+                except (KeyError, TypeError, ValueError, AttributeError) as exc:
+                    raise EvalError(f"{det} line {n} is not a detections record: "
+                                    f"{type(exc).__name__}: {exc}") from None
+                by_index[int(r["index"])] = r
             self._detections = [by_index.get(int(r["index"])) for r in self._records]
-        self.camera_json = json.loads((self.root / "camera.json").read_text())
-        self.tags_json = json.loads((self.root / "tags.json").read_text())
-        self.K = np.asarray(self.camera_json["K"], float)
-
-    @cached_property
-    def camera(self):
-        from detect import Camera
-
-        return Camera.from_json(self.root / "camera.json")
 
     @property
     def control_ids(self) -> tuple[int, int, int]:
-        by_cp = {t["control_point"]: int(t["id"]) for t in self.tags_json["tags"]
-                 if t.get("control_point")}
-        return by_cp[1], by_cp[2], by_cp[3]
+        return self._control.ids
 
     @property
     def family(self) -> str:
-        return self.tags_json["tags"][0]["family"]
+        return self._family
 
     @property
     def points_world(self) -> np.ndarray:
         """(3, 3) control points P1, P2, P3 (tag centres)."""
-        by_cp = {t["control_point"]: t for t in self.tags_json["tags"] if t.get("control_point")}
-        return np.array([by_cp[j]["center_world"] for j in (1, 2, 3)], float)
+        return self._control.points_world.copy()
 
     @property
     def has_detections(self) -> bool:

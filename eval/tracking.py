@@ -332,9 +332,58 @@ def remove_estimates(dataset_dir, name: str) -> None:
 
 
 def read_estimates(dataset_dir, name: str) -> list[dict]:
+    """The records of ``estimates/<name>.jsonl`` (see :func:`_estimate_record`), each checked
+    by :func:`check_estimate_record`."""
     from .sequence import read_jsonl
 
     path = estimate_file(dataset_dir, name)
     if not path.is_file():
         raise EvalError(f"{path} is missing; run p3p track {dataset_dir} --methods {name}")
-    return read_jsonl(path)
+    return [check_estimate_record(r, path, n) for n, r in enumerate(read_jsonl(path), 1)]
+
+
+def _shaped(value, shape, field):
+    """``value`` as a float array of ``shape`` (numbers may be NaN: a pose the method did not
+    find); ValueError naming ``field`` otherwise."""
+    try:
+        a = np.array(value, dtype=float)
+    except (TypeError, ValueError, OverflowError):
+        a = None
+    if a is None or a.shape != shape:
+        raise ValueError(f"{field} must be {' x '.join(map(str, shape))} numbers or null, got "
+                         f"{value!r:.60}")
+    return a
+
+
+def check_estimate_record(rec: dict, path, n: int) -> dict:
+    """One line of an estimates file, checked: an integer index, a finite timestamp, a state
+    string, C_world (3) and R_world_cam (3 x 3) both given or both null, event null or a
+    string, flags a list, covariance null or 3 x 3, hypotheses null or a list. Returns it;
+    :class:`EvalError` names the line and the field."""
+    try:
+        index = rec.get("index")
+        if not isinstance(index, int) or isinstance(index, bool):
+            raise ValueError(f"index must be an integer, got {index!r:.40}")
+        ts = rec.get("timestamp")
+        if isinstance(ts, bool) or not isinstance(ts, (int, float)) or not np.isfinite(ts):
+            raise ValueError(f"timestamp must be a finite number, got {ts!r:.40}")
+        if not isinstance(rec.get("state"), str):
+            raise ValueError(f"state must be a string, got {rec.get('state')!r:.40}")
+        C, R = rec.get("C_world"), rec.get("R_world_cam")
+        if (C is None) != (R is None):
+            raise ValueError("C_world and R_world_cam must both be given or both be null")
+        if C is not None:
+            _shaped(C, (3,), "C_world")
+            _shaped(R, (3, 3), "R_world_cam")
+        if not isinstance(rec.get("event"), (str, type(None))):
+            raise ValueError(f"event must be a string or null, got {rec.get('event')!r:.40}")
+        if not isinstance(rec.get("flags", []), list):
+            raise ValueError(f"flags must be a list, got {rec.get('flags')!r:.40}")
+        if rec.get("covariance") is not None:
+            _shaped(rec["covariance"], (3, 3), "covariance")
+        if not isinstance(rec.get("hypotheses"), (list, type(None))):
+            raise ValueError(f"hypotheses must be a list or null, got "
+                             f"{rec.get('hypotheses')!r:.40}")
+    except ValueError as exc:
+        raise EvalError(f"{path} line {n}: {exc}; rerun p3p track") from None
+    return rec

@@ -19,6 +19,7 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+from .errors import RenderError
 from .files import atomic_write_bytes
 
 MANIFEST = "manifest.jsonl"
@@ -29,14 +30,8 @@ class Manifest:
         self.path = Path(root) / MANIFEST
         self.order = {sid: i for i, sid in enumerate(order)}
         self.records: dict[str, dict] = {}
-        if self.path.exists():
-            for line in self.path.read_text(encoding="utf-8").splitlines():
-                try:
-                    rec = json.loads(line)
-                except json.JSONDecodeError:
-                    continue  # a line a foreign writer cut short: the sequence is redone
-                if isinstance(rec, dict) and "id" in rec:
-                    self.records[rec["id"]] = rec
+        for rec in _records(self.path):
+            self.records[rec["id"]] = rec
 
     def get(self, seq_id: str) -> dict | None:
         return self.records.get(seq_id)
@@ -52,9 +47,30 @@ class Manifest:
         atomic_write_bytes(self.path, text.encode("utf-8"))
 
 
-def read_manifest(root: str | Path) -> list[dict]:
-    """The records of ``ROOT/manifest.jsonl`` in file order (empty when there is none)."""
-    path = Path(root) / MANIFEST
-    if not path.exists():
+def _records(path: Path) -> list[dict]:
+    """The sequence records of a manifest file: lines that are JSON objects with a string
+    ``id``. Anything else (a line a foreign writer cut short or damaged, bytes that are not
+    text) is left out, and its sequence counts as not finished: a rerun redoes it unless it is
+    complete on disk."""
+    try:
+        data = path.read_bytes()
+    except FileNotFoundError:
         return []
-    return [json.loads(line) for line in path.read_text(encoding="utf-8").splitlines() if line]
+    except OSError as exc:
+        raise RenderError(f"{path} cannot be read ({exc.strerror or exc}); remove it, a rerun "
+                          "rebuilds it from the sequences on disk") from None
+    out = []
+    for line in data.decode("utf-8", errors="replace").splitlines():
+        try:
+            rec = json.loads(line)
+        except ValueError:
+            continue
+        if isinstance(rec, dict) and isinstance(rec.get("id"), str):
+            out.append(rec)
+    return out
+
+
+def read_manifest(root: str | Path) -> list[dict]:
+    """The records of ``ROOT/manifest.jsonl`` in file order (empty when there is none); lines
+    that are not sequence records are left out (see :class:`Manifest`)."""
+    return _records(Path(root) / MANIFEST)

@@ -88,10 +88,15 @@ def _scene_table(name: str, base_dir: Path | None) -> tuple[dict, str]:
             raise RenderError(f"no preset named {text!r} and no such file; presets are: "
                               f"{', '.join(scenes.presets())} (or give a path to a .toml file)")
     where = f"preset {path.stem!r}" if path.parent == scenes.PRESET_DIR else str(path)
+    if path.is_dir():
+        raise RenderError(f"scene {text!r} is a folder; give a preset name or a .toml file")
     try:
         return tomllib.loads(path.read_text(encoding="utf-8")), where
     except tomllib.TOMLDecodeError as exc:
         raise RenderError(f"{path}: not valid TOML: {exc}") from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise RenderError(f"scene file {str(path)!r} cannot be read as UTF-8 text "
+                          f"({exc})") from None
 
 
 def _merge(base: dict, changes: dict) -> dict:
@@ -108,7 +113,7 @@ def _settings(frames, quality, spp, variant) -> tuple:
     if frames is not None and (isinstance(frames, bool) or not isinstance(frames, int)
                                or frames < 1):
         raise RenderError(f"frames must be a positive integer, got {frames!r}")
-    if quality not in QUALITIES:
+    if not isinstance(quality, str) or quality not in QUALITIES:
         raise RenderError(f"quality {quality!r} is unknown; use one of {', '.join(QUALITIES)}")
     if spp is not None and (isinstance(spp, bool) or not isinstance(spp, int) or spp < 1):
         raise RenderError(f"spp must be a positive integer, got {spp!r}")
@@ -154,6 +159,9 @@ def load_sweep(path) -> dict:
         data = tomllib.loads(path.read_text(encoding="utf-8"))
     except tomllib.TOMLDecodeError as exc:
         raise RenderError(f"sweep {path}: not valid TOML: {exc}") from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise RenderError(f"sweep {path} cannot be read as UTF-8 text ({exc}); a sweep is a "
+                          "TOML file") from None
 
     def unknown(table, known, where):
         bad = [k for k in table if k not in known]

@@ -253,7 +253,13 @@ def _build(data: dict, source: str, default_name: str) -> Scene:
     segments, pieces = [], []
     for i, raw in enumerate(segs_raw):
         st = _Table(raw, f"trajectory[{i}]", source)
-        pieces.append(_segment(st, rng))
+        try:
+            pieces.append(_segment(st, rng))
+        except traj.TooManyFrames as exc:
+            st.fail(st.name("speed_R" if "speed_R" in st.data or "frames" not in st.data
+                            else "frames"),
+                    f"gives {exc.frames:.3g} frames; a scene has at most {traj.MAX_FRAMES} "
+                    "(raise speed_R or shorten the path; for kind random, fewer frames)")
         segments.append(st.done())
     cfg["trajectory"] = segments
     top.done()
@@ -264,13 +270,21 @@ def _build(data: dict, source: str, default_name: str) -> Scene:
         if xyh:
             prev = xyh[-1][-1]
             if np.linalg.norm(piece[0] - prev) > 1e-9:
-                link = traj.line(prev, piece[0], seg["speed_R"] if "speed_R" in seg else 0.01)
+                try:
+                    link = traj.line(prev, piece[0], seg["speed_R"] if "speed_R" in seg else 0.01)
+                except traj.TooManyFrames as exc:
+                    top.fail(f"trajectory[{i}]", f"the transit to it from the previous segment "
+                             f"gives {exc.frames:.3g} frames; a scene has at most "
+                             f"{traj.MAX_FRAMES} (start it nearer where the last one ends)")
                 xyh.append(link[1:-1])
                 seg_of.append(np.full(len(link) - 2, -1))
             piece = piece[1:] if np.linalg.norm(piece[0] - prev) <= 1e-9 else piece
         xyh.append(piece)
         seg_of.append(np.full(len(piece), i))
     xyh = np.concatenate(xyh)
+    if len(xyh) > traj.MAX_FRAMES:
+        top.fail("trajectory", f"has {len(xyh)} frames in all; a scene has at most "
+                 f"{traj.MAX_FRAMES} (raise speed_R, or use fewer segments)")
     seg_of = np.concatenate(seg_of)
     C_world = frame.to_world(xyh)
 
@@ -480,6 +494,8 @@ def _segment(t: _Table, rng: np.random.Generator) -> np.ndarray:
     if kind == "random":
         if not 0 < p["height_min_R"] <= p["height_max_R"]:
             t.fail(t.name("height_min_R"), "need 0 < height_min_R <= height_max_R")
+        if p["frames"] > traj.MAX_FRAMES:
+            raise traj.TooManyFrames(p["frames"])
         return traj.random_near_cylinder(rng, p["frames"], p["theta_deg"], p["band_R"],
                                          p["move_R"], p["height_min_R"], p["height_max_R"])
     return traj.line(p["from_R"], p["to_R"], p["speed_R"])

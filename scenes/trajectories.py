@@ -12,8 +12,24 @@ import math
 import numpy as np
 
 
+#: The most frames a scene may have (a path sampled finer is a mistake, not a study: it would
+#: take hours to build and days to render).
+MAX_FRAMES = 100_000
+
+
+class TooManyFrames(ValueError):
+    """A path that would be sampled into more than :data:`MAX_FRAMES` positions."""
+
+    def __init__(self, frames: float):
+        super().__init__(f"{frames:.3g} frames")
+        self.frames = frames
+
+
 def _count(length_R: float, speed_R: float) -> int:
-    return max(2, int(math.ceil(length_R / speed_R - 1e-9)) + 1)
+    n = length_R / speed_R
+    if not n < MAX_FRAMES:  # also a NaN or infinite count
+        raise TooManyFrames(n)
+    return max(2, int(math.ceil(n - 1e-9)) + 1)
 
 
 def _cyl(rho, theta, h) -> np.ndarray:
