@@ -59,6 +59,9 @@ DETECTOR_PIXEL_NOISE_PX = 0.03
 DEFAULT_BEARING_NOISE_RAD = 4e-5
 #: Hypotheses with at least this weight make up the reported covariance.
 SIGNIFICANT = 0.05
+#: A hypothesis whose MAP cost exceeds this (the chi-square 99 % quantile, 3 dof) is also tried
+#: under the manoeuvre's process noise; below it the frame is explained and the retry is skipped.
+MANOEUVRE_TEST = 11.345
 ETA2_MIN = 1e-12
 
 
@@ -427,22 +430,27 @@ class FilterTracker:
         p_hat, f = _map_position(p0, prior_m[:, :3], Pinv, c_meas[tr], W[tr], k, cfg.iterations)
         post_m, post_P, loglik, Hp = self._update_moments(p_hat, f, prior_m, prior_P,
                                                           c_meas[tr], S_c[tr])
+        moved = (p_hat, f, post_m, post_P, loglik, Hp, prior_P, Pinv)
+        p_hat, f, post_m, post_P, loglik, Hp, prior_P, Pinv = self._manoeuvre(
+            tr, prior_m, c_meas, S_c, W, *moved)
         logw = st["logw"][tr, par] + cfg.branches.tempering * loglik
-        tr, par, post_m, post_P, logw, f = self._weak_posterior(
+        tr, par, post_m, post_P, logw, f, src = self._weak_posterior(
             tr, par, post_m, post_P, logw, f, Hp, prior_m, prior_P, Pinv, c_meas, W)
 
-        new = self._select(tr, par, post_m, post_P, logw, f, n, H)
+        new = self._select(tr, par, post_m, post_P, logw, f, prior_m[src], prior_P[src], n, H)
         # Frames in the points' plane: predict only (the cosines say nothing).
         if np.any(in_plane):
             new["mean"][in_plane] = mean_p[in_plane]
             new["cov"][in_plane] = cov_p[in_plane]
+            new["prior_m"][in_plane] = mean_p[in_plane]
+            new["prior_P"][in_plane] = cov_p[in_plane]
             new["logw"][in_plane] = st["logw"][in_plane]
             new["parent"][in_plane] = np.arange(H)
             new["surprised"][in_plane] = st["surprised"][in_plane]
         if self._history is not None:
-            self._history.append(dict(prior_m=mean_p, prior_P=cov_p, parent=new["parent"],
-                                      mean=new["mean"], cov=new["cov"], logw=new["logw"],
-                                      bearings=B, bad=bad))
+            self._history.append(dict(prior_m=new["prior_m"], prior_P=new["prior_P"],
+                                      parent=new["parent"], mean=new["mean"], cov=new["cov"],
+                                      logw=new["logw"], bearings=B, bad=bad))
         st.update(mean=new["mean"], cov=new["cov"], logw=new["logw"], surprised=new["surprised"])
         return self._estimate(B, st["mean"], st["cov"], st["logw"], in_plane)
 
@@ -525,13 +533,46 @@ class FilterTracker:
         _, logdet = np.linalg.slogdet(S)
         return mean, P, -0.5 * f - 0.5 * logdet, Hp
 
+    def _manoeuvre(self, tr, prior_m, c_meas, S_c, W, p_hat, f, post_m, post_P, loglik, Hp,
+                   prior_P, Pinv):
+        """Rows whose prior does not explain the frame (MAP cost above :data:`MANOEUVRE_TEST`)
+        are updated again under the manoeuvre's process noise; each keeps the model with the
+        larger evidence, and its weight the two models' mixture evidence."""
+        mot = self.config.motion
+        pi = mot.manoeuvre_probability
+        if pi == 0.0:
+            return p_hat, f, post_m, post_P, loglik, Hp, prior_P, Pinv
+        loglik = loglik + math.log1p(-pi)
+        test = np.nonzero(f > MANOEUVRE_TEST)[0]
+        if test.size == 0:
+            return p_hat, f, post_m, post_P, loglik, Hp, prior_P, Pinv
+        t = tr[test]
+        Pm = prior_P[test] + (mot.Q_manoeuvre - mot.Q)
+        Pinv_m = np.linalg.inv(Pm[:, :3, :3])
+        p_m, f_m = _map_position(p_hat[test], prior_m[test, :3], Pinv_m, c_meas[t], W[t],
+                                 self._k, self.config.iterations)
+        m_m, P_m, ll_m, H_m = self._update_moments(p_m, f_m, prior_m[test], Pm, c_meas[t], S_c[t])
+        ll_m = ll_m + math.log(pi)
+        use = ll_m > loglik[test]
+        loglik[test] = np.logaddexp(loglik[test], ll_m)
+        rows = test[use]
+        p_hat, f, post_m, post_P, Hp, prior_P, Pinv = (a.copy() for a in (
+            p_hat, f, post_m, post_P, Hp, prior_P, Pinv))
+        p_hat[rows], f[rows], post_m[rows], post_P[rows] = p_m[use], f_m[use], m_m[use], P_m[use]
+        Hp[rows], prior_P[rows], Pinv[rows] = H_m[use], Pm[use], Pinv_m[use]
+        return p_hat, f, post_m, post_P, loglik, Hp, prior_P, Pinv
+
     def _weak_posterior(self, tr, par, mean, P, logw, f, Hp, prior_m, prior_P, Pinv, c_meas, W):
         """Near the cylinder: the moments along u from the profiled cost, and a hypothesis split
-        in two where the profile has two modes (the two exit-cylinder branches)."""
+        in two where the profile has two modes (the two exit-cylinder branches).
+
+        Returns the rows, extended by the split-off pieces, and ``src``: each row's source row.
+        """
         d = np.abs(np.hypot(mean[:, 0], mean[:, 1]) - 1.0)
         near = np.nonzero(d <= self.config.branches.band)[0]
+        src = np.arange(len(mean))
         if near.size == 0:
-            return tr, par, mean, P, logw, f
+            return tr, par, mean, P, logw, f, src
         Ppp = prior_P[near, :3, :3]
         _, _, Vt = np.linalg.svd(Hp[near])
         u0 = Vt[:, 2, :]
@@ -574,23 +615,28 @@ class FilterTracker:
             if piece == 0:
                 mean[j], P[j], logw[j] = m_new, P_new, lw
             else:
-                extra.append((tr[j], par[j], m_new, P_new, lw, f[j]))
+                extra.append((tr[j], par[j], m_new, P_new, lw, f[j], j))
         for e in extra:
-            tr, par, mean, P, logw, f = (np.concatenate([a, b]) for a, b in
-                                         zip((tr, par, mean, P, logw, f), e))
-        return tr, par, mean, P, logw, f
+            tr, par, mean, P, logw, f, src = (np.concatenate([a, b]) for a, b in
+                                              zip((tr, par, mean, P, logw, f, src), e))
+        return tr, par, mean, P, logw, f, src
 
-    def _select(self, tr, par, mean, cov, logw, f, n, H):
-        """Per track: merge hypotheses that met, keep the H most likely, normalise weights."""
+    def _select(self, tr, par, mean, cov, logw, f, prior_m, prior_P, n, H):
+        """Per track: merge hypotheses that met, keep the H most likely, normalise weights.
+
+        Each kept hypothesis also keeps the prior it was updated from (for the smoother)."""
         cfg = self.config.branches
         out_m = np.zeros((n, H, 6))
         out_P = np.zeros((n, H, 6, 6))
+        out_pm = np.zeros((n, H, 6))
+        out_pP = np.zeros((n, H, 6, 6))
         out_w = np.full((n, H), -np.inf)
         out_par = np.full((n, H), -1)
         surprised = np.zeros(n, bool)
         order = np.lexsort((-logw, tr))  # by track, most likely first
         tr, par, mean, cov, logw, f = tr[order], par[order], mean[order], cov[order], \
             logw[order], f[order]
+        prior_m, prior_P = prior_m[order], prior_P[order]
         bounds = np.searchsorted(tr, np.arange(n + 1))
         log_prune = math.log(cfg.prune)
         for t in range(n):
@@ -617,11 +663,13 @@ class FilterTracker:
                 if len(kept) == H:
                     continue
                 out_m[t, len(kept)], out_P[t, len(kept)] = mean[j], cov[j]
+                out_pm[t, len(kept)], out_pP[t, len(kept)] = prior_m[j], prior_P[j]
                 out_w[t, len(kept)], out_par[t, len(kept)] = logw[j], par[j]
                 kept.append(j)
             out_w[t] -= np.logaddexp.reduce(out_w[t][np.isfinite(out_w[t])])
             surprised[t] = f[a] > cfg.surprise
-        return dict(mean=out_m, cov=out_P, logw=out_w, parent=out_par, surprised=surprised)
+        return dict(mean=out_m, cov=out_P, logw=out_w, parent=out_par, surprised=surprised,
+                    prior_m=out_pm, prior_P=out_pP)
 
     # -- offline -------------------------------------------------------------------------------
     def smooth(self) -> list[Estimate]:
@@ -651,7 +699,7 @@ class FilterTracker:
             h = hist[t]
             parent = int(h["parent"][0, slot])
             xf[t], Pf[t] = h["mean"][0, slot], h["cov"][0, slot]
-            xp[t], Pp[t] = h["prior_m"][0, parent], h["prior_P"][0, parent]
+            xp[t], Pp[t] = h["prior_m"][0, slot], h["prior_P"][0, slot]
             slot = parent
         xs, Ps = rts_smooth(self.config.motion.F, xf, Pf, xp, Pp)
         B = np.concatenate([h["bearings"] for h in hist])

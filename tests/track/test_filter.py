@@ -206,6 +206,59 @@ def test_smooth_returns_one_estimate_per_frame_and_is_better_near_the_cylinder()
     assert np.median(es) < 0.7 * np.median(ef)
 
 
+def _turning_back(pi, frames=32, turn=20):
+    """A camera far from the cylinder (rho ~ 1.8) moving at 0.03 R per frame that reverses at
+    frame ``turn``; per frame the truth's squared Mahalanobis distance in the filter's
+    covariance and the best hypothesis's velocity error (R per frame)."""
+    rng = np.random.default_rng(3)
+    P = points_on_circle(radius=1.5)
+    cyl = DangerCylinder(P)
+    sigma = 1e-5
+    v = np.array([0.0, 0.03, 0.01])
+    can = np.array([[1.7, -0.6, 2.0] + v * min(i, turn) - v * max(0, i - turn)
+                    for i in range(frames)])
+    C, B = _path(cyl, can)
+    B = _noisy(rng, B, sigma)
+    trk = _filter(P, sigma, motion=ConstantVelocity(manoeuvre_probability=pi))
+    trk.reset(C[0])
+    m2, v_err = [], []
+    for i in range(frames):
+        est = trk.step(B[i])
+        d = est.C_world - C[i]
+        m2.append(d @ np.linalg.solve(est.covariance, d))
+        st = trk._state
+        best = np.argmax(st["logw"][0])
+        v_true = can[i] - can[i - 1] if i else v
+        v_err.append(np.linalg.norm(st["mean"][0, best, 3:] - v_true))
+    return np.array(m2), np.array(v_err)
+
+
+def test_a_sharp_turn_is_a_manoeuvre_the_filter_follows_at_once():
+    # chi-square 99.9 % quantile, 3 dof: the truth stays inside even at the turn
+    m2, v_err = _turning_back(pi=0.01)
+    assert m2.max() < 16.27
+    # the new velocity is found within two frames of the turn and does not ring afterwards
+    assert v_err[22:].max() < 0.003
+    # without the manoeuvre model the same turn leaves the truth outside and the velocity
+    # converges only slowly: the mechanism is what makes the difference
+    m2_cv, v_err_cv = _turning_back(pi=0.0)
+    assert m2_cv.max() > 16.27
+    assert v_err_cv[22] > 0.01
+
+
+def test_the_manoeuvre_adds_an_independent_jump_to_position_and_velocity():
+    model = ConstantVelocity(process_noise=3e-3, manoeuvre_noise=0.05)
+    assert np.allclose(model.Q_manoeuvre - model.Q, 0.05 ** 2 * np.eye(6))
+    m, P = np.zeros(6), np.eye(6) * 1e-4
+    _, P_m = model.predict(m, P, manoeuvre=True)
+    _, P_n = model.predict(m, P)
+    assert np.allclose(P_m - P_n, 0.05 ** 2 * np.eye(6))
+    with pytest.raises(TrackError, match=r"manoeuvre_probability must be a number in \[0, 1\)"):
+        ConstantVelocity(manoeuvre_probability=1.0)
+    with pytest.raises(TrackError, match="manoeuvre_noise must be a positive number"):
+        ConstantVelocity(manoeuvre_noise=0.0)
+
+
 def test_bad_use_gets_a_clear_error():
     P = points_on_circle()
     trk = FilterTracker(P)
