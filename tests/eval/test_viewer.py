@@ -93,6 +93,17 @@ def test_the_3d_view_shows_the_ground_truth_and_each_method_in_its_colour(sessio
     assert pixels_of(scene, palette.TAGS, tol=20) > 50
 
 
+def test_the_paths_grow_with_the_time_cursor_in_their_colours(session, recorded):
+    """Beyond the legend and the cameras: each colour covers more of the 3D view at the last
+    frame, with the whole path drawn, than at the first."""
+    _, ev = recorded
+    first = shot(session, "scene", int(ev.gt.index[0]))
+    last = shot(session, "scene", int(ev.gt.index[-1]))
+    for name, c in {"ground truth": palette.GROUND_TRUTH,
+                    **palette.method_colours(METHODS)}.items():
+        assert pixels_of(last, c) > 1.3 * pixels_of(first, c), name
+
+
 def test_the_weak_direction_is_gone_far_from_the_cylinder(session, recorded):
     _, ev = recorded
     far = int(ev.gt.index[int(np.argmax(np.abs(ev.distance_R)))])
