@@ -128,7 +128,7 @@ class Dataset:
             for n, r in enumerate(read_jsonl(det), 1):
                 try:  # the same check as p3p track's reader
                     FrameDetections.from_json(r, family=family)
-                except (KeyError, TypeError, ValueError, AttributeError) as exc:
+                except (KeyError, TypeError, ValueError, AttributeError, OverflowError) as exc:
                     raise EvalError(f"{det} line {n} is not a detections record: "
                                     f"{type(exc).__name__}: {exc}") from None
                 by_index[int(r["index"])] = r

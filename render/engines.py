@@ -6,7 +6,8 @@ time (``slots``), and reports each outcome; :func:`render.dataset.render_dataset
 same jobs, so they write the same images.
 
 ``local``: ``jobs`` processes (spawned) on this machine, each rendering with
-``cpu_count // jobs`` Dr.Jit threads; in this process when ``jobs`` is 1.
+``cpu_count // jobs`` Dr.Jit threads; in this process when ``jobs`` is 1. A worker ends when the
+process that started it ends, also when that one is killed (:func:`die_with_parent`).
 
 ``ray``: one Ray task per sequence. ``address=None`` starts a Ray instance on this machine for
 the run (``jobs`` x ``cpus_per_task`` CPUs, no dashboard, listening on 127.0.0.1 only) and stops
@@ -87,7 +88,9 @@ class LocalEngine:
 
             with capped_native_threads(self.threads):  # the workers start with these
                 self._pool = cf.ProcessPoolExecutor(max_workers=self.slots,
-                                                    mp_context=get_context("spawn"))
+                                                    mp_context=get_context("spawn"),
+                                                    initializer=die_with_parent,
+                                                    initargs=(os.getpid(),))
                 # start every worker now, while the environment holds the caps
                 try:
                     for f in [self._pool.submit(os.getpid) for _ in range(self.slots)]:
@@ -124,6 +127,33 @@ class LocalEngine:
         if self._pool is not None:
             self._pool.shutdown(wait=True)
             self._pool = None
+
+
+def die_with_parent(parent_pid: int) -> None:
+    """In a local worker: end this process when the driver that started it ends, however it
+    ends (SIGKILL included), so that no orphan goes on writing a sequence (and holding its lock)
+    that a rerun of the driver would then find busy. Linux: the kernel's parent-death signal;
+    elsewhere a thread that watches the parent."""
+    import signal
+    import threading
+    import time
+
+    try:
+        import ctypes
+
+        libc = ctypes.CDLL(None, use_errno=True)
+        if libc.prctl(1, int(signal.SIGKILL), 0, 0, 0) == 0:  # 1: PR_SET_PDEATHSIG
+            if os.getppid() != parent_pid:  # the driver ended before the signal was set
+                os._exit(1)
+            return
+    except (OSError, AttributeError):
+        pass
+
+    def watch():
+        while os.getppid() == parent_pid:
+            time.sleep(0.2)
+        os._exit(1)
+    threading.Thread(target=watch, name="die-with-parent", daemon=True).start()
 
 
 NATIVE_THREAD_VARIABLES = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")

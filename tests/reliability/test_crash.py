@@ -33,33 +33,78 @@ def start_from(inputs, stage, workdir):
         copy_dataset(inputs[before] / "ds", workdir)
 
 
-def uninterrupted(inputs, stage, workdir):
+def uninterrupted(inputs, stage, workdir, args=None):
     """The stage run once without a kill, now (so on the code the killed runs use): its
     folder, and its file operations to draw kill points from."""
     start_from(inputs, stage, workdir)
-    run = run_stage(workdir, ARGS[stage])
+    run = run_stage(workdir, args or ARGS[stage])
     assert run.returncode == 0, f"uninterrupted {stage} failed: {run.stderr}"
     assert run.events, f"{stage} wrote nothing under ds/"
     return workdir / "ds", run
 
 
-def crash_test(inputs, stage, tmp_path, plan, expected):
+def crash_test(inputs, stage, tmp_path, plan, expected, args=None):
     work = tmp_path / stage
     start_from(inputs, stage, work)
-    outcome, final = crash_and_resume(work, ARGS[stage], plan)
+    outcome, final = crash_and_resume(work, args or ARGS[stage], plan)
     context = f"{stage} killed at " + ", ".join(map(str, plan))
     assert final.returncode == 0, f"{context}: the rerun failed: {final.stderr}"
     assert_same_files(expected, work / "ds", context)
     return outcome
 
 
+@pytest.fixture(scope="module")
+def references(inputs, tmp_path_factory):
+    """Each stage run once uninterrupted for the module's default tests (made when first
+    asked for): {stage: (folder, Run)}."""
+    cache = {}
+
+    def get(stage):
+        if stage not in cache:
+            cache[stage] = uninterrupted(inputs, stage, tmp_path_factory.mktemp(stage) / "work")
+        return cache[stage]
+    return get
+
+
 @pytest.mark.parametrize("stage", list(ARGS))
 def test_a_stage_killed_twice_resumes_to_the_files_of_an_uninterrupted_run(
-        inputs, stage, tmp_path):
-    expected, reference = uninterrupted(inputs, stage, tmp_path / "uninterrupted")
+        inputs, references, stage, tmp_path):
+    expected, reference = references(stage)
     rng = random.Random(f"{SEED}:{stage}")
     outcome = crash_test(inputs, stage, tmp_path, draw_plan(reference, rng, 2), expected)
     assert outcome.killed[0]  # the first kill point is an event, always reached
+
+
+def _last(kind, suffix):
+    return lambda events: [e for e in events if e.kind == kind and e.path.endswith(suffix)][-1]
+
+
+def _first(kind, part):
+    return lambda events: next(e for e in events if e.kind == kind and part in e.path)
+
+
+# Kill points where a rerun once went wrong (each fixed in the stage's code).
+ONCE_BROKEN = {
+    # the lock's record cut short: every later writer was refused
+    "lock record cut short": ("detect", _first("write", ".p3p.lock"), "mid"),
+    # every image there, metadata.json not yet complete: the rerun dropped the variant
+    "render stopped before its last metadata": ("render", _last("replace", "metadata.json"),
+                                                "before"),
+    # a sequence finished, its manifest line not yet written: the rerun recorded no node
+    "dataset stopped before a manifest line": ("dataset", _first("unlink", "/.p3p.lock"),
+                                               "after"),
+    # an estimate's temporary written: it stayed in estimates/ after the rerun
+    "track stopped in a temporary": ("track", _first("open", "estimates/."), "after"),
+}
+
+
+@pytest.mark.parametrize("case", list(ONCE_BROKEN))
+def test_the_kill_points_that_once_broke_a_rerun(inputs, references, case, tmp_path):
+    stage, pick, when = ONCE_BROKEN[case]
+    expected, reference = references(stage)
+    point = KillPoint(event=pick(reference.events).n, when=when)
+    outcome = crash_test(inputs, stage, tmp_path, [point], expected)
+    assert outcome.killed == [True]
 
 
 @pytest.mark.slow
@@ -88,6 +133,18 @@ def test_every_kind_of_file_operation_is_a_safe_kill_point(inputs, stage, tmp_pa
     for k, point in enumerate(points):
         outcome = crash_test(inputs, stage, tmp_path / str(k), [point], expected)
         assert outcome.killed == [True]
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("chain", range(4))
+def test_the_local_engine_with_worker_processes_killed(inputs, chain, tmp_path):
+    """p3p dataset --jobs 2 killed (the driver alone, as kill -9 of the command does) at random
+    moments: its workers end with it, so the rerun finds no sequence held by an orphan."""
+    args = DATASET_ARGS + ["--jobs", "2"]
+    expected, reference = uninterrupted(inputs, "dataset", tmp_path / "uninterrupted", args)
+    rng = random.Random(f"{SEED}:jobs:{chain}")
+    plan = [KillPoint(delay=rng.uniform(0.0, reference.span)) for _ in range(rng.randint(1, 3))]
+    crash_test(inputs, "dataset", tmp_path, plan, expected, args)
 
 
 def _file_kind(path: str) -> str:
