@@ -16,7 +16,7 @@ import tomllib
 from pathlib import Path
 
 import pytest
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, assume, given, settings
 from hypothesis import strategies as st
 
 import scenes
@@ -301,7 +301,27 @@ def _image_property(base, data, fmt):
 
 
 @st.composite
+def encoded_arrays(draw):
+    """An image file of any size, depth and channel count OpenCV writes (1 x 1 up, 8 or 16
+    bits, 1, 3 or 4 channels): (format, bytes)."""
+    import cv2
+    import numpy as np
+
+    fmt = draw(st.sampled_from([".png", ".tif", ".bmp", ".jpg"]))
+    depth = np.uint16 if fmt in (".png", ".tif") and draw(st.booleans()) else np.uint8
+    h, w = draw(st.integers(1, 300)), draw(st.integers(1, 400))
+    channels = draw(st.sampled_from([1, 3, 4] if fmt != ".jpg" else [1, 3]))
+    value = draw(st.integers(0, int(np.iinfo(depth).max)))
+    img = np.full((h, w, channels) if channels > 1 else (h, w), value, depth)
+    ok, buf = cv2.imencode(fmt, img)
+    assume(ok)
+    return fmt, buf.tobytes()
+
+
+@st.composite
 def image_inputs(draw, base_images):
+    if draw(st.integers(0, 3)) == 0:
+        return draw(encoded_arrays())
     fmt = draw(st.sampled_from(sorted(base_images)))
     return fmt, draw(mangled(base_images[fmt], max_changes=2))
 
