@@ -247,7 +247,9 @@ def _render_sequence(scene, out_dir, *, frames, quality, variant, spp, progress,
         json.dumps(frame_record(scene, i, int(f), image_name(i))) + "\n"
         for i, f in enumerate(indices)))
 
-    result = RenderResult(out_dir, len(indices), 0, len(indices) - len(todo), None, 0.0)
+    # (with no image to render, the variant is the one that rendered those on disk)
+    result = RenderResult(out_dir, len(indices), 0, len(indices) - len(todo),
+                          metadata.get("variant"), 0.0)
     if todo:
         from .mitsuba_scene import MitsubaRenderer
         from .variant import set_variant

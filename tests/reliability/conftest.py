@@ -11,8 +11,9 @@ from .crash import DETECT_ARGS, RENDER_ARGS, TINY_SCENE, TRACK_ARGS, copy_datase
 @pytest.fixture(scope="session")
 def inputs(tmp_path_factory, llvm_variant):  # noqa: F811
     """{stage: folder holding ds/ after that stage}, each stage run once uninterrupted on the
-    previous one's output: render (8 frames of the tiny scene), detect, track."""
-    out = {}
+    previous one's output: render (8 frames of the tiny scene), detect, track. The runs (their
+    file operations) are in ``inputs["runs"]``."""
+    out = {"runs": {}}
     base = tmp_path_factory.mktemp("inputs")
     (base / "render").mkdir()
     (base / "render" / "tiny.toml").write_text(TINY_SCENE)
@@ -24,4 +25,5 @@ def inputs(tmp_path_factory, llvm_variant):  # noqa: F811
         run = run_stage(work, args)
         assert run.returncode == 0, f"uninterrupted {stage} failed: {run.stderr}"
         out[stage] = work
+        out["runs"][stage] = run
     return out

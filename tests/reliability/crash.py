@@ -57,8 +57,7 @@ spp = 1
 RENDER_ARGS = ["render", "--scene", "tiny.toml", "--out", "ds", "--frames", "8", "--spp", "1",
                "--no-progress"]
 DETECT_ARGS = ["detect", "ds", "--no-progress"]
-TRACK_ARGS = ["track", "ds", "--methods", "rieck", "rieck-rules", "grunert", "--smooth",
-              "--no-progress"]
+TRACK_ARGS = ["track", "ds", "--methods", "rieck", "grunert", "--smooth", "--no-progress"]
 DATASET_ARGS = ["dataset", "--sweep", "sweep.toml", "--out", "ds", "--no-progress"]
 
 #: Run statistics, not results: how long the run took and how much of it this run did. They

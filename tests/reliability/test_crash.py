@@ -2,9 +2,10 @@
 random points; the rerun finishes with the files of an uninterrupted run, byte for byte (run
 statistics such as seconds aside), with no partial, duplicated or left-over record or file.
 
-The default suite kills each stage twice in one chain (at a random file operation, then at a
-random moment of the resumed run); ``-m slow`` runs more chains and every kind of file operation
-each stage does. Set ``P3P_CRASH_SEED`` to draw other points."""
+The default suite kills each stage once at a random file operation, and at the points where a
+rerun once went wrong; ``-m slow`` runs chains of up to four kills (a random file operation,
+then random moments of the resumed runs), kills at every kind of file operation each stage
+does, and kills ``p3p dataset --jobs 2``. Set ``P3P_CRASH_SEED`` to draw other points."""
 
 import os
 import random
@@ -56,8 +57,8 @@ def crash_test(inputs, stage, tmp_path, plan, expected, args=None):
 @pytest.fixture(scope="module")
 def references(inputs, tmp_path_factory):
     """Each stage run once uninterrupted for the module's default tests (made when first
-    asked for): {stage: (folder, Run)}."""
-    cache = {}
+    asked for; render, detect and track are the session's inputs): {stage: (folder, Run)}."""
+    cache = {stage: (inputs[stage] / "ds", run) for stage, run in inputs["runs"].items()}
 
     def get(stage):
         if stage not in cache:
@@ -67,12 +68,12 @@ def references(inputs, tmp_path_factory):
 
 
 @pytest.mark.parametrize("stage", list(ARGS))
-def test_a_stage_killed_twice_resumes_to_the_files_of_an_uninterrupted_run(
+def test_a_stage_killed_at_a_random_point_resumes_to_the_files_of_an_uninterrupted_run(
         inputs, references, stage, tmp_path):
     expected, reference = references(stage)
     rng = random.Random(f"{SEED}:{stage}")
-    outcome = crash_test(inputs, stage, tmp_path, draw_plan(reference, rng, 2), expected)
-    assert outcome.killed[0]  # the first kill point is an event, always reached
+    outcome = crash_test(inputs, stage, tmp_path, draw_plan(reference, rng, 1), expected)
+    assert outcome.killed == [True]  # a kill point at an event is always reached
 
 
 def _last(kind, suffix):
@@ -83,16 +84,22 @@ def _first(kind, part):
     return lambda events: next(e for e in events if e.kind == kind and part in e.path)
 
 
+def _last_in(kind, part):
+    return lambda events: [e for e in events if e.kind == kind and part in e.path][-1]
+
+
 # Kill points where a rerun once went wrong (each fixed in the stage's code).
 ONCE_BROKEN = {
-    # the lock's record cut short: every later writer was refused
-    "lock record cut short": ("detect", _first("write", ".p3p.lock"), "mid"),
+    # (the lock's record cut short, which refused every later writer: tests/render/test_lock.py)
     # every image there, metadata.json not yet complete: the rerun dropped the variant
     "render stopped before its last metadata": ("render", _last("replace", "metadata.json"),
                                                 "before"),
     # a sequence finished, its manifest line not yet written: the rerun recorded no node
     "dataset stopped before a manifest line": ("dataset", _first("unlink", "/.p3p.lock"),
                                                "after"),
+    # a sequence's images all there, its metadata not yet complete: the manifest lost the variant
+    "dataset stopped before a sequence's last metadata": (
+        "dataset", _last_in("open", "tiny-000/.metadata.json"), "before"),
     # an estimate's temporary written: it stayed in estimates/ after the rerun
     "track stopped in a temporary": ("track", _first("open", "estimates/."), "after"),
 }
