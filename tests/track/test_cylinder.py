@@ -50,8 +50,18 @@ def test_paper_layout_is_reproduced():
     P = np.stack([np.cos(phi), np.sin(phi), np.zeros(3)], axis=1) * 2.5 + [1, 2, 3]
     cyl = DangerCylinder(P)
     assert cyl.radius == pytest.approx(2.5)
-    assert np.allclose(np.sort(cyl.canonical.t), np.sort(t), atol=1e-9) or \
-        abs(sum(cyl.canonical.t)) < 1e-12
+    assert np.allclose(cyl.center_world, [1, 2, 3], atol=1e-12)
+    assert abs(abs(cyl.axis_world[2]) - 1) < 1e-12
+    # The paper's t is one of the rotations with t1 + t2 + t3 = 0: asked for, it is the frame.
+    paper = DangerCylinder(P, t_hint=t)
+    assert np.allclose(paper.canonical.t, t, atol=1e-9)
+    # The default frame is another of them (the best conditioned): the same points rotated
+    # about the axis, so each point's angle moves by one common amount, and its t also sums to 0.
+    k = cyl.canonical
+    assert abs(sum(k.t)) < 1e-12 and np.max(np.abs(k.t)) < 0.5 * np.max(np.abs(t))  # 1.06, 4.3
+    shift = np.angle(np.exp(1j * (2 * np.arctan(k.t) - 2 * np.arctan(paper.canonical.t))))
+    assert np.allclose(shift, shift[0], atol=1e-9)
+    assert np.allclose(cyl.to_canonical(P)[:, :2], k.xy, atol=1e-12)
 
 
 def test_signed_distance_is_negative_inside_and_works_on_batches():
@@ -84,7 +94,7 @@ def test_bad_control_points_are_named(P, what):
         DangerCylinder(P)
 
 
-from hypothesis import given, settings, strategies as st  # noqa: E402
+from hypothesis import assume, given, settings, strategies as st  # noqa: E402
 
 coords = st.floats(-100, 100, allow_nan=False, allow_infinity=False)
 
@@ -96,8 +106,7 @@ def test_canonical_round_trip_and_distance_for_any_triangle(pts, cam):
     P = np.array(pts)
     sides = np.linalg.norm(P[[1, 2, 0]] - P[[2, 0, 1]], axis=1)
     area2 = np.linalg.norm(np.cross(P[1] - P[0], P[2] - P[0]))
-    if sides.min() < 1e-3 or area2 < 1e-2 * sides.max() ** 2:
-        return  # degenerate triangles are rejected elsewhere
+    assume(sides.min() >= 1e-3 and area2 >= 1e-2 * sides.max() ** 2)  # degenerate: rejected
     cyl = DangerCylinder(P)
     C = np.array(cam)
     assert np.allclose(cyl.to_world(cyl.to_canonical(C)), C, atol=1e-9 * (1 + np.abs(C).max()))
