@@ -1,6 +1,9 @@
 """The variant choice: cuda_ad_rgb on a GPU, else llvm_ad_rgb with LLVM >= 19, else scalar_rgb
 with a warning that says why and how to fix it; an explicit request overrides."""
 
+import re
+from pathlib import Path
+
 import pytest
 
 from render import RenderError, RenderWarning
@@ -70,7 +73,32 @@ def test_impossible_requests_are_refused_saying_why(machine, requested, kw, matc
         V.choose_variant(requested)
 
 
-def test_the_real_probe_reports_this_machines_backend():
+def _loaded_libllvm_versions():
+    """(major, minor) of each libLLVM mapped into this process, read from its file name
+    (libLLVM.so.19.1, libLLVM-19.so, libLLVM.so.19): what Dr.Jit really loaded."""
+    maps = Path("/proc/self/maps").read_text()
+    found = set()
+    for name in set(re.findall(r"libLLVM[^/\s]*", maps)):
+        m = re.match(r"libLLVM(?:-|\.so\.)(\d+)(?:\.(\d+))?", name)
+        if m:
+            found.add((int(m.group(1)), int(m.group(2) or 0)))
+    return found
+
+
+@pytest.mark.skipif(not Path("/proc/self/maps").exists(), reason="reads /proc/self/maps (Linux)")
+def test_the_real_probe_reports_the_libllvm_this_process_loaded():
     v = V._llvm_version()
-    assert v is None or (len(v) == 3 and all(isinstance(x, int) for x in v))
-    assert V.choose_variant().name in V.AUTO_ORDER
+    loaded = _loaded_libllvm_versions()
+    if v is None:
+        assert not any(major >= 19 for major, _ in loaded), loaded
+    else:
+        assert len(v) == 3 and all(type(x) is int for x in v)
+        assert (v[0], v[1]) in loaded or (v[0], 0) in loaded, (v, loaded)
+    # The automatic choice follows from what is loaded: CUDA first, then LLVM >= 19.
+    c = V.choose_variant()
+    if V._cuda_available():
+        assert c.name == "cuda_ad_rgb"
+    elif any(major >= 19 for major, _ in loaded):
+        assert c.name == "llvm_ad_rgb" and c.warning is None
+    else:
+        assert c.name == "scalar_rgb" and "libllvm19" in c.warning
