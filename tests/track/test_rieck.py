@@ -105,7 +105,42 @@ def test_oracle_selection_needs_the_truth():
     b = bearings(PAPER, C, look_at(C, [0, 0, 0]))
     with pytest.raises(TrackError, match="C_true_world"):
         trk.step(b)
-    trk.step(b, C_true_world=C)
+    assert trk.step(b, C_true_world=C).event == "basic"
+
+
+def _oracle_track(B, C_true, exit_truth=None):
+    """An oracle-exit tracker over the frames B, told the truth C_true on each frame but, on
+    its first exit, ``exit_truth`` (when given); returns (exit frame, that frame's Estimate)."""
+    trk = RieckTracker(PAPER, TrackerConfig(exit_selection="oracle"))
+    trk.reset(C_true[0])
+    for i in range(1, len(B)):
+        e = trk.step(B[i], C_true_world=C_true[i])
+        if e.event == "exit":
+            if exit_truth is None:
+                return i, e
+            trk2 = RieckTracker(PAPER, TrackerConfig(exit_selection="oracle"))
+            trk2.reset(C_true[0])
+            for j in range(1, i):
+                trk2.step(B[j], C_true_world=C_true[j])
+            return i, trk2.step(B[i], C_true_world=exit_truth)
+    raise AssertionError("the crossing never exits")
+
+
+def test_the_oracle_exit_takes_the_candidate_nearer_the_truth_it_is_told():
+    cyl = DangerCylinder(PAPER)
+    cr = straight_crossing(cyl, np.random.default_rng(11), 0.02)
+    B = bearings(PAPER, cr.C_world, cr.R_world_cam)
+    i, e = _oracle_track(B, cr.C_world)
+    near = np.argmin(np.linalg.norm(e.candidates - cr.C_world[i], axis=1))
+    assert np.allclose(e.C_world, e.candidates[near], atol=1e-12)
+    assert np.linalg.norm(e.C_world - cr.C_world[i]) < 1e-6 * cyl.radius
+    # told the other candidate is the truth, the oracle takes that one: the choice is the
+    # oracle's, not the motion model's (which follows the camera)
+    far = e.candidates[1 - near]
+    assert np.linalg.norm(far - e.candidates[near]) > 0.01 * cyl.radius
+    i2, e2 = _oracle_track(B, cr.C_world, exit_truth=far)
+    assert i2 == i and e2.event == "exit"
+    assert np.allclose(e2.C_world, far, atol=1e-9)
 
 
 def test_camera_in_the_plane_is_reported_not_divided_by():
