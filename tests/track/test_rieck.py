@@ -248,6 +248,34 @@ def _errors_tracking_static(trk, C, B, batched, velocity=None):
     return [np.linalg.norm(trk.step(b).C_world - C) for b in B]
 
 
+#: Noise realisations for the resting-camera tests: each seed is one track of a batch (the
+#: tracks of a batch are independent; the single-track path is checked against the batch's first
+#: column). A claim about "a camera resting here" must hold on every realisation, not on the one
+#: seed it was first written for.
+SEEDS = tuple(range(1, 13))
+
+
+def _by_seed(values, digits):
+    return ", ".join(f"seed {s}: {v:.{digits}f}" for s, v in zip(SEEDS, values))
+
+
+def _worst_error_over_seeds(config, C, n, noise_rad, velocity=None, seeds=SEEDS):
+    """Largest position error (units of R) of a tracker resting at C over n noisy frames, one
+    value per seed (a batch of len(seeds) tracks); the single-track path on seeds[0] must give
+    the batch's first column."""
+    cyl = DangerCylinder(PAPER)
+    B = np.stack([_noisy_static_frames(PAPER, C, n, noise_rad, s) for s in seeds], axis=1)
+    trk = RieckTracker(PAPER, config)
+    trk.reset(np.repeat(C[None], len(seeds), axis=0))
+    if velocity is not None:
+        trk.motion.vel_can[:] = velocity
+        trk.motion.have_vel[:] = True
+    errs = np.array([np.linalg.norm(trk.step(b).C_world - C, axis=1) for b in B])
+    single = _errors_tracking_static(RieckTracker(PAPER, config), C, B[:, 0], False, velocity)
+    assert np.allclose(single, errs[:, 0], rtol=0, atol=1e-9 * cyl.radius)
+    return errs.max(axis=0) / cyl.radius
+
+
 @pytest.mark.parametrize("batched", [False, True])
 def test_a_wrong_velocity_cannot_carry_the_track_away_near_the_cylinder(batched):
     """A camera staying 0.02 R off the cylinder (inside the CLOSE band, so the motion model only
@@ -260,6 +288,17 @@ def test_a_wrong_velocity_cannot_carry_the_track_away_near_the_cylinder(batched)
     B = _noisy_static_frames(PAPER, C, 300, 5e-5, 1)
     errs = _errors_tracking_static(RieckTracker(PAPER), C, B, batched, velocity=(0.2, 0.0, 0.0))
     assert max(errs) / cyl.radius < 0.2  # 0.09 R: the lock near the cylinder, no jump
+
+
+@pytest.mark.xfail(strict=True, reason="on 3 of 12 noise realisations (seeds 4, 8, 10) the "
+                   "track leaves for the ghost (0.36-0.47 R)")
+def test_a_wrong_velocity_cannot_carry_the_track_away_on_any_noise_realisation():
+    # Two outcomes, set apart by geometry: the lock near the cylinder (0.02 R off it) is about
+    # 0.09 R off the camera; the ghost solution is 0.25 R or more away. 0.2 R tells them apart.
+    cyl = DangerCylinder(PAPER)
+    C = cyl.to_world(np.array([1.02 * np.cos(0.7), 1.02 * np.sin(0.7), 1.2]))
+    worst = _worst_error_over_seeds(TrackerConfig(), C, 300, 5e-5, velocity=(0.2, 0.0, 0.0))
+    assert np.all(worst < 0.2), _by_seed(worst, 3)
 
 
 @pytest.mark.parametrize("batched", [False, True])
@@ -275,24 +314,39 @@ def test_a_camera_resting_just_outside_the_cylinder_stays_on_the_true_solution(b
     assert max(errs) / cyl.radius < 0.15  # 0.09 R; a jump to the ghost is 0.25 R or more
 
 
+@pytest.mark.xfail(strict=True, reason="on 1 of 12 noise realisations (seed 2) the track "
+                   "leaves for the ghost (0.76 R)")
+def test_a_camera_resting_just_outside_the_cylinder_stays_on_any_noise_realisation():
+    # As above: the locked estimate is within 0.09 R, the ghost 0.25 R or more away.
+    cyl = DangerCylinder(PAPER)
+    C = cyl.to_world(np.array([1.02 * np.cos(0.7), 1.02 * np.sin(0.7), 2.5]))
+    worst = _worst_error_over_seeds(TrackerConfig(), C, 300, 3e-5)
+    assert np.all(worst < 0.15), _by_seed(worst, 3)
+
+
 def _on_cylinder(cyl, phi_deg, z):
     phi = math.radians(phi_deg)
     return cyl.to_world(np.array([math.cos(phi), math.sin(phi), z]))
 
 
-@pytest.mark.parametrize("batched", [False, True])
-def test_one_noisy_frame_does_not_end_a_lock(batched):
+def test_one_noisy_frame_ends_a_lock_that_does_not_wait():
     """A camera resting on the cylinder 2.6 R above the points' plane, bearing noise 3e-5 rad:
     now and then one frame's exit candidates land past exit_distance. Leaving on such a frame
-    puts the estimate 0.1 R off; waiting for a second frame keeps the lock."""
-    cyl = DangerCylinder(PAPER)
-    C = _on_cylinder(cyl, -80.0, 2.6)
-    B = _noisy_static_frames(PAPER, C, 200, 3e-5, 1)
-    once = _errors_tracking_static(RieckTracker(PAPER, TrackerConfig(exit_frames=1)), C, B,
-                                   batched)
-    twice = _errors_tracking_static(RieckTracker(PAPER), C, B, batched)
-    assert max(once) / cyl.radius > 0.1  # 0.12 R: the single-frame exits
-    assert max(twice) / cyl.radius < 0.01  # 0.004 R
+    puts the estimate 0.1 R off or more (the exit candidates there are 0.1 R from the camera), on
+    every noise realisation."""
+    C = _on_cylinder(DangerCylinder(PAPER), -80.0, 2.6)
+    once = _worst_error_over_seeds(TrackerConfig(exit_frames=1), C, 200, 3e-5)
+    assert np.all(once > 0.1), _by_seed(once, 3)
+
+
+@pytest.mark.xfail(strict=True, reason="on 1 of 12 noise realisations (seed 9) two frames in a "
+                   "row land past exit_distance and the track leaves (0.11 R)")
+def test_one_noisy_frame_does_not_end_a_lock():
+    """The same camera with the default exit_frames = 2: the lock holds, within 0.01 R (the
+    lock's own error here is about 0.004 R; a wrongful exit is 0.1 R off)."""
+    C = _on_cylinder(DangerCylinder(PAPER), -80.0, 2.6)
+    twice = _worst_error_over_seeds(TrackerConfig(), C, 200, 3e-5)
+    assert np.all(twice < 0.01), _by_seed(twice, 4)
 
 
 def _radial_path(cyl, start_R, frames):
@@ -333,20 +387,17 @@ def test_a_real_departure_still_exits(batched):
     assert exits[2] == exits[1] + 1
 
 
-@pytest.mark.parametrize("batched", [False, True])
-def test_a_locked_track_keeps_its_own_place_on_the_cylinder(batched):
+def test_a_locked_track_keeps_its_own_place_on_the_cylinder():
     """Near phi = 180 deg in the canonical frame, 2.6 R up, the cosines fit two places on the
-    cylinder almost equally; with noise 1e-5 rad the closed form of Appendix C, which knows
-    nothing of the track, takes the other one now and then. Following the track's point along
-    the cylinder stays on the camera."""
-    cyl = DangerCylinder(PAPER)
-    C = _on_cylinder(cyl, 180.0, 2.6)
-    B = _noisy_static_frames(PAPER, C, 200, 1e-5, 1)
-    closed = _errors_tracking_static(RieckTracker(PAPER, TrackerConfig(lock_follow=False)), C, B,
-                                     batched)
-    follow = _errors_tracking_static(RieckTracker(PAPER), C, B, batched)
-    assert max(closed) / cyl.radius > 0.2  # 0.36 R
-    assert max(follow) / cyl.radius < 0.02  # 0.009 R
+    cylinder almost equally (0.33 R or more apart); with noise 1e-5 rad the closed form of
+    Appendix C, which knows nothing of the track, takes the other one now and then, on every
+    noise realisation. Following the track's point along the cylinder stays on the camera: its
+    error is the noise's, about 0.01 R, far below the 0.33 R of the other place."""
+    C = _on_cylinder(DangerCylinder(PAPER), 180.0, 2.6)
+    closed = _worst_error_over_seeds(TrackerConfig(lock_follow=False), C, 200, 1e-5)
+    follow = _worst_error_over_seeds(TrackerConfig(), C, 200, 1e-5)
+    assert np.all(closed > 0.2), _by_seed(closed, 3)
+    assert np.all(follow < 0.02), _by_seed(follow, 4)
 
 
 @pytest.mark.parametrize("batched", [False, True])
