@@ -17,6 +17,10 @@ filter carries what one frame cannot decide:
   |c^ - c(p)| ~ h alpha^2 / 2. Its width enters as one more zero-innovation measurement of
   u.p with variance 0.956 sigma_l / h (the variance of exp(-h^2 alpha^4 / (8 sigma_l^2))), so
   the covariance along u neither collapses nor grows without bound.
+- Manoeuvres: a hypothesis whose prior does not explain the frame is also updated under
+  :class:`track.motion.ConstantVelocity`'s manoeuvre noise (a position jump and a velocity
+  change), and keeps the model the evidence prefers. Within the band of the cylinder the
+  velocity change is limited to the plane across u, which the frame can see.
 - Branches: near the cylinder, Rieck's lock point (Appendix C) and the two exit-cylinder
   candidates around it (section 5.2) start hypotheses of their own, and so do the algebraic
   solutions of :func:`track.solvers.solve_p3p` near a prediction (or anywhere, once the best
@@ -548,6 +552,15 @@ class FilterTracker:
             return p_hat, f, post_m, post_P, loglik, Hp, prior_P, Pinv
         t = tr[test]
         Pm = prior_P[test] + (mot.Q_manoeuvre - mot.Q)
+        # Near the cylinder one frame cannot see a velocity change along the weak direction u,
+        # so a manoeuvre there changes the velocity across u only and keeps what the past
+        # says along u.
+        d = np.abs(np.hypot(p_hat[test, 0], p_hat[test, 1]) - 1.0)
+        band = np.nonzero(d <= self.config.branches.band)[0]
+        if band.size:
+            _, _, Vt = np.linalg.svd(Hp[test[band]])
+            u = Vt[:, 2, :]
+            Pm[band, 3:, 3:] -= mot.manoeuvre_noise ** 2 * u[:, :, None] * u[:, None, :]
         Pinv_m = np.linalg.inv(Pm[:, :3, :3])
         p_m, f_m = _map_position(p_hat[test], prior_m[test, :3], Pinv_m, c_meas[t], W[t],
                                  self._k, self.config.iterations)

@@ -246,6 +246,40 @@ def test_a_sharp_turn_is_a_manoeuvre_the_filter_follows_at_once():
     assert v_err_cv[22] > 0.01
 
 
+def test_a_manoeuvre_on_the_cylinder_keeps_the_velocity_along_the_weak_direction():
+    """A camera on the cylinder moving along its axis reverses at frame 15. The reversal is a
+    manoeuvre across u; along u one frame sees nothing, so the velocity there must stay what
+    the past says (a velocity free along u lets the camera drift along the cylinder)."""
+    rng = np.random.default_rng(4)
+    P = points_on_circle(radius=1.5)
+    cyl = DangerCylinder(P)
+    sigma, turn, v = 1e-5, 15, 0.012
+    can = np.array([[np.cos(0.7), np.sin(0.7), 2.0 + v * min(i, turn) - v * max(0, i - turn)]
+                    for i in range(20)])
+    C, B = _path(cyl, can)
+    B = _noisy(rng, B, sigma)
+    trk = _filter(P, sigma)
+    trk.reset(C[0])
+    spread, v_along_axis = [], []
+    for i in range(20):
+        trk.step(B[i])
+        st = trk._state
+        best = np.argmax(st["logw"][0])
+        spread.append(st["cov"][0, best, 3:, 3:])
+        v_along_axis.append(st["mean"][0, best, 5])
+    q_m = trk.config.motion.manoeuvre_noise
+    _, H = cosines_and_jacobian(can[turn + 1][None], cyl.canonical)
+    u = np.linalg.svd(H[0])[2][2]
+    Pv = spread[turn + 1]
+    # the frame after the turn took the manoeuvre: the velocity is free across u ...
+    across = np.linalg.eigvalsh(Pv - (Pv @ u)[:, None] * (Pv @ u)[None, :] / (u @ Pv @ u))
+    assert np.sqrt(across[-2:]).min() > 0.5 * q_m
+    # ... and still known along it
+    assert np.sqrt(u @ Pv @ u) < 0.2 * q_m
+    # and the velocity is the new one from the next frame on
+    assert np.abs(np.array(v_along_axis[turn + 2:]) + v).max() < 0.002
+
+
 def test_the_manoeuvre_adds_an_independent_jump_to_position_and_velocity():
     model = ConstantVelocity(process_noise=3e-3, manoeuvre_noise=0.05)
     assert np.allclose(model.Q_manoeuvre - model.Q, 0.05 ** 2 * np.eye(6))
