@@ -1,7 +1,10 @@
 """The compiled Gao & Chen (track/gao_chen_kernel.py) against the numpy path it replaces: the
 same solutions (as sets, to round-off), the same double-root flags, on random, degenerate and
-danger-cylinder problems; the rows it leaves to numpy are rare; the input screen of
-check_problem changes no error."""
+danger-cylinder problems; each path finds the known true pose there on its own; the rows it
+leaves to numpy are rare; the input screen of check_problem changes no error.
+
+Counts of problems are held to a binomial model (tests/stats.py): a stated rate per problem,
+and any count Bin(n, rate) does not make rarer than ALPHA."""
 
 import subprocess
 import sys
@@ -15,6 +18,8 @@ from eval.bench.problems import DEGENERATE_FAMILIES, danger_cylinder_problems, \
 from track import TrackError, solve_p3p
 from track.gao_chen_kernel import solve_batch
 from track.solvers import _solve, check_problem
+
+from ..stats import fewest_events, most_events
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -56,18 +61,35 @@ def assert_well_formed(sol):
     assert not np.any(sol.double_root[~v])
 
 
-def assert_same_solutions(compiled, numpy_, noise_rows=0):
-    """The same solutions on all problems but at most ``noise_rows``: next to a repeated root
-    the numpy path's own answer changes when the input moves by one unit in the last place
-    (about one random problem in 20,000), and the compiled one rounds differently."""
+#: Next to a repeated root the numpy path's own answer changes when the input moves by one unit
+#: in the last place, about one random problem in 20,000, and the compiled one rounds
+#: differently: the rate at which the two paths may differ off the cylinder.
+ULP_SENSITIVE = 1 / 20_000
+
+#: The rate at which a solver may miss the true pose of a random or degenerate problem (PoseLib's
+#: criterion, eval.bench.problems.ground_truth_found); Lambda Twist misses about 1 in 10^6.
+MISS_RATE = 1e-4
+
+
+def assert_same_solutions(compiled, numpy_):
+    """The same solutions on all problems but those the binomial model at ULP_SENSITIVE allows."""
     assert_well_formed(compiled)
     differ = rows_that_differ(compiled, numpy_) | rows_that_differ(numpy_, compiled)
-    assert differ.sum() <= noise_rows, np.nonzero(differ)[0]
+    assert differ.sum() <= most_events(len(differ), ULP_SENSITIVE), np.nonzero(differ)[0]
+
+
+def assert_truth_found(sol, prob, what):
+    """Ground truth, not one path against the other: each path finds the known true pose."""
+    missed = ~ground_truth_found(sol, prob)
+    assert missed.sum() <= most_events(len(prob), MISS_RATE), (what, np.nonzero(missed)[0])
 
 
 def test_random_problems_match_the_numpy_path_and_stay_compiled():
-    compiled, numpy_, full = _both(poselib_problems(20_000, seed=11))
-    assert_same_solutions(compiled, numpy_, noise_rows=4)
+    prob = poselib_problems(20_000, seed=11)
+    compiled, numpy_, full = _both(prob)
+    assert_same_solutions(compiled, numpy_)
+    assert_truth_found(compiled, prob, "compiled")
+    assert_truth_found(numpy_, prob, "numpy")
     # No random problem needs the numpy path today (it takes the rows whose quartic the
     # compiled companion-matrix solver fails on); about one in five takes a safeguard or a
     # degenerate component, and one in twenty the companion matrix, inside the kernel.
@@ -91,8 +113,11 @@ def test_unrefined_solutions_match_the_numpy_path_inside_the_acceptance_test():
 
 @pytest.mark.parametrize("family", DEGENERATE_FAMILIES)
 def test_degenerate_families_match_the_numpy_path(family):
-    compiled, numpy_, full = _both(degenerate_problems(family, 150, seed=13))
-    assert_same_solutions(compiled, numpy_, noise_rows=1)
+    prob = degenerate_problems(family, 150, seed=13)
+    compiled, numpy_, full = _both(prob)
+    assert_same_solutions(compiled, numpy_)
+    assert_truth_found(compiled, prob, "compiled")
+    assert_truth_found(numpy_, prob, "numpy")
     assert not full.any()
 
 
@@ -101,8 +126,10 @@ def _flagged_nearest_truth(sol, prob):
     return sol.double_root[np.arange(len(prob)), np.argmin(np.where(sol.valid, d, np.inf), 1)]
 
 
-@pytest.mark.parametrize("offset,differ", [(0.0, None), (1e-6, 0.06), (1e-3, 0.01)])
+@pytest.mark.parametrize("offset,differ", [(0.0, None), (1e-6, 0.0667), (1e-3, 0.0025)])
 def test_danger_cylinder_problems_match_the_numpy_path_statistically(offset, differ):
+    # ``differ``: the rate at which the solutions themselves differ to 1e-9 between the paths
+    # off the cylinder, measured on seeds 101-103 (1200 problems per offset: 80 and 3).
     # Next to the cylinder both paths polish the solutions against the inputs as given
     # (track.precise): they agree to 1e-9 where the solutions are resolved. On the cylinder the
     # repeated root is split by the inputs' own rounding (into two real roots or a complex
@@ -117,7 +144,9 @@ def test_danger_cylinder_problems_match_the_numpy_path_statistically(offset, dif
     found_c = ground_truth_found(compiled, prob, tol=1e-4)
     found_n = ground_truth_found(numpy_, prob, tol=1e-4)
     assert abs(found_c.mean() - found_n.mean()) <= 0.01
-    assert found_c.mean() > 0.99
+    # both find the truth with probability >= 0.999 (seeds 101-103: 1200 of 1200 per offset)
+    assert found_c.sum() >= fewest_events(len(prob), 0.999)
+    assert found_n.sum() >= fewest_events(len(prob), 0.999)
     flagged_c = _flagged_nearest_truth(compiled, prob)[found_c].mean()
     flagged_n = _flagged_nearest_truth(numpy_, prob)[found_n].mean()
     assert abs(flagged_c - flagged_n) <= 0.03
@@ -133,7 +162,7 @@ def test_danger_cylinder_problems_match_the_numpy_path_statistically(offset, dif
     if differ is not None:
         rows = rows_that_differ(compiled, numpy_, flags=False) | \
             rows_that_differ(numpy_, compiled, flags=False)
-        assert rows.mean() <= differ
+        assert rows.sum() <= most_events(len(prob), differ)
 
 
 def test_importing_track_compiles_nothing():

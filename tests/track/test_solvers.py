@@ -12,6 +12,8 @@ from track.solvers import DEDUP_TOL, Problem, _solve, check_problem, \
     real_quartic_roots, sides_of
 from track.conventions import cosines_from_bearings
 
+from ..stats import fewest_events, most_events
+
 
 def _check_random(n, seed, method):
     prob = poselib_problems(n, seed=seed)
@@ -82,31 +84,33 @@ def test_returned_poses_are_rotations_with_points_in_front():
 
 def test_on_the_danger_cylinder_the_double_root_is_returned_once_with_a_flag():
     prob = danger_cylinder_problems(200, seed=3, offset=0.0)
+    n = len(prob)
     sol = solve_p3p(prob.bearings, prob.points_world, method="gao-chen")
     # A repeated root is known to about the square root of the working precision, worse where
-    # the cylinder meets near-degenerate I2 I3 I4: ask for 1e-4 and most cases.
+    # the cylinder meets near-degenerate I2 I3 I4: ask for 1e-4. Model: each problem's truth is
+    # found with probability >= 0.99 and, found, its solution flagged with probability >= 0.98
+    # (measured on seeds 101-103: 600 of 600 found, 597 of 600 flagged).
     found = ground_truth_found(sol, prob, tol=1e-4)
-    assert found.mean() > 0.9
+    assert found.sum() >= fewest_events(n, 0.99)
     # the true solution is a repeated root there: the solution nearest the truth is flagged
     d = np.linalg.norm(sol.C_world - prob.C_world[:, None], axis=-1)
     d = np.where(sol.valid, d, np.inf)
     nearest = np.argmin(d, axis=1)
-    flagged = sol.double_root[np.arange(len(prob)), nearest]
-    assert flagged[found].mean() > 0.9
-    # and never twice: copies merge into one solution, and so do the two roots into which
-    # round-off in the inputs splits the repeated root (1e-8 apart in distances).
+    flagged = sol.double_root[np.arange(n), nearest]
+    assert flagged[found].sum() >= fewest_events(int(found.sum()), 0.98)
+    # and once: copies merge into one solution, and so do the two roots into which round-off
+    # in the inputs splits the repeated root when they are within DEDUP_TOL (normalised units,
+    # as the solver compares them). Split further apart (1e-7 to 5e-7), both are kept: two
+    # solutions near the truth, on about 6 % of these problems (seeds 101-103: 35 of 600),
+    # never three.
     scale = sides_of(prob.points_world).max(axis=1)
-    close_pairs = 0
-    for i in range(len(prob)):
-        v = sol.valid[i]
-        D = sol.distances[i][v] / scale[i]
-        if len(D) > 1:
-            gaps = np.abs(D[:, None] - D[None]).max(-1) + np.eye(len(D))
-            assert gaps.min() > DEDUP_TOL  # normalised units, as the solver compares them
-            close = (gaps <= DEDUP_TOL).any(axis=1)
-            assert np.all(sol.double_root[i][v][close])
-            close_pairs += close.sum() // 2
-    assert close_pairs < 0.6 * len(prob)
+    for i in range(n):
+        D = sol.distances[i][sol.valid[i]] / scale[i]
+        gaps = np.abs(D[:, None] - D[None]).max(-1) + np.eye(len(D))
+        assert np.all(gaps > DEDUP_TOL), i
+    near_truth = (d / scale[:, None] < 1e-4).sum(axis=1)
+    assert np.all(near_truth[found] <= 2)
+    assert (near_truth[found] == 2).sum() <= most_events(int(found.sum()), 35 / 600)
 
 
 def _crowded(prob, compiled, slots=8):
@@ -151,8 +155,12 @@ def test_next_to_the_cylinder_more_than_four_candidates_merge_pairwise(compiled,
 
 
 @pytest.mark.parametrize("compiled", [True, False])
-@pytest.mark.parametrize("offset,rate", [(0.0, 0.98), (1e-6, 0.99), (1e-3, 0.995)])
+@pytest.mark.parametrize("offset,rate", [(0.0, 0.9963), (1e-6, 0.9913), (1e-3, 0.999)])
 def test_next_to_the_cylinder_the_truth_is_found_to_1e_6(compiled, offset, rate):
+    # Model: each problem's truth is found with probability ``rate`` (measured on seeds 101-103,
+    # 3000 solves per offset, both paths pooled: 99.63 %, 99.13 %, and 100 %, taken as 99.9 %);
+    # the count over these 500 problems is then accepted unless Bin(500, rate) makes it rarer
+    # than ALPHA (tests/stats.py).
     # Polished against the inputs themselves (double-double residuals), the solutions next to
     # the cylinder are those of the inputs as given; what is left is the inputs' own rounding
     # (on the cylinder it moves the repeated root by about 1e-8, which can be 1e-6 in pose).
@@ -161,7 +169,7 @@ def test_next_to_the_cylinder_the_truth_is_found_to_1e_6(compiled, offset, rate)
     B, P, _ = check_problem(prob.bearings, prob.points_world)
     with np.errstate(all="ignore"):
         sol = _solve("gao-chen", B, P, True, compiled=compiled)
-    assert ground_truth_found(sol, prob).mean() >= rate
+    assert ground_truth_found(sol, prob).sum() >= fewest_events(len(prob), rate)
 
 
 def test_scalar_call_flags_double_roots():
