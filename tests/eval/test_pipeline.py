@@ -49,11 +49,17 @@ def test_every_output_file_exists_and_parses(dataset_copy):
         assert f"plots/{png}.png" in text
 
 
-def test_tum_estimates_load_with_evo_when_it_is_installed(tracked_dataset):
-    file_interface = pytest.importorskip("evo.tools.file_interface",
-                                         reason="evo is an optional reader")
-    traj = file_interface.read_tum_trajectory_file(str(tracked_dataset / "estimates/rieck.txt"))
-    assert traj.num_poses > 0
+def test_tum_estimates_load_with_evo(tracked_dataset):
+    # evo is in the dev extra: without it this fails, it does not skip.
+    from evo.tools import file_interface
+
+    path = tracked_dataset / "estimates/rieck.txt"
+    traj = file_interface.read_tum_trajectory_file(str(path))
+    rows = np.loadtxt(path)
+    assert traj.num_poses == len(rows) > 0
+    assert np.allclose(traj.timestamps, rows[:, 0])
+    assert np.allclose(traj.positions_xyz, rows[:, 1:4])
+    assert np.allclose(traj.orientations_quat_wxyz, rows[:, [7, 4, 5, 6]])  # TUM: qx qy qz qw
 
 
 def test_each_stage_rerun_alone_gives_the_same_outputs(dataset_copy):

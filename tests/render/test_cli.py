@@ -67,7 +67,11 @@ def test_scenes_command_lists_the_presets(capsys):
     assert "paper-crossing" in capsys.readouterr().out
 
 
-@pytest.mark.parametrize("argv", [["render", "--out", "x"], ["render", "--scene", "default"]])
-def test_render_needs_scene_and_out(argv):
-    with pytest.raises(SystemExit):
+@pytest.mark.parametrize("argv,missing", [(["render", "--out", "x"], "--scene"),
+                                          (["render", "--scene", "default"], "--out")])
+def test_render_needs_scene_and_out(argv, missing, capsys):
+    with pytest.raises(SystemExit) as exc:
         main(argv)
+    assert exc.value.code == 2
+    err = capsys.readouterr().err
+    assert f"the following arguments are required: {missing}" in err

@@ -15,10 +15,15 @@ from track.theorem import corollary3_gh, mu_nu
 
 from .conftest import triangle_with_min_angle
 
-sympy = pytest.importorskip("sympy", reason="the derivation needs sympy (a dev dependency)")
+
+
+def _sympy():
+    """sympy, for the tests that run the derivation; those alone skip without it."""
+    return pytest.importorskip("sympy", reason="the derivation needs sympy (a dev dependency)")
 
 
 def test_generated_module_matches_the_derivation(tmp_path):
+    sympy = _sympy()
     from track.derive import lock_onto_cylinder as derive
 
     out = tmp_path / "regenerated.py"

@@ -118,12 +118,15 @@ def test_factories_and_bad_arguments():
         trk = SolverTracker(P, **kw)
         with pytest.raises(TrackError, match="reset"):
             trk.step(np.eye(3))
-    with pytest.raises(TrackError, match="selection"):
+    with pytest.raises(TrackError, match=r"^selection must be one of nearest-previous, "
+                       r"constant-velocity; got 'closest'$"):
         SolverTracker(P, selection="closest")
-    with pytest.raises(TrackError, match="method"):
+    with pytest.raises(TrackError, match=r"^method must be one of gao-chen, grunert, .*; "
+                       r"got 'nope'$"):
         SolverTracker(P, method="nope")
     trk = SolverTracker(P)
-    with pytest.raises(TrackError, match="shape"):
+    with pytest.raises(TrackError, match=r"C_world must have shape \(3,\) or \(N, 3\), "
+                       r"got \(2,\)"):
         trk.reset(np.zeros(2))
     trk.reset(np.array([0.0, 0.0, 2.0]))
     with pytest.raises(TrackError, match=r"must have shape \(3, 3\)"):
