@@ -3,8 +3,12 @@
 import json
 import math
 
-import numpy as np
-import pytest
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+import pytest  # noqa: E402
 
 from eval.cli import build_parser, main
 from eval.errors import EvalError
@@ -31,20 +35,41 @@ def row(result, start):
     return hits[0]
 
 
+#: What Rieck reports in section 5.4, by the quantity it measures (the paper's text, not this
+#: module's constants).
+PAPER_SECTION_5_4 = {
+    "COSTOL 5e-4: lockings %, cam 0.00-0.01": 88.0,
+    "COSTOL 5e-4: mean error of those lockings, cam 0.00-0.01": 0.014,
+    "COSTOL 5e-4: lockings %, cam 0.03-0.04": 57.0,
+    "COSTOL 5e-4: mean error of those lockings, cam 0.03-0.04": 0.075,
+    "Grunert (nearest prev): mean error": 0.04,
+    "Grunert with locking: mean error": 0.01,
+}
+
+
 def test_json_has_rows_of_quantity_ours_and_paper(run):
     result, out = run
     doc = json.loads((out / "simulate.json").read_text())
+    assert doc["trials"] == TRIALS and doc["seed"] == 3
     assert doc["rows"] and len(doc["rows"]) == len(result["rows"])
-    for r in doc["rows"]:
+    for r, mine in zip(doc["rows"], result["rows"]):
         assert set(r) == {"quantity", "ours", "paper"}
-        assert isinstance(r["quantity"], str) and r["quantity"]
-        assert r["ours"] is None or isinstance(r["ours"], float)
-        assert r["paper"] is None or isinstance(r["paper"], float)
+        assert r["quantity"] == mine["quantity"] and r["paper"] == mine["paper"]
+        # the file holds the run's numbers; an empty bin (NaN) is written as null
+        if math.isnan(mine["ours"]):
+            assert r["ours"] is None
+        else:
+            assert r["ours"] == mine["ours"]
+        if "%" in r["quantity"] and r["ours"] is not None:
+            assert 0.0 <= r["ours"] <= 100.0
         if r["paper"] is None:
             assert "paper:" in r["quantity"]  # says that the paper gives no number
-    reported = sorted(r["paper"] for r in doc["rows"] if r["paper"] is not None)
-    for value in (88.0, 57.0, 0.014, 0.075, 0.04, 0.01):
-        assert value in reported
+    # each of the paper's numbers stands beside the quantity it measures, and no other
+    for start, value in PAPER_SECTION_5_4.items():
+        hits = [r for r in doc["rows"] if r["quantity"].startswith(start)]
+        assert hits and all(r["paper"] == value for r in hits), start
+    reported = {r["paper"] for r in doc["rows"] if r["paper"] is not None}
+    assert reported == set(PAPER_SECTION_5_4.values())
 
 
 def test_lock_rate_falls_with_the_cameras_distance_to_the_cylinder(run):
@@ -69,10 +94,17 @@ def test_the_costol_sweep_repeats_the_trackers_own_lock_decision(run):
 
 
 def test_locked_estimates_are_no_nearer_than_the_cameras_distance(run):
+    # A locked estimate lies on the cylinder, so its error is at least the camera's distance
+    # |d| to it. Cameras are uniform in volume in a band 0.04 R wide at radius 1, so |d| is
+    # uniform on each 0.01-wide bin [lo, hi] to within 4 %; of a bin's cameras a share L locks
+    # (Figure 5). Even if the locked ones were the nearest, their mean |d| would be
+    # lo + (hi - lo) L / 2; the sample mean over >= 500 trials is within 5 % of that.
     result, _ = run
-    for start, lo in (("Fig 8: mean error of lockings, cam 0.00-0.01", 0.0),
-                      ("Fig 8: mean error of lockings, cam 0.03-0.04", 0.03)):
-        assert row(result, start)["ours"] >= lo
+    for lo, hi in ((0.0, 0.01), (0.03, 0.04)):
+        b = f"{lo:.2f}-{hi:.2f}"
+        share = row(result, f"Fig 5: lockings %, cam {b}")["ours"] / 100
+        bound = lo + 0.95 * (hi - lo) * share / 2
+        assert row(result, f"Fig 8: mean error of lockings, cam {b}")["ours"] >= bound
 
 
 def test_the_plots_exist_and_are_png(run):
@@ -80,10 +112,26 @@ def test_the_plots_exist_and_are_png(run):
     names = {"fig5_lockings.png", "fig6_unlocked.png", "fig7_two_iterations.png",
              "fig8_locked.png", "fig9_exit.png", "grunert_locking.png"}
     assert names <= {p.name for p in out.iterdir()}
+    images = {}
     for name in names:
         data = (out / name).read_bytes()
         assert data[:8] == b"\x89PNG\r\n\x1a\n" and len(data) > 5000
-    assert len(result["files"]) == len(names) + 1
+        img = plt.imread(out / name)[..., :3]
+        assert img.shape[0] > 200 and img.shape[1] > 200
+        # a plot, not a blank canvas: axes, text and coloured curves give many colours, and
+        # most of the picture is background
+        colours = np.unique((img[::3, ::3] * 255).astype(np.uint8).reshape(-1, 3), axis=0)
+        assert len(colours) > 50, name
+        assert 0.01 < np.mean(np.any(img < 0.9, axis=-1)) < 0.9, name
+        images[name] = img
+    # six different pictures, not one written six times
+    shapes = {k: v.shape for k, v in images.items()}
+    for a in names:
+        for b in names:
+            if a < b and shapes[a] == shapes[b]:
+                assert not np.array_equal(images[a], images[b]), (a, b)
+    assert sorted(map(str, result["files"])) == sorted(str(out / n) for n in
+                                                      names | {"simulate.json"})
 
 
 def test_grunert_with_locking_beats_grunert_near_the_cylinder(run):
