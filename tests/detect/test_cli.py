@@ -4,6 +4,7 @@ import json
 import shutil
 
 import numpy as np
+import pytest
 
 from eval.cli import main
 
@@ -30,18 +31,64 @@ def test_p3p_detect_writes_one_line_per_frame_with_accurate_centres(dataset_dir,
     assert np.sqrt(np.mean(np.sum(np.square(errors), axis=1))) <= 0.03
 
 
-def test_p3p_detect_with_the_aruco_backend_and_options(dataset_dir, tmp_path, capsys):
+@pytest.fixture
+def built(monkeypatch):
+    """What ``p3p detect`` builds: each backend's (name, options) and each region tracker's
+    full_every, recorded on the way to the real classes (detection itself is unchanged)."""
+    import detect.detector as detector
+    import detect.sequence as sequence
+
+    seen = {"backends": [], "regions": []}
+    for name, cls in list(detector.BACKENDS.items()):
+        def record(family, _cls=cls, _name=name, **options):
+            seen["backends"].append((_name, options))
+            return _cls(family, **options)
+        monkeypatch.setitem(detector.BACKENDS, name, record)
+    real_roi = sequence.RoiDetector
+
+    def roi(detectors, control_ids=None, **kw):
+        seen["regions"].append(kw.get("full_every"))
+        return real_roi(detectors, control_ids, **kw)
+    monkeypatch.setattr(sequence, "RoiDetector", roi)
+    return seen
+
+
+def _usable_frames(path):
+    return sum(json.loads(s)["usable"] for s in path.read_text().splitlines())
+
+
+@pytest.mark.parametrize("argv,backend,options,regions", [
+    (["--backend", "aruco", "--output", "{tmp}/aruco.jsonl"], "aruco",
+     {"refinement": "template"}, []),
+    (["--decimate", "1", "--no-refine-edges"], "apriltag",
+     {"decimate": 1.0, "blur": 0.6, "refine_edges": False, "subpixel": "template"}, []),
+    (["--preset", "library", "--blur", "0.8", "--subpixel", "edges"], "apriltag",
+     {"blur": 0.8, "subpixel": "edges"}, []),
+    (["--regions", "--full-every", "2", "--threads", "2"], "apriltag",
+     {"decimate": 1.5, "blur": 0.6, "refine_edges": True, "subpixel": "template", "threads": 2},
+     [2]),
+])
+def test_p3p_detect_options_reach_the_detector(dataset_dir, tmp_path, built, argv, backend,
+                                               options, regions):
     d = tmp_path / "ds"
     shutil.copytree(dataset_dir, d)
-    assert main(["detect", str(d), "--backend", "aruco", "--no-progress",
-                 "--output", str(tmp_path / "aruco.jsonl")]) == 0
-    assert (tmp_path / "aruco.jsonl").exists()
-    assert main(["detect", str(d), "--decimate", "1", "--no-refine-edges", "--no-progress"]) == 0
-    assert main(["detect", str(d), "--preset", "library", "--blur", "0.8", "--subpixel", "edges",
-                 "--no-progress"]) == 0
-    assert main(["detect", str(d), "--regions", "--full-every", "2", "--no-progress"]) == 0
+    (d / "detections.jsonl").unlink(missing_ok=True)
+    argv = [a.replace("{tmp}", str(tmp_path)) for a in argv]
+    assert main(["detect", str(d), "--no-progress", *argv]) == 0
+    assert built["backends"] and all(b == (backend, options) for b in built["backends"])
+    assert built["regions"] == regions
+    out = tmp_path / "aruco.jsonl" if backend == "aruco" else d / "detections.jsonl"
+    assert _usable_frames(out) == 4  # and the detector so built found the tags
+
+
+def test_p3p_detect_refuses_apriltag_options_for_aruco(dataset_dir, tmp_path, capsys, built):
+    d = tmp_path / "ds"
+    shutil.copytree(dataset_dir, d)
     assert main(["detect", str(d), "--backend", "aruco", "--decimate", "2"]) == 2
-    assert "apply to the apriltag backend only" in capsys.readouterr().err
+    err = capsys.readouterr().err
+    assert err.strip() == ("p3p detect: --decimate, --blur, --no-refine-edges, --subpixel and "
+                           "--threads apply to the apriltag backend only")
+    assert built["backends"] == []  # refused before any detector was built
 
 
 def test_p3p_detect_on_a_users_own_images_needs_only_camera_json(dataset_dir, tmp_path, capsys):
