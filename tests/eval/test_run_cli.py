@@ -1,0 +1,91 @@
+"""``p3p run`` from the command line: a small scene end to end, and Ctrl-C (exit code 130, the
+finished images kept) followed by a rerun that resumes."""
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+from eval.cli import main
+from tests.render.test_cli import _write_scene
+
+from .conftest import small_crossing_dict
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+def _scene(tmp_path):
+    """The eval tests' small crossing (640 x 480, 0.03 R per frame) as a scene file."""
+    d = small_crossing_dict()
+    return _write_scene(tmp_path / "small-crossing.toml", camera=d["camera"], look=d["look"],
+                        trajectory=d["trajectory"])
+
+
+def _run_argv(scene, out, frames):
+    return ["run", "--scene", str(scene), "--out", str(out), "--frames", str(frames),
+            "--methods", "rieck", "--no-smooth", "--no-screenshots", "--no-progress"]
+
+
+def test_p3p_run_renders_detects_tracks_and_reports_a_scene(tmp_path, capsys, llvm_variant):
+    out = tmp_path / "run"
+    assert main(_run_argv(_scene(tmp_path), out, 12)) == 0
+    text = capsys.readouterr().out
+    lines = text.splitlines()
+    row = next(line.split() for line in lines if line.startswith("rieck "))
+    assert len(row) == 9  # method, 3 errors, near-cylinder median, ghosts, locked, lost, cov95
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert list(metrics["methods"]) == ["rieck"]
+    m = metrics["methods"]["rieck"]
+    assert row[5] == str(m["ghost_events"]) and row[7] == str(m["frames_lost"])
+    assert m["frames_lost"] == 0 and m["position_error_median"] is not None
+    stages = next(line for line in lines if line.startswith("time per stage: "))
+    for stage in ("render", "detect", "track", "log", "eval"):
+        assert f"{stage} " in stages
+    assert f"report:    {out / 'report.md'}" in lines and (out / "report.md").is_file()
+    assert f"metrics:   {out / 'metrics.json'}" in lines
+    assert any(line.startswith(f"recording: {out / 'run.rrd'}") for line in lines)
+    assert (out / "run.rrd").stat().st_size > 0
+    assert len(list((out / "images").glob("*.png"))) == 12
+    assert len((out / "estimates" / "rieck.jsonl").read_text().splitlines()) == 12
+    assert "viewer pictures" not in text  # --no-screenshots
+
+
+def _images(out):
+    return {p.name: (p.stat().st_ino, p.stat().st_mtime_ns)
+            for p in sorted((out / "images").glob("*.png"))}
+
+
+def test_ctrl_c_during_p3p_run_exits_130_and_a_rerun_resumes(tmp_path, capsys, llvm_variant):
+    scene, out, frames = _scene(tmp_path), tmp_path / "run", 30
+    env = dict(os.environ, PYTHONPATH=str(ROOT))
+    proc = subprocess.Popen([sys.executable, "-m", "eval.cli", *_run_argv(scene, out, frames)],
+                            cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            text=True)
+    try:
+        deadline = time.monotonic() + 120
+        while len(_images(out)) < 2 if (out / "images").is_dir() else True:
+            assert proc.poll() is None, proc.communicate()
+            assert time.monotonic() < deadline, "no image rendered within 120 s"
+            time.sleep(0.02)
+        proc.send_signal(signal.SIGINT)
+        stdout, stderr = proc.communicate(timeout=120)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    assert proc.returncode == 130, stderr
+    assert stderr.strip().splitlines()[-1] == ("p3p run: interrupted; finished work is kept, "
+                                               "rerun the same command to continue")
+    assert "Traceback" not in stderr and "report:" not in stdout
+    kept = _images(out)
+    assert 2 <= len(kept) < frames  # stopped while rendering
+    # the rerun renders only what is missing: the kept images are the same files, untouched
+    assert main(_run_argv(scene, out, frames)) == 0
+    after = _images(out)
+    assert len(after) == frames == len((out / "frames.jsonl").read_text().splitlines())
+    assert all(after[name] == kept[name] for name in kept)
+    assert json.loads((out / "metadata.json").read_text())["complete"] is True
+    assert (out / "metrics.json").is_file() and "report:" in capsys.readouterr().out
