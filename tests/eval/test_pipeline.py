@@ -53,13 +53,14 @@ def test_tum_estimates_load_with_evo(tracked_dataset):
     # evo is in the dev extra: without it this fails, it does not skip.
     from evo.tools import file_interface
 
-    path = tracked_dataset / "estimates/rieck.txt"
-    traj = file_interface.read_tum_trajectory_file(str(path))
-    rows = np.loadtxt(path)
-    assert traj.num_poses == len(rows) > 0
-    assert np.allclose(traj.timestamps, rows[:, 0])
-    assert np.allclose(traj.positions_xyz, rows[:, 1:4])
-    assert np.allclose(traj.orientations_quat_wxyz, rows[:, [7, 4, 5, 6]])  # TUM: qx qy qz qw
+    traj = file_interface.read_tum_trajectory_file(str(tracked_dataset / "estimates/rieck.txt"))
+    # evo's poses (camera-to-world) are the method's own estimates
+    records = [r for r in read_estimates(tracked_dataset, "rieck") if r["C_world"] is not None]
+    assert traj.num_poses == len(records) > 0
+    assert np.allclose(traj.timestamps, [r["timestamp"] for r in records])
+    T = np.stack(traj.poses_se3)
+    assert np.allclose(T[:, :3, 3], [r["C_world"] for r in records], atol=1e-9)
+    assert np.allclose(T[:, :3, :3], [r["R_world_cam"] for r in records], atol=1e-6)
 
 
 def test_each_stage_rerun_alone_gives_the_same_outputs(dataset_copy):
