@@ -317,7 +317,8 @@ def read_detections(dataset_dir, path=None) -> list[FrameDetections]:
     try:
         lines = path.read_text(encoding="utf-8").splitlines()
     except (OSError, UnicodeDecodeError) as exc:
-        raise DetectError(f"{path} cannot be read as UTF-8 text ({exc}); rerun p3p detect") from None
+        raise DetectError(f"{path} cannot be read as UTF-8 text ({exc}); rerun p3p "
+                          "detect") from None
     for n, line in enumerate(lines, 1):
         if not line.strip():
             continue

@@ -44,6 +44,8 @@ from .sequence import render_fingerprint
 
 _TOP_KEYS = ("name", "description", "scenes", "seeds", "seed", "render", "scene", "trajectories")
 _RENDER_KEYS = ("frames", "quality", "spp", "variant")
+#: The most sequences one sweep may expand into.
+MAX_SEQUENCES = 10_000
 
 
 @dataclass(frozen=True)
@@ -227,6 +229,10 @@ def expand_sweep(path, out_root, *, frames=None, quality=None, variant=None, spp
     if not data["scenes"] or not traj_items or n_seeds == 0:
         raise RenderError(f"sweep {path} expands into zero sequences ({counts}); list at least "
                           "one scene, one trajectory (or leave [trajectories] out) and one seed")
+    total = len(data["scenes"]) * len(traj_items) * n_seeds
+    if total > MAX_SEQUENCES:
+        raise RenderError(f"sweep {path} expands into {total} sequences ({counts}); a sweep has "
+                          f"at most {MAX_SEQUENCES}: split it into several sweeps")
     planned, ids, names = [], set(), {}
     for source in data["scenes"]:
         table, where = _scene_table(source, path.parent)

@@ -29,6 +29,9 @@ PRESET_DIR = Path(__file__).resolve().parent / "presets"
 
 _REQUIRED = object()
 
+#: The most boxes a scene's ground may hold (each is checked against every frame's view).
+MAX_PROPS = 1000
+
 # Largest id of each family (number of codes - 1).
 _FAMILY_SIZE = {"tag16h5": 30, "tag25h9": 35, "tag36h10": 2320, "tag36h11": 587}
 
@@ -210,7 +213,8 @@ def _build(data: dict, source: str, default_name: str) -> Scene:
         light_power=bg_t.get("light_power", "float", 0.8, check=_nonneg),
         ambient=bg_t.get("ambient", "float", 0.0, check=_nonneg),
     )
-    n_props = bg_t.get("props", "int", 6, check=_nonneg)
+    n_props = bg_t.get("props", "int", 6, check=lambda v: (
+        0 <= v <= MAX_PROPS, f"give 0 to {MAX_PROPS} boxes on the ground"))
     background = _place_props(background, n_props, tags, frame, seed)
     cfg["background"] = bg_t.done()
 

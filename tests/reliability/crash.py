@@ -172,7 +172,8 @@ def crash_and_resume(workdir: Path, args: list[str], plan: list[KillPoint]) -> t
             outcome.killed.append(True)
             continue
         # only a moment can come after the run finished; an event is always reached
-        assert point.event is None, f"kill point {point} was not reached: {r.returncode}, {r.stderr}"
+        assert point.event is None, (f"kill point {point} was not reached: {r.returncode}, "
+                                     f"{r.stderr}")
         assert r.returncode == 0, f"run under {point} failed: {r.stderr}"
         outcome.killed.append(False)
     final = run_stage(workdir, args)

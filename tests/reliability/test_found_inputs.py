@@ -106,9 +106,19 @@ def test_a_path_sampled_too_finely_is_a_scene_error_not_hours_of_work():
         scenes.load(d)
 
 
+def test_a_ground_crowded_with_boxes_is_a_scene_error_not_hours_of_work():
+    d = tomllib.loads(TINY_SCENE)
+    d["background"]["props"] = 10**7
+    with pytest.raises(scenes.SceneError, match=r"background.props: = 10000000 is impossible: "
+                                                "give 0 to 1000 boxes"):
+        scenes.load(d)
+
+
 @pytest.mark.parametrize("text,words", [
     (b"\xa2scenes = []", "cannot be read as UTF-8 text"),
     (b'scenes = ["paper-crossing"]\n[render]\nquality = []', r"quality \[\] is unknown"),
+    (b'scenes = ["paper-crossing"]\nseeds = 4611686018427387904',
+     "expands into 4611686018427387904 sequences .* at most 10000"),
 ])
 def test_a_bad_sweep_is_a_render_error(tmp_path, text, words):
     from render.sweep import expand_sweep
