@@ -479,10 +479,25 @@ def main(argv: list[str] | None = None) -> int:
     except (TrackError, EvalError, SceneError, RenderError, DetectError) as exc:
         print(f"p3p {args.command}: error: {exc}", file=sys.stderr)
         return 2
-    except KeyboardInterrupt:
+    except BaseException as exc:
+        if not _interrupted(exc):
+            raise
         print(f"p3p {args.command}: interrupted; finished work is kept, rerun the same command "
               "to continue", file=sys.stderr)
         return 130
+
+
+def _interrupted(exc: BaseException) -> bool:
+    """Whether ``exc`` is Ctrl-C, also as the cause of another error: Dr.Jit turns a
+    KeyboardInterrupt inside a frozen function or a custom operation (Mitsuba's render) into a
+    RuntimeError raised from it."""
+    seen = set()
+    while exc is not None and id(exc) not in seen:
+        if isinstance(exc, KeyboardInterrupt):
+            return True
+        seen.add(id(exc))
+        exc = exc.__cause__
+    return False
 
 
 if __name__ == "__main__":

@@ -9,6 +9,8 @@ import sys
 import time
 from pathlib import Path
 
+import pytest
+
 from eval.cli import main
 from tests.render.test_cli import _write_scene
 
@@ -61,7 +63,11 @@ def _images(out):
 def test_ctrl_c_during_p3p_run_exits_130_and_a_rerun_resumes(tmp_path, capsys, llvm_variant):
     scene, out, frames = _scene(tmp_path), tmp_path / "run", 30
     env = dict(os.environ, PYTHONPATH=str(ROOT))
-    proc = subprocess.Popen([sys.executable, "-m", "eval.cli", *_run_argv(scene, out, frames)],
+    # p3p as started from a terminal, where Ctrl-C reaches Python's own handler: a shell that
+    # runs the tests in the background starts them with SIGINT ignored, and children inherit it
+    p3p = ("import signal, sys; signal.signal(signal.SIGINT, signal.default_int_handler); "
+           "from eval.cli import main; sys.exit(main(sys.argv[1:]))")
+    proc = subprocess.Popen([sys.executable, "-c", p3p, *_run_argv(scene, out, frames)],
                             cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                             text=True)
     try:
@@ -89,3 +95,31 @@ def test_ctrl_c_during_p3p_run_exits_130_and_a_rerun_resumes(tmp_path, capsys, l
     assert all(after[name] == kept[name] for name in kept)
     assert json.loads((out / "metadata.json").read_text())["complete"] is True
     assert (out / "metrics.json").is_file() and "report:" in capsys.readouterr().out
+
+
+def test_ctrl_c_that_mitsuba_wraps_in_another_error_still_exits_130(monkeypatch, capsys):
+    """Dr.Jit turns a KeyboardInterrupt inside Mitsuba's render (a frozen function being
+    recorded) into a RuntimeError raised from it; p3p still reports the interrupt. Another
+    error keeps its traceback."""
+    import eval.pipeline
+
+    def interrupted_render(*args, **kwargs):
+        try:
+            raise KeyboardInterrupt
+        except KeyboardInterrupt as exc:
+            try:
+                raise RuntimeError("drjit.custom(<mitsuba.python.util._RenderOp>): error while "
+                                   "performing a custom differentiable operation.") from exc
+            except RuntimeError as inner:
+                raise RuntimeError("record(): error encountered while recording a frozen "
+                                   "function (see above).") from inner
+    monkeypatch.setattr(eval.pipeline, "run", interrupted_render)
+    assert main(["run", "--out", "unused", "--no-progress"]) == 130
+    assert capsys.readouterr().err.strip() == ("p3p run: interrupted; finished work is kept, "
+                                               "rerun the same command to continue")
+
+    def failing_render(*args, **kwargs):
+        raise RuntimeError("a real failure")
+    monkeypatch.setattr(eval.pipeline, "run", failing_render)
+    with pytest.raises(RuntimeError, match="a real failure"):
+        main(["run", "--out", "unused", "--no-progress"])
