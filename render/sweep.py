@@ -198,7 +198,8 @@ def load_sweep(path) -> dict:
     for name, segs in data.get("trajectories", {}).items():
         segs = [segs] if isinstance(segs, dict) else segs
         if not isinstance(segs, list) or not segs or not all(isinstance(s, dict) for s in segs):
-            raise RenderError(f"sweep {path}: trajectories.{name} must be one or more segment "
+            raise RenderError(f"sweep {path}: trajectories.{json.dumps(name)} must be one or "
+                              "more segment "
                               "tables, e.g. [{ kind = \"radial\", ... }]")
     return data
 

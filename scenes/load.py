@@ -9,8 +9,10 @@ The schema is documented in ``scenes/presets/README.md``.
 from __future__ import annotations
 
 import copy
+import json
 import math
 import os
+import re
 import tomllib
 from pathlib import Path
 from typing import Any
@@ -92,6 +94,8 @@ class _Table:
         raise SceneError(f"{self.source}: {field}: {problem}")
 
     def name(self, key: str) -> str:
+        if not re.fullmatch(r"[A-Za-z0-9_-]+", str(key)):
+            key = json.dumps(str(key))  # as TOML quotes it: a key such as "\n" stays one line
         return f"{self.path}.{key}" if self.path else key
 
     def has(self, key: str) -> bool:

@@ -138,6 +138,9 @@ def test_every_kind_of_file_operation_is_a_safe_kill_point(inputs, stage, tmp_pa
                   group[-1].n: group[-1]}.values():
             points += [KillPoint(event=e.n, when=w) for w in MODES[kind]]
     for k, point in enumerate(points):
+        if stage == "track" and k:  # the trackers' output is made anew next to each kill, so
+            # that a tracker edited while this long test runs is not taken for a crash bug
+            expected, _ = uninterrupted(inputs, stage, tmp_path / f"uninterrupted-{k}")
         outcome = crash_test(inputs, stage, tmp_path / str(k), [point], expected)
         assert outcome.killed == [True]
 

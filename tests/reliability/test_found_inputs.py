@@ -106,6 +106,25 @@ def test_a_path_sampled_too_finely_is_a_scene_error_not_hours_of_work():
         scenes.load(d)
 
 
+@pytest.mark.parametrize("where", ["top", "background"])
+def test_an_unknown_key_holding_a_newline_is_named_on_one_line(where):
+    d = tomllib.loads(TINY_SCENE)
+    (d if where == "top" else d["background"])["odd\nkey"] = 1
+    with pytest.raises(scenes.SceneError, match=r'"odd\\nkey": unknown key') as info:
+        scenes.load(d)
+    assert "\n" not in str(info.value)
+
+
+def test_a_sweep_trajectory_named_with_a_newline_is_named_on_one_line(tmp_path):
+    from render.sweep import expand_sweep
+
+    (tmp_path / "sweep.toml").write_text('scenes = ["paper-crossing"]\n'
+                                         '[trajectories]\n"a\\nb" = 3\n')
+    with pytest.raises(RenderError, match=r'trajectories."a\\nb" must be') as info:
+        expand_sweep(tmp_path / "sweep.toml", tmp_path / "out")
+    assert "\n" not in str(info.value)
+
+
 def test_a_ground_crowded_with_boxes_is_a_scene_error_not_hours_of_work():
     d = tomllib.loads(TINY_SCENE)
     d["background"]["props"] = 10**7
