@@ -185,6 +185,7 @@ def _render_dataset(planned, root, ids, t_start, *, engine, jobs, address, cpus_
                 changed = True
             continue
         skipped += 1
+        _remove_stale_lock(p.job.out_dir)
         old = manifest.get(p.id)
         if not (old and old.get("status") == "done" and old.get("fingerprint") == p.fingerprint
                 and old.get("scene_sha256") == p.scene_sha256):
@@ -264,6 +265,19 @@ def _render_dataset(planned, root, ids, t_start, *, engine, jobs, address, cpus_
                           + "; ".join(f"{r['id']}: {r['error']}" for r in failed)
                           + f" (see {manifest.path}; rerun the same command to retry them)")
     return run
+
+
+def _remove_stale_lock(folder) -> None:
+    """A complete sequence whose writer was killed before it let go of its folder keeps a
+    stale lock: take it over and let go (a live writer's lock is left to it)."""
+    from .lock import LOCK_NAME
+
+    if (Path(folder) / LOCK_NAME).exists():
+        try:
+            with folder_lock(folder, "p3p dataset", RenderError):
+                pass
+        except RenderError:
+            pass
 
 
 def render_datasets(scene_names, out_root, *, jobs: int = 1, frames=None, quality="clean",

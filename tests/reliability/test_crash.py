@@ -94,9 +94,10 @@ ONCE_BROKEN = {
     # every image there, metadata.json not yet complete: the rerun dropped the variant
     "render stopped before its last metadata": ("render", _last("replace", "metadata.json"),
                                                 "before"),
-    # a sequence finished, its manifest line not yet written: the rerun recorded no node
+    # a sequence complete, its lock not yet let go, its manifest line not yet written: the
+    # rerun recorded no node, and left the stale lock in the sequence's folder
     "dataset stopped before a manifest line": ("dataset", _first("unlink", "/.p3p.lock"),
-                                               "after"),
+                                               "before"),
     # a sequence's images all there, its metadata not yet complete: the manifest lost the variant
     "dataset stopped before a sequence's last metadata": (
         "dataset", _last_in("open", "tiny-000/.metadata.json"), "before"),
