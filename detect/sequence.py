@@ -144,7 +144,7 @@ def _read_frames(root: Path) -> tuple[tuple[int, str], ...]:
             try:
                 obj = json.loads(line)
                 index = int(obj["index"])
-            except (json.JSONDecodeError, KeyError, TypeError, ValueError):
+            except (json.JSONDecodeError, KeyError, TypeError, ValueError, OverflowError):
                 raise DetectError(f'{path} line {n}: expected a JSON object with an integer '
                                   f'"index" (and "image"), got {line[:80]!r}') from None
             frames.append((index, str(obj.get("image", f"images/{index:06d}.png"))))

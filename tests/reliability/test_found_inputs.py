@@ -68,6 +68,9 @@ CASES = {
                            _read_control_tags, EvalError, r'expected \{"tags"'),
     "a frame without C_world": ("frames.jsonl", lambda b: _lines(b, lambda r: r.pop("C_world")),
                                 _eval_dataset, EvalError, "line 1: C_world must be 3 finite"),
+    "a frame whose index is infinite": ("frames.jsonl", lambda b: _lines(
+        b, lambda r: r.update(index=float("inf"))), _read_dataset, DetectError,
+        'line 1: expected a JSON object with an integer "index"'),
     "a frame whose tag has ragged corners": ("frames.jsonl", lambda b: _lines(
         b, lambda r: r["tags"]["0"].update(corners_px=[[1, 2], [3]])), _eval_dataset, EvalError,
         r"tags\[0\].corners_px must be 4 x 2"),
