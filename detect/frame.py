@@ -20,6 +20,14 @@ from .camera import Camera
 from .detection import TagDetection
 
 
+def frame_index(value) -> int:
+    """A frame index read from a file: a whole number in [0, 2^63), else ValueError."""
+    index = int(value)
+    if index != value or not 0 <= index < 2 ** 63:
+        raise ValueError(f"a frame index must be a whole number from 0 to 2^63 - 1, got {value!r}")
+    return index
+
+
 @dataclass(eq=False)
 class FrameDetections:
     """Detections of one frame, as one line of ``detections.jsonl``.
@@ -72,7 +80,7 @@ class FrameDetections:
     def from_json(cls, obj: dict, *, family: str = "tag36h11",
                   control_ids: Sequence[int] | None = None) -> "FrameDetections":
         tags = {int(k): TagDetection.from_json(int(k), family, v) for k, v in obj["tags"].items()}
-        return cls(index=int(obj["index"]), image=str(obj["image"]), tags=tags,
+        return cls(index=frame_index(obj["index"]), image=str(obj["image"]), tags=tags,
                    missing_ids=list(obj.get("missing_ids", [])),
                    unexpected_ids=list(obj.get("unexpected_ids", [])),
                    duplicate_ids=list(obj.get("duplicate_ids", [])),

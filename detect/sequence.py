@@ -35,7 +35,7 @@ from .bearings import distort_normalized
 from .camera import Camera
 from .detector import make_detector, preset_options
 from .errors import DetectError
-from .frame import FrameDetections, classify_frame
+from .frame import FrameDetections, classify_frame, frame_index
 from .image import read_gray_image
 from .roi import RoiDetector
 
@@ -143,7 +143,7 @@ def _read_frames(root: Path) -> tuple[tuple[int, str], ...]:
                 continue
             try:
                 obj = json.loads(line)
-                index = int(obj["index"])
+                index = frame_index(obj["index"])
             except (json.JSONDecodeError, KeyError, TypeError, ValueError, OverflowError):
                 raise DetectError(f'{path} line {n}: expected a JSON object with an integer '
                                   f'"index" (and "image"), got {line[:80]!r}') from None

@@ -68,6 +68,9 @@ CASES = {
                            _read_control_tags, EvalError, r'expected \{"tags"'),
     "a frame without C_world": ("frames.jsonl", lambda b: _lines(b, lambda r: r.pop("C_world")),
                                 _eval_dataset, EvalError, "line 1: C_world must be 3 finite"),
+    "a detection whose index does not fit 64 bits": ("detections.jsonl", lambda b: _lines(
+        b, lambda r: r.update(index=1e300)), _read_detections, DetectError,
+        r"line 1 is not a detections record: ValueError: a frame index must be a whole number"),
     "a frame whose index is infinite": ("frames.jsonl", lambda b: _lines(
         b, lambda r: r.update(index=float("inf"))), _read_dataset, DetectError,
         'line 1: expected a JSON object with an integer "index"'),
