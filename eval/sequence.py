@@ -8,6 +8,8 @@ from pathlib import Path
 
 import numpy as np
 
+from detect.frame import frame_index
+
 from .errors import EvalError
 
 
@@ -94,6 +96,7 @@ def check_frame_record(rec, path: Path, n: int) -> dict:
     try:
         if not isinstance(rec.get("index"), int) or isinstance(rec["index"], bool):
             raise ValueError(f"index must be an integer, got {rec.get('index')!r:.40}")
+        frame_index(rec["index"])   # and one that fits the frame arrays
         numbers(rec.get("timestamp"), (), "timestamp")
         numbers(rec.get("C_world"), (3,), "C_world")
         numbers(rec.get("R_world_cam"), (3, 3), "R_world_cam")

@@ -71,6 +71,9 @@ CASES = {
     "a detection whose index does not fit 64 bits": ("detections.jsonl", lambda b: _lines(
         b, lambda r: r.update(index=1e300)), _read_detections, DetectError,
         r"line 1 is not a detections record: ValueError: a frame index must be a whole number"),
+    "a frame whose index does not fit 64 bits": ("frames.jsonl", lambda b: _lines(
+        b, lambda r: r.update(index=10 ** 30)), _eval_dataset, EvalError,
+        "line 1: a frame index must be a whole number from 0 to 2"),
     "a frame whose index is infinite": ("frames.jsonl", lambda b: _lines(
         b, lambda r: r.update(index=float("inf"))), _read_dataset, DetectError,
         'line 1: expected a JSON object with an integer "index"'),
