@@ -434,9 +434,8 @@ class FilterTracker:
         p_hat, f = _map_position(p0, prior_m[:, :3], Pinv, c_meas[tr], W[tr], k, cfg.iterations)
         post_m, post_P, loglik, Hp = self._update_moments(p_hat, f, prior_m, prior_P,
                                                           c_meas[tr], S_c[tr])
-        moved = (p_hat, f, post_m, post_P, loglik, Hp, prior_P, Pinv)
         p_hat, f, post_m, post_P, loglik, Hp, prior_P, Pinv = self._manoeuvre(
-            tr, prior_m, c_meas, S_c, W, *moved)
+            tr, prior_m, c_meas, S_c, W, p_hat, f, post_m, post_P, loglik, Hp, prior_P, Pinv)
         logw = st["logw"][tr, par] + cfg.branches.tempering * loglik
         tr, par, post_m, post_P, logw, f, src = self._weak_posterior(
             tr, par, post_m, post_P, logw, f, Hp, prior_m, prior_P, Pinv, c_meas, W)
