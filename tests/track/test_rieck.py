@@ -290,6 +290,10 @@ def test_a_wrong_velocity_cannot_carry_the_track_away_near_the_cylinder(batched)
     assert max(errs) / cyl.radius < 0.2  # 0.09 R: the lock near the cylinder, no jump
 
 
+# Why strict xfail and not a skip: rieck-rules, the rule-based state machine, is kept unchanged
+# as the comparison for the filter tracker (method rieck), so this measured limit of it stays;
+# the test still runs every time and fails the suite the moment the claim starts to hold, so
+# that the mark is removed. README "Known limits" reports the state machine's failures.
 @pytest.mark.xfail(strict=True, reason="on 3 of 12 noise realisations (seeds 4, 8, 10) the "
                    "track leaves for the ghost (0.36-0.47 R)")
 def test_a_wrong_velocity_cannot_carry_the_track_away_on_any_noise_realisation():
@@ -314,6 +318,10 @@ def test_a_camera_resting_just_outside_the_cylinder_stays_on_the_true_solution(b
     assert max(errs) / cyl.radius < 0.15  # 0.09 R; a jump to the ghost is 0.25 R or more
 
 
+# Why strict xfail and not a skip: rieck-rules, the rule-based state machine, is kept unchanged
+# as the comparison for the filter tracker (method rieck), so this measured limit of it stays;
+# the test still runs every time and fails the suite the moment the claim starts to hold, so
+# that the mark is removed. README "Known limits" reports the state machine's failures.
 @pytest.mark.xfail(strict=True, reason="on 1 of 12 noise realisations (seed 2) the track "
                    "leaves for the ghost (0.76 R)")
 def test_a_camera_resting_just_outside_the_cylinder_stays_on_any_noise_realisation():
@@ -339,6 +347,10 @@ def test_one_noisy_frame_ends_a_lock_that_does_not_wait():
     assert np.all(once > 0.1), _by_seed(once, 3)
 
 
+# Why strict xfail and not a skip: rieck-rules, the rule-based state machine, is kept unchanged
+# as the comparison for the filter tracker (method rieck), so this measured limit of it stays;
+# the test still runs every time and fails the suite the moment the claim starts to hold, so
+# that the mark is removed. README "Known limits" reports the state machine's failures.
 @pytest.mark.xfail(strict=True, reason="on 1 of 12 noise realisations (seed 9) two frames in a "
                    "row land past exit_distance and the track leaves (0.11 R)")
 def test_one_noisy_frame_does_not_end_a_lock():
