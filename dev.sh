@@ -3,6 +3,7 @@
 #
 #   ./dev.sh run  [p3p run options]   render, detect, track and evaluate the built-in default
 #   ./dev.sh test [pytest options]    the default test suite (slow suites: ./dev.sh test -m slow)
+#   ./dev.sh mutate [MODULE ...]      mutation testing of the core modules (minutes per module)
 #   ./dev.sh setup                    only set up
 #
 # Set-up is idempotent and quick when nothing changed: it installs Debian's libllvm19 (Mitsuba's
@@ -94,5 +95,6 @@ case "$job" in
     setup) say "set-up complete" ;;
     run) exec "$VENV/bin/p3p" run "$@" ;;
     test) exec "$VENV/bin/python" -m pytest -q "$@" ;;
-    *) say "unknown job '$job': use run, test or setup"; exit 2 ;;
+    mutate) exec "$VENV/bin/python" -m tests.mutation "$@" ;;
+    *) say "unknown job '$job': use run, test, mutate or setup"; exit 2 ;;
 esac
