@@ -430,16 +430,37 @@ def add_simulate_command(sub) -> None:
                     "JCLIP = 1e-50), and Grunert's method with and without locking (moves within "
                     "0.5 R). Prints a table of our numbers beside the paper's (the paper gives "
                     "some only as figures) and the wall time; with --out, writes "
-                    "DIR/simulate.json and PNG plots of Figures 5-9 and the Grunert comparison, "
-                    "for the paper's algorithm and our default tracker.",
+                    "DIR/simulate.json, PNG plots of Figures 5-9 and the Grunert comparison, "
+                    "for the paper's algorithm and our default tracker, and each plot's series "
+                    "as CSV beside it. With --readings, runs section 5.4's six numbers under "
+                    "every reading of the paper's open choices instead (the lock point's Z', "
+                    "its frame and refinement, what COSTOL bounds, the sampling, what is "
+                    "averaged, Grunert with locking) and prints one row per reading.",
         epilog="The paper used 500,000 trials (the default); distances and errors are in units "
-               "of the control points' circumradius R.")
+               "of the control points' circumradius R. --readings prints the default reading, "
+               "each switch changed alone, and the --top closest readings (a cell within 15 %% "
+               "of the paper's number is marked *); with --out it writes every reading to "
+               "DIR/readings.csv.")
     p.add_argument("--trials", type=int, default=500_000, metavar="N",
                    help="random trials of each experiment (default 500000, as in the paper)")
     p.add_argument("--seed", type=int, default=0, metavar="S",
                    help="random seed; the same seed gives the same numbers (default 0)")
     p.add_argument("--out", default=None, metavar="DIR",
-                   help="write DIR/simulate.json and the figures (PNG) here")
+                   help="write DIR/simulate.json, the figures (PNG) and their series (CSV) "
+                        "here; with --readings, DIR/readings.csv")
+    p.add_argument("--readings", action="store_true",
+                   help="run section 5.4's six numbers under every combination of the paper's "
+                        "open choices (a few minutes at 500000 trials) and print the readings "
+                        "table and the sweep's time")
+    p.add_argument("--reading", default="", metavar="SWITCH=LEVEL,...",
+                   help="section 5.4's numbers under another reading: switches changed from "
+                        "the default, e.g. 'z=least-squares,refine=0' (the switches: z, frame, "
+                        "refine, bounds, move, heights, previous_band, rates_over, errors_over, "
+                        "statistic, grunert_near, grunert_errors_over, grunert_costol; "
+                        "--readings lists their levels)")
+    p.add_argument("--top", type=int, default=20, metavar="K",
+                   help="with --readings: show the K closest readings besides the default and "
+                        "the single-switch variants (default 20; 0 shows none)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=_run_simulate)
 
@@ -447,18 +468,42 @@ def add_simulate_command(sub) -> None:
 def _run_simulate(args) -> int:
     from pathlib import Path
 
-    from .simulate import format_table, simulate
+    from .simulate import (format_readings, format_table, parse_reading, readings_shown,
+                           reading_of, simulate, simulate_readings, write_readings_csv)
 
+    reading = parse_reading(args.reading)  # EvalError: one line from main()
+    if args.readings and args.reading:
+        raise EvalError("--reading picks one reading and --readings runs them all: give one")
+    if args.top < 0:
+        raise EvalError(f"--top must be 0 or more closest readings to show, got {args.top}")
+    if args.readings:
+        sweep = simulate_readings(trials=args.trials, seed=args.seed,
+                                  progress=not args.no_progress)  # EvalError: one line
+        print(format_readings(sweep, readings_shown(sweep, args.top)))
+        best = sweep["best"]
+        print(f"\n{len(sweep['values'])} readings, {sweep['trials']} trials (seed "
+              f"{sweep['seed']}): sweep {sweep['seconds']:.1f} s; closest reading "
+              f"({int(sweep['hits'][best])}/6 within 15 %): {reading_of(sweep, best).label()}")
+        if args.out:
+            out = Path(args.out)
+            try:
+                out.mkdir(parents=True, exist_ok=True)
+            except OSError as exc:
+                raise EvalError(f"cannot create the output folder {out}: {exc}") from None
+            print(f"wrote {write_readings_csv(sweep, out / 'readings.csv')}")
+        return 0
     res = simulate(trials=args.trials, seed=args.seed, out_dir=args.out,
-                   progress=not args.no_progress)  # EvalError: one line from main()
+                   progress=not args.no_progress, reading=reading)  # EvalError: one line
     print(format_table(res["rows"]))
+    print(f"\nsection 5.4's numbers under the reading: {res['reading']}")
     t = res["timing"]
     print(f"\n{res['trials']} trials (seed {res['seed']}): simulation {t['simulation']:.2f} s"
           + (f", plots {t['plots']:.2f} s" if args.out else "")
           + f" (load average {t['load_average']:.2f} on {t['cpus']} cores)")
     if args.out:
-        print(f"wrote {len(res['files'])} files to {args.out}: "
-              + ", ".join(Path(f).name for f in res["files"]))
+        files = res["files"] + res["series_files"]
+        print(f"wrote {len(files)} files to {args.out}: "
+              + ", ".join(Path(f).name for f in files))
     return 0
 
 

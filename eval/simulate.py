@@ -50,15 +50,18 @@ keeps the previous estimate.
 
 from __future__ import annotations
 
+import csv
 import json
 import math
 import os
 import time
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
 from track import DangerCylinder, RieckTracker, TrackerConfig
+from track.basic import basic_iteration
 from track.conventions import cosines_from_bearings
 from track.cosines import cosines as model_cosines
 from track.cylinder import CanonicalPoints
@@ -97,7 +100,8 @@ PAPER_GRUNERT_LOCK_ERROR = 0.01
 COSTOL_SWEEP = (COSTOL, 1e-5, 1e-4, COSTOL_LOOSE)
 
 STAGES = ("sampling", "paper algorithm, two iterations", "lock decisions for other COSTOL",
-          "default tracker, two iterations", "Grunert with and without locking")
+          "default tracker, two iterations", "Grunert with and without locking",
+          "section 5.4 under the reading")
 
 
 def paper_config(**changes) -> TrackerConfig:
@@ -390,13 +394,17 @@ def _check_arguments(trials, seed):
         raise EvalError(f"seed must be a non-negative integer, got {seed!r}")
 
 
-def simulate(trials: int = 500_000, seed: int = 0, out_dir=None, progress: bool = True) -> dict:
+def simulate(trials: int = 500_000, seed: int = 0, out_dir=None, progress: bool = True,
+             reading: "Reading | None" = None) -> dict:
     """Run the paper's simulations and compare with its reported numbers.
 
     Parameters
     ----------
     trials : trials of section 5.3 (the paper: 500,000); the Grunert comparison draws as many.
     seed : seed of all random draws (the same seed gives the same numbers).
+    reading : the reading of the paper's open choices for section 5.4's six numbers
+        (:class:`Reading`; None: ``Reading()``). Its sampling switches apply to the whole run;
+        the figures keep the tracker's own lock (Appendix A as :func:`paper_config` runs it).
     out_dir : where to write ``simulate.json`` and the PNG figures (None: nothing written).
     progress : show a progress bar over the stages.
 
@@ -408,6 +416,9 @@ def simulate(trials: int = 500_000, seed: int = 0, out_dir=None, progress: bool 
     ``plots``) and, with ``out_dir``, ``files``.
     """
     _check_arguments(trials, seed)
+    reading = Reading() if reading is None else reading
+    if not isinstance(reading, Reading):
+        raise EvalError(f"reading must be a Reading, got {type(reading).__name__}")
     from tqdm import tqdm
 
     n = int(trials)
@@ -433,8 +444,7 @@ def simulate(trials: int = 500_000, seed: int = 0, out_dir=None, progress: bool 
 
     # -- the trials of section 5.3 --------------------------------------------------------------
     stage(0)
-    P0 = sample_band(rng_main, n)
-    C1 = sample_near(rng_main, P0, MOVE)
+    P0, C1 = sample_trials(rng_main, n, MOVE, reading)
     C2 = sample_near(rng_away, C1, MOVE, distance=AWAY)
     P0_w, C1_w, C2_w = (canonical_to_world(cyl, p) for p in (P0, C1, C2))
     B1, B2 = exact_bearings(points, C1_w), exact_bearings(points, C2_w)
@@ -450,11 +460,9 @@ def simulate(trials: int = 500_000, seed: int = 0, out_dir=None, progress: bool 
     may_lock = d_prev <= CLOSE
     j = np.nonzero(may_lock)[0]
     cos1, side1 = cosines_from_bearings(B1[j]), np.where(P0[j, 2] >= 0, 1.0, -1.0)
-    pts, mis = lock_points(cos1, side1, k)
+    _, mis = lock_points(cos1, side1, k)
     mismatch = np.full(n, np.inf)
     mismatch[j] = mis
-    lock_err = np.full(n, np.nan)
-    lock_err[j] = np.linalg.norm(pts - C1[j], axis=1)
     sweep = {c: mismatch <= c for c in COSTOL_SWEEP}
     # The same in the paper's own canonical frame (world coordinates here).
     pts_p, mis_p = lock_points(cos1, side1, paper_frame_constants())
@@ -471,8 +479,7 @@ def simulate(trials: int = 500_000, seed: int = 0, out_dir=None, progress: bool 
 
     # -- section 5.4's Grunert comparison -------------------------------------------------------
     stage(4)
-    G0 = sample_band(rng_grunert, n)
-    G1 = sample_near(rng_grunert, G0, GRUNERT_MOVE)
+    G0, G1 = sample_trials(rng_grunert, n, GRUNERT_MOVE, reading)
     cos_g = cosines_from_bearings(exact_bearings(points, canonical_to_world(cyl, G1)))
     g_plain = grunert_nearest(cos_g, G0, k)
     jg = np.nonzero(np.abs(cylinder_distance(G0)) <= CLOSE)[0]
@@ -485,6 +492,10 @@ def simulate(trials: int = 500_000, seed: int = 0, out_dir=None, progress: bool 
     err_gl1 = np.linalg.norm(g_lock1 - G1, axis=1)
     dg_prev, dg_cam = np.abs(cylinder_distance(G0)), np.abs(cylinder_distance(G1))
     bar.update()
+
+    stage(5)
+    sec54 = reading_numbers(P0, C1, G0, G1, reading, cyl, points)
+    bar.update()
     bar.close()
     t_sim = time.perf_counter() - t_start
     stage_s[STAGES[-1]] = time.perf_counter() - clock[0]
@@ -492,11 +503,10 @@ def simulate(trials: int = 500_000, seed: int = 0, out_dir=None, progress: bool 
     # -- figures' data and the table ------------------------------------------------------------
     curves = _curves(paper, ours, sweep, paper_frame, may_lock, d_prev, d_cam, d_away,
                      err_g, err_gl, dg_prev, dg_cam)
-    rows = _rows(paper, ours, sweep[COSTOL_LOOSE], lock_err, paper_frame, may_lock, d_prev,
-                 d_cam, d_away,
-                 err_g, err_gl, err_gl1, g_locked, g_plain[1], dg_prev, dg_cam)
+    rows = _rows(paper, ours, sec54, reading, paper_frame, may_lock, d_prev, d_cam, d_away,
+                 err_g, err_gl1, g_locked, g_plain[1], dg_prev, dg_cam)
     result = dict(
-        trials=n, seed=int(seed), rows=rows, curves=curves,
+        trials=n, seed=int(seed), rows=rows, curves=curves, reading=reading.label(),
         counts=dict(may_lock=int(may_lock.sum()),
                     # the tracker's lock decisions that the direct kernel call does not repeat
                     # (0 when the COSTOL sweep is the tracker's own decision)
@@ -515,6 +525,7 @@ def simulate(trials: int = 500_000, seed: int = 0, out_dir=None, progress: bool 
     if out_dir is not None:
         t0 = time.perf_counter()
         result["files"] = write_outputs(result, out_dir)
+        result["series_files"] = write_series(result["curves"], out_dir)
         result["timing"]["plots"] = time.perf_counter() - t0
     return result
 
@@ -563,8 +574,8 @@ def _row(quantity, ours, paper=None):
     return {"quantity": quantity, "ours": float(ours), "paper": paper}
 
 
-def _rows(paper, ours, loose_locked, lock_err, paper_frame, may_lock, d_prev, d_cam, d_away,
-          err_g, err_gl, err_gl1, g_locked, g_found, dg_prev, dg_cam) -> list[dict]:
+def _rows(paper, ours, sec54, reading, paper_frame, may_lock, d_prev, d_cam, d_away,
+          err_g, err_gl1, g_locked, g_found, dg_prev, dg_cam) -> list[dict]:
     """The table. Distances are to the cylinder, in R; "cam" is the new camera, "prev" the
     previous estimate; "[fig]" marks a quantity the paper shows only as a figure."""
     rows = []
@@ -585,15 +596,25 @@ def _rows(paper, ours, loose_locked, lock_err, paper_frame, may_lock, d_prev, d_
         m = may_lock & within(d_cam, lo, hi)
         rows.append(_row(f"Fig 5, default tracker: lockings %, cam {rng(lo, hi)}{fig}",
                          _pct(ours["locked1"], m)))
-    for (lo, hi), p_lock, p_err in ((bands[0], PAPER_LOOSE_LOCK_NEAR_PCT, PAPER_LOOSE_ERROR_NEAR),
-                                    (bands[-1], PAPER_LOOSE_LOCK_FAR_PCT, PAPER_LOOSE_ERROR_FAR)):
-        m = may_lock & within(d_cam, lo, hi)
-        rows.append(_row(f"COSTOL 5e-4: lockings %, cam {rng(lo, hi)}, prev <= {CLOSE}",
-                         _pct(loose_locked, m), p_lock))
-        rows.append(_row(f"COSTOL 5e-4: lockings %, cam {rng(lo, hi)}, any prev (<= {BAND})",
-                         _pct(loose_locked, within(d_cam, lo, hi)), p_lock))
-        rows.append(_row(f"COSTOL 5e-4: mean error of those lockings, cam {rng(lo, hi)}",
-                         _mean(lock_err, m & loose_locked), p_err))
+    # Section 5.4's numbers under the reading (p3p simulate --readings sweeps the others).
+    v, stat = sec54["values"], reading.statistic
+    over = "every trial in the bin" if reading.errors_over == "all" else "those lockings"
+    for i, ((lo, hi), p_lock, p_err) in enumerate((
+            (bands[0], PAPER_LOOSE_LOCK_NEAR_PCT, PAPER_LOOSE_ERROR_NEAR),
+            (bands[-1], PAPER_LOOSE_LOCK_FAR_PCT, PAPER_LOOSE_ERROR_FAR))):
+        prev = (f"prev <= {CLOSE}" if reading.rates_over == "may lock"
+                else f"any prev (<= {reading.previous_band})")
+        rows.append(_row(f"COSTOL 5e-4: lockings %, cam {rng(lo, hi)}, {prev}", v[2 * i],
+                         p_lock))
+        if reading.rates_over == "may lock":
+            rows.append(_row(f"COSTOL 5e-4: lockings %, cam {rng(lo, hi)}, any prev "
+                             f"(<= {reading.previous_band})", sec54["rates_over_all"][i],
+                             p_lock))
+        else:
+            rows.append(_row(f"COSTOL 5e-4: lockings %, cam {rng(lo, hi)}, prev <= {CLOSE}",
+                             sec54["rates_may_lock"][i], p_lock))
+        rows.append(_row(f"COSTOL 5e-4: {stat} error of {over}, cam {rng(lo, hi)}",
+                         v[2 * i + 1], p_err))
     pf = "paper's frame t = (4.3, -4.0, -0.3)"
     for lo, hi in (bands[0], bands[-1]):
         m = may_lock & within(d_cam, lo, hi)
@@ -631,9 +652,9 @@ def _rows(paper, ours, loose_locked, lock_err, paper_frame, may_lock, d_prev, d_
                              f"{rng(lo, hi)}{fig}", _mean(res["err2"], m)))
     m = (dg_prev <= 0.01) & (dg_cam <= 0.02)
     what = "prev <= 0.01, cam <= 0.02, moves <= 0.5"
-    rows.append(_row(f"Grunert (nearest prev): mean error, {what}", _mean(err_g, m),
-                     PAPER_GRUNERT_ERROR))
-    rows.append(_row(f"Grunert with locking: mean error, {what}", _mean(err_gl, m),
+    rows.append(_row(f"Grunert (nearest prev): {stat} error, {what}", v[4], PAPER_GRUNERT_ERROR))
+    g_over = ", over the locked trials" if reading.grunert_errors_over == "locked" else ""
+    rows.append(_row(f"Grunert with locking: {stat} error, {what}{g_over}", v[5],
                      PAPER_GRUNERT_LOCK_ERROR))
     rows.append(_row(f"Grunert with refined locking (default lock): mean error, {what}",
                      _mean(err_gl1, m), PAPER_GRUNERT_LOCK_ERROR))
@@ -644,6 +665,531 @@ def _rows(paper, ours, loose_locked, lock_err, paper_frame, may_lock, d_prev, d_
     rows.append(_row(f"Grunert with locking: locked %, {what} (paper: not reported)",
                      _pct(g_locked, m)))
     return rows
+
+
+# ---------------------------------------------------------------------------------------------
+# Readings: the open choices of the paper's text, each a switch (p3p simulate --readings)
+# ---------------------------------------------------------------------------------------------
+#: The lock point's Z' (Appendix C; the printed formula lost its signs). Each squared law of
+#: cosines of system (1) is a quadratic alpha_j Z^2 + beta_j Z + gamma_j = 0 in Z = z^2 once
+#: (x', y') is known; "laws j-k" eliminates Z^2 between two of them, "printed" sums the three
+#: such eliminations (the printed formula's terms, signs restored), "least-squares" eliminates
+#: Z^2 with least-squares weights (track.lock, our default) and "previous" keeps the previous
+#: estimate's Z.
+Z_VARIANTS = ("least-squares", "printed", "laws 1-2", "laws 2-3", "laws 3-1", "previous")
+#: The frame of Appendix C's closed form: DangerCylinder's (t = (-0.83, -0.22, 1.06)) or the
+#: paper's t = (4.3, -4.0, -0.3). A cyclic relabelling of the points gives the same point for
+#: the symmetric Z' variants and swaps the "laws j-k" ones (tests/eval/test_simulate_readings).
+FRAMES = ("canonical", "paper")
+#: Gauss-Newton steps along the cylinder after the closed form (track.lock.refine_on_cylinder).
+REFINES = (0, 1)
+#: What COSTOL bounds, for measured cosines c^_j, the lock point's c'_j and their angles:
+#: sum_j (c'_j - c^_j)^2 (Appendix A as printed), sum_j |c'_j - c^_j|, max_j |c'_j - c^_j|,
+#: sum_j (arccos c'_j - arccos c^_j)^2 (radians^2).
+BOUNDS = ("squares", "sum", "max", "angles")
+#: The camera "within a distance 0.1 of the previously estimated position": uniform in the
+#: ball, on its sphere, per coordinate (a cube), or pairs uniform jointly (both drawn in the
+#: band, kept when within the move: previous estimates with more room around them weigh more).
+MOVES = ("ball", "sphere", "cube", "pairs")
+#: Heights "between 1 and 4" for both positions, or for the previous estimate only.
+HEIGHT_LIMITS = ("both", "previous")
+#: The previous estimate's band (the camera's stays BAND): 0.04 as printed, or wider.
+PREVIOUS_BANDS = (BAND, 0.1)
+#: Lock rates over the trials that may lock (previous estimate within CLOSE; Figure 5's text)
+#: or over every trial in the camera's bin.
+RATES_OVER = ("may lock", "all")
+#: Errors averaged over the locked trials, or over every trial counted in the rate (an unlocked
+#: one keeps basic-iteration's estimate, as in the tracker).
+ERRORS_OVER = ("locked", "all")
+#: The average: the mean or the root mean square of the distances (in R).
+STATISTICS = ("mean", "rms")
+#: Grunert with locking: the nearness test (|d| <= CLOSE) on the previous estimate or on
+#: Grunert's new solution; the error over all trials of the comparison or the locked ones only;
+#: the COSTOL of its lock decision.
+GRUNERT_NEAR = ("previous", "new")
+GRUNERT_ERRORS_OVER = ("all", "locked")
+GRUNERT_COSTOLS = (COSTOL, COSTOL_LOOSE)
+
+#: The switches in the order of the table, each with its levels (the first is the default).
+SWITCHES = {"z": Z_VARIANTS, "frame": FRAMES, "refine": REFINES, "bounds": BOUNDS,
+            "move": MOVES, "heights": HEIGHT_LIMITS, "previous_band": PREVIOUS_BANDS,
+            "rates_over": RATES_OVER, "errors_over": ERRORS_OVER, "statistic": STATISTICS,
+            "grunert_near": GRUNERT_NEAR, "grunert_errors_over": GRUNERT_ERRORS_OVER,
+            "grunert_costol": GRUNERT_COSTOLS}
+
+#: The six numbers of section 5.4, in the order of the readings table's columns.
+PAPER_NUMBERS = (PAPER_LOOSE_LOCK_NEAR_PCT, PAPER_LOOSE_ERROR_NEAR, PAPER_LOOSE_LOCK_FAR_PCT,
+                 PAPER_LOOSE_ERROR_FAR, PAPER_GRUNERT_ERROR, PAPER_GRUNERT_LOCK_ERROR)
+NUMBER_NAMES = ("lock % near", "error near", "lock % far", "error far", "Grunert",
+                "Grunert+lock")
+#: A cell reproduces the paper's number when within this fraction of it.
+MATCH = 0.15
+
+
+@dataclass(frozen=True)
+class Reading:
+    """One reading of the paper's open choices: a level of each of :data:`SWITCHES`.
+
+    The defaults are the reading that reproduces all six of section 5.4's numbers within 15 %
+    (found by :func:`simulate_readings` over every combination; see :data:`BASELINE` for the
+    choices made before it): Z' from the first two laws of cosines, one refinement step,
+    COSTOL bounding max_j |c'_j - c^_j|, Grunert-with-locking's error over its locked trials.
+    """
+
+    z: str = "laws 1-2"
+    frame: str = FRAMES[0]
+    refine: int = 1
+    bounds: str = "max"
+    move: str = MOVES[0]
+    heights: str = HEIGHT_LIMITS[0]
+    previous_band: float = PREVIOUS_BANDS[0]
+    rates_over: str = RATES_OVER[0]
+    errors_over: str = ERRORS_OVER[0]
+    statistic: str = STATISTICS[0]
+    grunert_near: str = GRUNERT_NEAR[0]
+    grunert_errors_over: str = "locked"
+    grunert_costol: float = GRUNERT_COSTOLS[0]
+
+    def __post_init__(self):
+        for name, levels in SWITCHES.items():
+            if getattr(self, name) not in levels:
+                raise EvalError(f"reading switch {name} must be one of "
+                                f"{', '.join(map(str, levels))}; got {getattr(self, name)!r}")
+
+    def label(self) -> str:
+        """The switches that differ from :data:`BASELINE`, as ``name=level`` (``baseline`` if
+        none)."""
+        diff = [f"{n}={getattr(self, n)}" for n in SWITCHES
+                if getattr(self, n) != getattr(BASELINE, n)]
+        return ", ".join(diff) or "baseline"
+
+    def changes(self) -> int:
+        """How many switches differ from :data:`BASELINE`."""
+        return sum(getattr(self, n) != getattr(BASELINE, n) for n in SWITCHES)
+
+
+#: The choices made before the readings were swept (the first level of every switch): the
+#: lock of track.lock without refinement, the printed sum of squares, the whole comparison
+#: averaged. It gives 4 of the six numbers (lock rates at 5e-4: 99 % and 91 %).
+BASELINE = Reading(**{name: levels[0] for name, levels in SWITCHES.items()})
+
+
+def parse_reading(text: str) -> Reading:
+    """A :class:`Reading` from ``"switch=level,switch=level"`` (switches not named keep the
+    default's levels), e.g. ``"z=least-squares,refine=0"``; an empty text is the default."""
+    changes = {}
+    for part in filter(None, (p.strip() for p in str(text).split(","))):
+        name, eq, level = (x.strip() for x in part.partition("="))
+        if not eq or name not in SWITCHES:
+            raise EvalError(f"a reading is switch=level pairs separated by commas, the switches "
+                            f"being {', '.join(SWITCHES)}; got {part!r}")
+        found = [v for v in SWITCHES[name] if str(v) == level
+                 or (not isinstance(v, str) and _same_number(level, v))]
+        if not found:
+            raise EvalError(f"reading switch {name} must be one of "
+                            f"{', '.join(map(str, SWITCHES[name]))}; got {level!r}")
+        changes[name] = found[0]
+    return Reading(**changes)
+
+
+def _same_number(text, value) -> bool:
+    try:
+        return float(text) == float(value)
+    except ValueError:
+        return False
+
+
+def law_coefficients(E, D, C):
+    """System (1)'s laws of cosines, squared, as quadratics in Z = z^2 for a point above (x, y):
+    alpha_j Z^2 + beta_j Z + gamma_j = 0, from E_j = (x - x_j)^2 + (y - y_j)^2, D_j = d_j^2 and
+    C_j = c_j^2 (three sequences of arrays). Returns (alpha, beta, gamma), each a list of three."""
+    alpha, beta, gamma = [], [], []
+    for j, (a, b) in enumerate(((1, 2), (2, 0), (0, 1))):
+        s = E[a] + E[b]
+        # (r_a^2 + r_b^2 - D_j)^2 = 4 C_j r_a^2 r_b^2 with r^2 = E + Z.
+        alpha.append(4.0 - 4.0 * C[j])
+        beta.append(4.0 * (s - D[j]) - 4.0 * C[j] * s)
+        gamma.append((s - D[j]) ** 2 - 4.0 * C[j] * E[a] * E[b])
+    return alpha, beta, gamma
+
+
+def lock_height(E, D, C, variant="least-squares", Z_previous=None):
+    """The lock point's Z' = z'^2 by one of :data:`Z_VARIANTS` (arguments of
+    :func:`law_coefficients`; ``Z_previous``, the previous estimate's z^2, for "previous")."""
+    if variant == "previous":
+        if Z_previous is None:
+            raise EvalError("the 'previous' Z' needs the previous estimate's Z")
+        return np.asarray(Z_previous, dtype=float)
+    al, be, ga = law_coefficients(E, D, C)
+    if variant == "least-squares":
+        ab = sum(a * b for a, b in zip(al, be))
+        aa = sum(a * a for a in al)
+        lam = [ab * a - aa * b for a, b in zip(al, be)]
+        num, den = -sum(m * g for m, g in zip(lam, ga)), sum(m * b for m, b in zip(lam, be))
+    else:
+        pairs = {"printed": ((0, 1), (1, 2), (2, 0)), "laws 1-2": ((0, 1),),
+                 "laws 2-3": ((1, 2),), "laws 3-1": ((2, 0),)}.get(variant)
+        if pairs is None:
+            raise EvalError(f"Z' variant must be one of {', '.join(Z_VARIANTS)}; got {variant!r}")
+        # alpha_k q_j - alpha_j q_k has no Z^2 term.
+        num = -sum(al[k] * ga[j] - al[j] * ga[k] for j, k in pairs)
+        den = sum(al[k] * be[j] - al[j] * be[k] for j, k in pairs)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return num / den
+
+
+def reading_lock_points(cosines, side, k, z="least-squares", refine=0, Z_previous=None):
+    """Appendix C's lock point with the reading's Z' and refinement: (points (N, 3), their
+    cosines c' (N, 3)), in the frame of the constants k (radius 1)."""
+    cos = np.asarray(cosines, dtype=float)
+    c1, c2, c3 = cos[:, 0], cos[:, 1], cos[:, 2]
+    (x, y, _), _, _, Z = lock_onto_cylinder(c1, c2, c3, k, side, 0)
+    if z != "least-squares":
+        E = [(x - k.x1) ** 2 + (y - k.y1) ** 2, (x - k.x2) ** 2 + (y - k.y2) ** 2,
+             (x - k.x3) ** 2 + (y - k.y3) ** 2]
+        Z = lock_height(E, (k.D1, k.D2, k.D3), (c1 * c1, c2 * c2, c3 * c3), z, Z_previous)
+    zz = side * np.sqrt(np.nan_to_num(np.maximum(Z, 0.0), nan=0.0, posinf=0.0))
+    for _ in range(refine):
+        x, y, zz = refine_on_cylinder(x, y, zz, c1, c2, c3, k)
+    lc = model_cosines(*distances(x, y, zz, k), k)
+    return np.stack([x, y, zz], axis=1), np.stack(lc, axis=1)
+
+
+def cosine_mismatch(measured, lock, bounds="squares"):
+    """What COSTOL bounds (:data:`BOUNDS`) between measured cosines and the lock point's, (N,)."""
+    m, c = np.asarray(measured, dtype=float), np.asarray(lock, dtype=float)
+    if bounds == "squares":
+        return np.sum((c - m) ** 2, axis=1)
+    if bounds == "sum":
+        return np.sum(np.abs(c - m), axis=1)
+    if bounds == "max":
+        return np.max(np.abs(c - m), axis=1)
+    if bounds == "angles":
+        return np.sum((np.arccos(np.clip(c, -1.0, 1.0))
+                       - np.arccos(np.clip(m, -1.0, 1.0))) ** 2, axis=1)
+    raise EvalError(f"bounds must be one of {', '.join(BOUNDS)}; got {bounds!r}")
+
+
+def _in_region(P, band, heights):
+    h = P[:, 2]
+    return (np.abs(cylinder_distance(P)) <= band) & (h >= heights[0]) & (h <= heights[1])
+
+
+def sample_moves(rng, P0, move, shape="ball", heights=HEIGHTS, max_rounds=400):
+    """Per previous estimate (n, 3), a camera within ``move`` of it, |d| <= BAND, heights in
+    ``heights``: uniform in the ball ("ball", :func:`sample_near`), on its sphere ("sphere") or
+    per coordinate in the cube ("cube")."""
+    if shape == "ball":
+        return sample_near(rng, P0, move, heights=heights)
+    out = np.empty_like(P0)
+    todo = np.arange(len(P0))
+    for _ in range(max_rounds):
+        if not todo.size:
+            return out
+        if shape == "sphere":
+            u = rng.normal(size=(todo.size, 3))
+            step = move * u / np.linalg.norm(u, axis=1)[:, None]
+        elif shape == "cube":
+            step = rng.uniform(-move, move, (todo.size, 3))
+        else:
+            raise EvalError(f"move must be one of {', '.join(MOVES)}; got {shape!r}")
+        C = P0[todo] + step
+        ok = _in_region(C, BAND, heights)
+        out[todo[ok]] = C[ok]
+        todo = todo[~ok]
+    raise EvalError(f"could not place {todo.size} cameras {shape}-wise within {move} of their "
+                    "previous positions")
+
+
+def sample_trials(rng, n, move, reading: Reading = Reading(), max_rounds=400):
+    """Previous estimates and cameras (each (n, 3) canonical) as the reading samples them.
+
+    The default reading draws exactly as :func:`simulate` does (same generator calls)."""
+    lim = HEIGHTS if reading.heights == "both" else (-math.inf, math.inf)
+    band = reading.previous_band
+    if reading.move != "pairs":
+        P0 = sample_band(rng, n, band=band)
+        return P0, sample_moves(rng, P0, move, reading.move, heights=lim)
+    P0, C1 = np.empty((n, 3)), np.empty((n, 3))
+    todo = np.arange(n)
+    for _ in range(max_rounds):
+        if not todo.size:
+            return P0, C1
+        p = sample_band(rng, todo.size, band=band)
+        c = p + rng.uniform(-move, move, (todo.size, 3))  # same volume for every p: pairs uniform
+        ok = (np.sum((c - p) ** 2, axis=1) <= move * move) & _in_region(c, BAND, lim)
+        P0[todo[ok]], C1[todo[ok]] = p[ok], c[ok]
+        todo = todo[~ok]
+    raise EvalError(f"could not draw {todo.size} pairs within {move} of each other")
+
+
+def _average(values, mask, statistic):
+    if not np.any(mask):
+        return math.nan
+    v = values[mask]
+    return float(np.mean(v)) if statistic == "mean" else float(np.sqrt(np.mean(v * v)))
+
+
+def _within(d, lo, hi):
+    return (d >= lo) & ((d < hi) | ((hi == BAND) & (d <= hi)))
+
+
+class _Sample:
+    """One sampling reading's trials, and what every lock reading shares on them."""
+
+    def __init__(self, P0, C1, G0, G1, cyl, points):
+        k = cyl.canonical
+        d_prev, d_cam = np.abs(cylinder_distance(P0)), np.abs(cylinder_distance(C1))
+        self.near, self.far = _within(d_cam, 0.0, 0.01), _within(d_cam, 0.03, BAND)
+        # Only trials in the two camera bins count; of those only the ones within CLOSE lock.
+        self.counted = np.nonzero(self.near | self.far)[0]
+        may = d_prev[self.counted] <= CLOSE
+        self.may_lock = may
+        j = self.counted
+        C1_w, P0_w = canonical_to_world(cyl, C1[j]), canonical_to_world(cyl, P0[j])
+        self.cos = cosines_from_bearings(exact_bearings(points, C1_w))
+        self.C = {"canonical": C1[j], "paper": C1_w / cyl.radius}
+        self.side = {"canonical": np.where(P0[j, 2] >= 0, 1.0, -1.0),
+                     "paper": np.where(P0_w[:, 2] >= 0, 1.0, -1.0)}
+        self.Z_prev = P0[j, 2] ** 2
+        # an unlocked trial keeps basic-iteration's estimate (Appendix B, one step)
+        x, y, z, *_ = basic_iteration(P0[j, 0], P0[j, 1], P0[j, 2], *self.cos.T, k, JCLIP,
+                                      full=False)
+        with np.errstate(invalid="ignore", over="ignore"):
+            self.err_basic = np.linalg.norm(np.stack([x, y, z], axis=1) - C1[j], axis=1)
+        self.bin_near = self.near[j]
+        # Section 5.4's Grunert comparison: previous within 0.01, camera within 0.02.
+        g = np.nonzero((np.abs(cylinder_distance(G0)) <= 0.01)
+                       & (np.abs(cylinder_distance(G1)) <= 0.02))[0]
+        G1_w, G0_w = canonical_to_world(cyl, G1[g]), canonical_to_world(cyl, G0[g])
+        self.g_cos = cosines_from_bearings(exact_bearings(points, G1_w))
+        est, _ = grunert_nearest(self.g_cos, G0[g], k)
+        self.g_err = np.linalg.norm(est - G1[g], axis=1)
+        self.g_near = {"previous": np.abs(cylinder_distance(G0[g])) <= CLOSE,
+                       "new": np.abs(cylinder_distance(est)) <= CLOSE}
+        self.g_C = {"canonical": G1[g], "paper": G1_w / cyl.radius}
+        self.g_side = {"canonical": np.where(G0[g, 2] >= 0, 1.0, -1.0),
+                       "paper": np.where(G0_w[:, 2] >= 0, 1.0, -1.0)}
+        self.g_Z_prev = G0[g, 2] ** 2
+
+
+def _draw(seed, n, reading: Reading):
+    """The trials of section 5.3 and of the Grunert comparison as the reading samples them,
+    from the same generators as :func:`simulate`: (P0, C1, G0, G1), canonical (n, 3) each."""
+    rng_main, _, rng_grunert = (np.random.default_rng(s)
+                                for s in np.random.SeedSequence(int(seed)).spawn(3))
+    P0, C1 = sample_trials(rng_main, n, MOVE, reading)
+    G0, G1 = sample_trials(rng_grunert, n, GRUNERT_MOVE, reading)
+    return P0, C1, G0, G1
+
+
+def reading_numbers(P0, C1, G0, G1, reading: Reading, cyl=None, points=None) -> dict:
+    """Section 5.4's six numbers under one reading, on given trials (canonical (n, 3) each;
+    P0, C1 of section 5.3, G0, G1 of the Grunert comparison). The reading's sampling switches
+    are not applied here (they chose the trials). Returns a dict with ``values`` (the six, in
+    :data:`NUMBER_NAMES`' order) and ``rates_over_all`` (the two lock rates over every trial in
+    the camera's bin) and ``rates_may_lock`` (over the trials within CLOSE)."""
+    points = points_on_circle(PAPER_T) if points is None else points
+    cyl = DangerCylinder(points) if cyl is None else cyl
+    frame_k = cyl.canonical if reading.frame == "canonical" else paper_frame_constants()
+    s = _Sample(P0, C1, G0, G1, cyl, points)
+    lock_vals, g_vals = _lock_numbers(s, frame_k, reading.frame, reading.z,
+                                      reading.refine)[reading.bounds]
+    i = {n: SWITCHES[n].index(getattr(reading, n)) for n in SWITCHES}
+    lock = lock_vals[:, i["errors_over"], i["statistic"]]
+    g = g_vals[i["statistic"], i["grunert_near"], i["grunert_errors_over"], i["grunert_costol"]]
+    rate = {over: [float(lock[a][0]), float(lock[a][2])] for a, over in enumerate(RATES_OVER)}
+    return dict(values=[*map(float, lock[i["rates_over"]]), *map(float, g)],
+                rates_may_lock=rate["may lock"], rates_over_all=rate["all"])
+
+
+def _lock_numbers(s: _Sample, frame_k, frame, z, refine):
+    """Per bounds level: lock rates and errors (first four numbers, over rates_over x
+    errors_over x statistic) and the two Grunert numbers (over statistic x grunert switches)."""
+    pts, lc = reading_lock_points(s.cos, s.side[frame], frame_k, z, refine, s.Z_prev)
+    err = np.linalg.norm(pts - s.C[frame], axis=1)
+    g_pts, g_lc = reading_lock_points(s.g_cos, s.g_side[frame], frame_k, z, refine, s.g_Z_prev)
+    g_lock_err = np.linalg.norm(g_pts - s.g_C[frame], axis=1)
+    lock_shape = (len(RATES_OVER), len(ERRORS_OVER), len(STATISTICS), 4)
+    g_shape = (len(STATISTICS), len(GRUNERT_NEAR), len(GRUNERT_ERRORS_OVER), len(GRUNERT_COSTOLS),
+               2)
+    out = {}
+    for bounds in BOUNDS:
+        locked = s.may_lock & (cosine_mismatch(s.cos, lc, bounds) <= COSTOL_LOOSE)
+        lock_vals = np.empty(lock_shape)
+        for a, over in enumerate(RATES_OVER):
+            base = s.may_lock if over == "may lock" else np.ones_like(s.may_lock)
+            for b, eover in enumerate(ERRORS_OVER):
+                e = err if eover == "locked" else np.where(locked, err, s.err_basic)
+                sel = locked if eover == "locked" else base
+                for c, stat in enumerate(STATISTICS):
+                    for i, in_bin in enumerate((s.bin_near, ~s.bin_near)):
+                        lock_vals[a, b, c, 2 * i] = _pct(locked, base & in_bin)
+                        lock_vals[a, b, c, 2 * i + 1] = _average(e, sel & in_bin, stat)
+        g_mis = cosine_mismatch(s.g_cos, g_lc, bounds)
+        g_vals = np.empty(g_shape)
+        everyone = np.ones(len(s.g_err), bool)
+        for c, stat in enumerate(STATISTICS):
+            plain = _average(s.g_err, everyone, stat)
+            for a, near in enumerate(GRUNERT_NEAR):
+                for d, costol in enumerate(GRUNERT_COSTOLS):
+                    g_locked = s.g_near[near] & (g_mis <= costol)
+                    e = np.where(g_locked, g_lock_err, s.g_err)
+                    for b, eover in enumerate(GRUNERT_ERRORS_OVER):
+                        g_vals[c, a, b, d] = (plain, _average(e, everyone if eover == "all"
+                                                              else g_locked, stat))
+        out[bounds] = (lock_vals, g_vals)
+    return out
+
+
+def _score(values):
+    """(cells within MATCH of the paper's, sum of squared log ratios) per row of (..., 6)."""
+    paper = np.asarray(PAPER_NUMBERS)
+    v = np.asarray(values, dtype=float)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        ratio = v / paper
+        hit = np.abs(ratio - 1.0) <= MATCH
+        dist = np.nansum(np.where(np.isfinite(np.log(ratio)), np.log(ratio) ** 2, 1e6), axis=-1)
+    return hit.sum(axis=-1), dist
+
+
+def simulate_readings(trials: int = 500_000, seed: int = 0, progress: bool = True,
+                      levels: dict | None = None) -> dict:
+    """Section 5.4's six numbers under every reading (every combination of :data:`SWITCHES`).
+
+    ``levels``: name -> the levels to sweep of that switch (None: all of every switch); the
+    others sweep all theirs. Returns a dict: ``switches`` (name -> levels swept), ``levels``
+    (int array (R, S): each reading's level index per switch), ``values`` ((R, 6): the numbers
+    in :data:`NUMBER_NAMES`' order, rates in %, errors in R), ``hits`` ((R,): cells within MATCH
+    of the paper's), ``changes`` ((R,): switches that differ from :data:`BASELINE`),
+    ``distance`` ((R,): sum of squared log ratios to the paper's), ``order`` (rows from the
+    closest: most hits, then fewest changes, then smallest distance), ``best`` (the closest
+    row), ``default`` and ``baseline`` (the rows of ``Reading()`` and :data:`BASELINE`, None
+    if not swept), ``trials``, ``seed``, ``seconds`` (the sweep's wall time).
+    """
+    _check_arguments(trials, seed)
+    from tqdm import tqdm
+
+    chosen = {n: list(v) for n, v in SWITCHES.items()}
+    for name, wanted in (levels or {}).items():
+        if name not in SWITCHES:
+            raise EvalError(f"unknown reading switch {name!r}; the switches are "
+                            f"{', '.join(SWITCHES)}")
+        wanted = list(wanted)
+        bad = [w for w in wanted if w not in SWITCHES[name]]
+        if bad or not wanted:
+            raise EvalError(f"levels of {name} must be some of "
+                            f"{', '.join(map(str, SWITCHES[name]))}; got {wanted!r}")
+        chosen[name] = wanted
+    pick = {n: [SWITCHES[n].index(v) for v in chosen[n]] for n in SWITCHES}
+
+    t0 = time.perf_counter()
+    points = points_on_circle(PAPER_T)
+    cyl = DangerCylinder(points)
+    frames = {"canonical": cyl.canonical, "paper": paper_frame_constants()}
+    names = list(SWITCHES)
+    sizes = [len(SWITCHES[n]) for n in names]
+    values = np.full((*sizes, 6), np.nan)
+    samplings = [(a, b, c) for a in pick["move"] for b in pick["heights"]
+                 for c in pick["previous_band"]]
+    locks = [(z, f, r) for z in pick["z"] for f in pick["frame"] for r in pick["refine"]]
+    bar = tqdm(total=len(samplings) * len(locks), desc="p3p simulate --readings", unit="lock",
+               disable=not progress, leave=False)
+    for mi, hi, pi in samplings:
+        drawn = _draw(seed, int(trials), Reading(move=MOVES[mi], heights=HEIGHT_LIMITS[hi],
+                                                 previous_band=PREVIOUS_BANDS[pi]))
+        s = _Sample(*drawn, cyl, points)
+        for zi, fi, ri in locks:
+            res = _lock_numbers(s, frames[FRAMES[fi]], FRAMES[fi], Z_VARIANTS[zi], REFINES[ri])
+            for bi, bounds in enumerate(BOUNDS):
+                lock_vals, g_vals = res[bounds]
+                cell = values[zi, fi, ri, bi, mi, hi, pi]
+                # axes: rates_over, errors_over, statistic, grunert_near, grunert_errors_over,
+                # grunert_costol, the six numbers
+                cell[..., :4] = lock_vals[:, :, :, None, None, None, :]
+                cell[..., 4:] = g_vals[None, None]
+            bar.update()
+    bar.close()
+    values = values[np.ix_(*(pick[n] for n in names))]
+    kept = [len(pick[n]) for n in names]
+    flat = values.reshape(-1, 6)
+    local = np.stack(np.unravel_index(np.arange(len(flat)), kept), axis=1)
+    hits, dist = _score(flat)
+    changes = np.zeros(len(flat), int)
+    for i, n in enumerate(names):
+        changes += np.asarray(chosen[n], dtype=object)[local[:, i]] != getattr(BASELINE, n)
+    order = np.lexsort((dist, changes, -hits))
+
+    def row_of(reading):
+        try:
+            return int(np.ravel_multi_index([chosen[n].index(getattr(reading, n))
+                                             for n in names], kept))
+        except ValueError:
+            return None
+
+    return dict(switches=chosen, levels=local, values=flat, hits=hits, distance=dist,
+                changes=changes, order=order, best=int(order[0]), default=row_of(Reading()),
+                baseline=row_of(BASELINE), trials=int(trials), seed=int(seed),
+                seconds=time.perf_counter() - t0)
+
+
+def reading_of(sweep: dict, row: int) -> Reading:
+    """The :class:`Reading` of one row of :func:`simulate_readings`."""
+    return Reading(**{n: sweep["switches"][n][i] for n, i in zip(sweep["switches"],
+                                                                 sweep["levels"][row])})
+
+
+def readings_shown(sweep: dict, top: int = 20) -> list[int]:
+    """Rows of the printed table: the default reading, the baseline, each single switch changed
+    from the default, and the ``top`` closest readings (:func:`simulate_readings`' order)."""
+    sizes = [len(v) for v in sweep["switches"].values()]
+    rows = [r for r in (sweep["default"], sweep["baseline"]) if r is not None]
+    if sweep["default"] is not None:
+        base = list(np.unravel_index(sweep["default"], sizes))
+        for s, size in enumerate(sizes):
+            for level in range(size):
+                if level != base[s]:
+                    idx = list(base)
+                    idx[s] = level
+                    rows.append(int(np.ravel_multi_index(idx, sizes)))
+    for r in sweep["order"][:top]:
+        rows.append(int(r))
+    return list(dict.fromkeys(rows))
+
+
+def format_readings(sweep: dict, rows=None) -> str:
+    """The readings table: one row per reading (the switches that differ from the baseline;
+    the default marked), one column per printed number; a cell within MATCH of the paper's
+    number is marked '*'."""
+    rows = readings_shown(sweep) if rows is None else rows
+    labels = [reading_of(sweep, r).label() + (" [default]" if r == sweep["default"] else "")
+              for r in rows]
+    title = "reading (switches that differ from the baseline)"
+    w = max(len(title), *map(len, labels))
+    head = f"{title:<{w}}  " + "  ".join(f"{n:>12}" for n in NUMBER_NAMES) + "  within"
+    paper = f"{'paper (section 5.4)':<{w}}  " + "  ".join(f"{_fmt(p):>12}" for p in PAPER_NUMBERS)
+    lines = [head, paper, "-" * len(head)]
+    for r, label in zip(rows, labels):
+        cells = []
+        for v, p in zip(sweep["values"][r], PAPER_NUMBERS):
+            mark = "*" if math.isfinite(v) and abs(v / p - 1.0) <= MATCH else " "
+            cells.append(f"{_fmt(float(v)) + mark:>12}")
+        lines.append(f"{label:<{w}}  " + "  ".join(cells) + f"  {int(sweep['hits'][r])}/6")
+    return "\n".join(lines)
+
+
+def write_readings_csv(sweep: dict, path) -> str:
+    """Every reading of the sweep as one CSV row: its switches and the six numbers."""
+    names = list(sweep["switches"])
+    with open(path, "w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow([*names, *NUMBER_NAMES, "within_15_percent", "changes_from_baseline",
+                    "log_distance"])
+        for r in range(len(sweep["values"])):
+            lv = [sweep["switches"][n][i] for n, i in zip(names, sweep["levels"][r])]
+            w.writerow([*lv, *(f"{v:.6g}" for v in sweep["values"][r]), int(sweep["hits"][r]),
+                        int(sweep["changes"][r]), f"{sweep['distance'][r]:.6g}"])
+    return str(path)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -688,6 +1234,58 @@ def write_outputs(result: dict, out_dir) -> list[str]:
     path = out / "simulate.json"
     path.write_text(json.dumps(_json_safe(doc), indent=1) + "\n")
     return [str(path)] + plot_figures(result["curves"], out)
+
+
+def write_series(curves: dict, out_dir) -> list[str]:
+    """Each figure's series as CSV beside its PNG (same name, ``.csv``): one row per curve and
+    bin, distances in R (bin edges), rates in %, errors in R, and the trials in the bin."""
+    out = Path(out_dir)
+    files = []
+
+    def write(name, header, rows):
+        p = out / name
+        with open(p, "w", newline="") as f:
+            w = csv.writer(f)
+            w.writerow(header)
+            w.writerows(rows)
+        files.append(str(p))
+
+    def num(v):
+        return "" if v is None or not math.isfinite(v) else f"{v:.8g}"
+
+    f5 = curves["fig5"]
+    e = f5["x_edges"]
+    write("fig5_lockings.csv", ["series", "camera_from_R", "camera_to_R", "lockings_percent",
+                                "trials"],
+          [[name, num(e[i]), num(e[i + 1]), num(s["percent"][i]), s["count"][i]]
+           for name, s in f5["series"].items() for i in range(len(e) - 1)])
+    for key, name, x_name, y_name in (
+            ("fig6", "fig6_unlocked.csv", "previous", "camera"),
+            ("fig7", "fig7_two_iterations.csv", "previous", "camera"),
+            ("fig8", "fig8_locked.csv", "previous", "camera"),
+            ("fig9", "fig9_exit.csv", "camera_when_locked", "moved_camera")):
+        f = curves[key]
+        xe, ye = f["x_edges"], f["y_edges"]
+        extra = ["exit_percent"] if key == "fig9" else []
+        rows = []
+        for who in ("paper", "default tracker"):
+            g = f[who]
+            for iy in range(len(ye) - 1):
+                for ix in range(len(xe) - 1):
+                    row = [who, num(xe[ix]), num(xe[ix + 1]), num(ye[iy]), num(ye[iy + 1]),
+                           num(g["mean"][iy][ix]), g["count"][iy][ix]]
+                    if extra:
+                        row.append(num(g["exit_percent"][iy]))
+                    rows.append(row)
+        write(name, ["method", f"{x_name}_from_R", f"{x_name}_to_R", f"{y_name}_from_R",
+                     f"{y_name}_to_R", "mean_error_R", "trials", *extra], rows)
+    g = curves["grunert"]
+    e = g["x_edges"]
+    write("grunert_locking.csv", ["method", "camera_from_R", "camera_to_R", "mean_error_R",
+                                  "trials"],
+          [[name, num(e[i]), num(e[i + 1]), num(g[name]["mean"][i]), g[name]["count"][i]]
+           for name in ("Grunert", "Grunert with locking") for i in range(len(e) - 1)])
+    return files
 
 
 # Mathematica's default plot colours (the paper's figures were made with it).
