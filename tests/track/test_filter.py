@@ -293,6 +293,23 @@ def test_the_manoeuvre_adds_an_independent_jump_to_position_and_velocity():
         ConstantVelocity(manoeuvre_noise=0.0)
 
 
+def test_predict_is_F_m_and_F_P_F_T_plus_Q_in_floating_point():
+    """The block formulas of predict against the matrix products, for integer-valued input too."""
+    model = ConstantVelocity(process_noise=0.1, manoeuvre_noise=0.2)
+    F = np.eye(6) + np.eye(6, k=3)
+    q2 = 0.1 ** 2
+    Q = q2 * np.block([[np.eye(3) / 4, np.eye(3) / 2], [np.eye(3) / 2, np.eye(3)]])
+    assert np.allclose(model.F, F) and np.allclose(model.Q, Q)
+    m = [[1, 2, 3, 1, 0, -1], [0, 0, 5, 2, 2, 2]]
+    A = np.arange(36).reshape(6, 6) % 5
+    P = np.stack([A @ A.T + np.eye(6, dtype=int), 2 * np.eye(6, dtype=int)])
+    for manoeuvre, noise in ((False, Q), (True, Q + 0.2 ** 2 * np.eye(6))):
+        m1, P1 = model.predict(m, P, manoeuvre=manoeuvre)
+        assert m1.dtype == np.float64 and P1.dtype == np.float64
+        assert np.allclose(m1, np.asarray(m) @ F.T)
+        assert np.allclose(P1, F @ P @ F.T + noise)
+
+
 def test_bad_use_gets_a_clear_error():
     P = points_on_circle()
     trk = FilterTracker(P)
