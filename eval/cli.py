@@ -432,13 +432,18 @@ def add_simulate_command(sub) -> None:
                     "some only as figures) and the wall time; with --out, writes "
                     "DIR/simulate.json, PNG plots of Figures 5-9 and the Grunert comparison, "
                     "for the paper's algorithm and our default tracker, and each plot's series "
-                    "as CSV beside it. With --readings, runs section 5.4's six numbers under "
-                    "every reading of the paper's open choices instead (the lock point's Z', "
-                    "its frame and refinement, what COSTOL bounds, the sampling, what is "
-                    "averaged, Grunert with locking) and prints one row per reading.",
+                    "as CSV beside it. Section 5.4's six numbers depend on choices the "
+                    "paper's text leaves open (the lock point's Z', its frame and refinement, "
+                    "what COSTOL bounds, the sampling, what is averaged, Grunert with "
+                    "locking): they are computed under the default reading, the one that "
+                    "reproduces all six within 15 % (Z' from the first two laws of cosines, "
+                    "one refinement step, COSTOL bounding the largest cosine difference, "
+                    "Grunert-with-locking's error over its locked trials), or under --reading. "
+                    "With --readings, runs them under every reading instead and prints one "
+                    "row per reading.",
         epilog="The paper used 500,000 trials (the default); distances and errors are in units "
                "of the control points' circumradius R. --readings prints the default reading, "
-               "each switch changed alone, and the --top closest readings (a cell within 15 %% "
+               "each switch changed alone, and the --top closest readings (a cell within 15 % "
                "of the paper's number is marked *); with --out it writes every reading to "
                "DIR/readings.csv.")
     p.add_argument("--trials", type=int, default=500_000, metavar="N",
@@ -454,7 +459,9 @@ def add_simulate_command(sub) -> None:
                         "table and the sweep's time")
     p.add_argument("--reading", default="", metavar="SWITCH=LEVEL,...",
                    help="section 5.4's numbers under another reading: switches changed from "
-                        "the default, e.g. 'z=least-squares,refine=0' (the switches: z, frame, "
+                        "the default, e.g. 'z=least-squares,refine=0,bounds=squares,"
+                        "grunert_errors_over=all' for the baseline (the choices made before the "
+                        "readings were swept; the switches: z, frame, "
                         "refine, bounds, move, heights, previous_band, rates_over, errors_over, "
                         "statistic, grunert_near, grunert_errors_over, grunert_costol; "
                         "--readings lists their levels)")
@@ -479,6 +486,10 @@ def _run_simulate(args) -> int:
     if args.readings:
         sweep = simulate_readings(trials=args.trials, seed=args.seed,
                                   progress=not args.no_progress)  # EvalError: one line
+        print("switches (first level: the baseline):")
+        for name, levels in sweep["switches"].items():
+            print(f"  {name}: {', '.join(map(str, levels))}")
+        print()
         print(format_readings(sweep, readings_shown(sweep, args.top)))
         best = sweep["best"]
         print(f"\n{len(sweep['values'])} readings, {sweep['trials']} trials (seed "

@@ -379,6 +379,7 @@ def test_cli_readings_prints_the_table_the_time_and_writes_every_reading(tmp_pat
     assert "lock % near" in text and "Grunert+lock" in text and "paper (section 5.4)" in text
     assert "sweep" in text and " s;" in text and "closest reading" in text
     assert "[default]" not in text and "baseline" in text  # the default's Z' was not swept
+    assert "switches (first level: the baseline):" in text and "  bounds: squares, sum, max" in text
     with open(out / "readings.csv") as f:
         rows = list(csv.DictReader(f))
     assert len(rows) == 2 * int(np.prod([len(v) for n, v in SWITCHES.items()
@@ -396,7 +397,8 @@ def test_cli_rejects_a_negative_top_in_one_line(capsys):
 def test_help_explains_readings():
     sub = next(a for a in build_parser()._actions if a.dest == "command")
     text = " ".join(sub.choices["simulate"].format_help().split())
-    for word in ("--readings", "--top", "readings.csv", "15 %", "Z'", "COSTOL bounds", "CSV"):
+    for word in ("--readings", "--top", "readings.csv", "15 %", "Z'", "COSTOL bounds", "CSV",
+                 "--reading SWITCH=LEVEL", "default reading", "baseline", "bounds=squares"):
         assert word in text
 
 
@@ -434,3 +436,35 @@ def test_the_figures_series_are_csv_beside_the_pngs(tmp_path):
     with open(tmp_path / "fig9_exit.csv") as f:
         header = next(csv.reader(f))
     assert header[-1] == "exit_percent" and "moved_camera_from_R" in header
+
+
+def test_cli_reading_picks_the_reading_of_section_5_4s_rows(capsys):
+    args = ["simulate", "--trials", "2000", "--seed", "3", "--no-progress"]
+    assert main(args + ["--reading", "z=least-squares,refine=0,bounds=squares,"
+                                     "grunert_errors_over=all"]) == 0
+    baseline = capsys.readouterr().out
+    assert "under the reading: baseline" in baseline
+    assert main(args) == 0
+    default = capsys.readouterr().out
+    assert f"under the reading: {Reading().label()}" in default
+
+    def grunert_lock(text):
+        line = next(x for x in text.splitlines() if x.startswith("Grunert with locking: mean"))
+        return float(line.split()[-2])
+
+    # the default averages Grunert-with-locking over its locked trials: on the cylinder, within
+    # about the camera's distance (<= 0.02); the baseline over the whole comparison
+    assert grunert_lock(default) < grunert_lock(baseline)
+
+
+@pytest.mark.parametrize("args, words", [
+    (["--reading", "refine=2"], ("reading switch refine must be one of 0, 1", "'2'")),
+    (["--reading", "colour=red"], ("switch=level pairs", "colour=red")),
+    (["--readings", "--reading", "z=printed"], ("--reading picks one reading",)),
+])
+def test_cli_rejects_a_bad_reading_in_one_line(args, words, capsys):
+    assert main(["simulate", "--trials", "100", "--no-progress", *args]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("p3p simulate: error:") and "\n" not in err
+    for w in words:
+        assert w in err
