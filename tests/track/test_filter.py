@@ -115,6 +115,12 @@ def test_smoother_equals_the_batch_least_squares_solution():
     for t in range(T):
         s = slice(6 * t, 6 * t + 6)
         assert np.allclose(Ps[t], cov[s, s], atol=1e-9)
+    # Integer-valued moments are smoothed in floating point, not truncated.
+    ints = [np.rint(np.array(a) * 1e6).astype(np.int64) for a in (xf, Pf, xp, Pp)]
+    xs_i, Ps_i = rts_smooth(F, *ints)
+    xs_f, Ps_f = rts_smooth(F, *[a.astype(float) for a in ints])
+    assert np.allclose(xs_i, xs_f, rtol=0, atol=1e-12) and np.allclose(Ps_i, Ps_f, rtol=0, atol=1e-12)
+    assert not np.allclose(xs_f, np.rint(xs_f))
 
 
 def test_a_camera_crossing_at_constant_speed_leaves_the_cylinder_the_way_it_moves():
