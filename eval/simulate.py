@@ -406,25 +406,27 @@ def _check_arguments(trials, seed):
 
 
 def simulate(trials: int = 500_000, seed: int = 0, out_dir=None, progress: bool = True,
-             reading: "Reading | None" = None) -> dict:
+             reading: Reading | None = None) -> dict:
     """Run the paper's simulations and compare with its reported numbers.
 
     Parameters
     ----------
     trials : trials of section 5.3 (the paper: 500,000); the Grunert comparison draws as many.
     seed : seed of all random draws (the same seed gives the same numbers).
+    out_dir : where to write ``simulate.json``, the PNG figures and their CSV series (None:
+        nothing written).
+    progress : show a progress bar over the stages.
     reading : the reading of the paper's open choices for section 5.4's six numbers
         (:class:`Reading`; None: ``Reading()``). Its sampling switches apply to the whole run;
         the figures keep the tracker's own lock (Appendix A as :func:`paper_config` runs it).
-    out_dir : where to write ``simulate.json`` and the PNG figures (None: nothing written).
-    progress : show a progress bar over the stages.
 
     Returns
     -------
     dict with ``rows`` (``{"quantity", "ours", "paper"}``; ``paper`` None where the paper shows
     only a figure; ``ours`` NaN where no trial fell in the bin), ``curves`` (the binned data of
-    the figures), ``counts``, ``trials``, ``seed``, ``timing`` (seconds: ``simulation``,
-    ``plots``) and, with ``out_dir``, ``files``.
+    the figures), ``counts``, ``trials``, ``seed``, ``reading`` (its label), ``timing``
+    (seconds: ``simulation``, ``plots``) and, with ``out_dir``, ``files`` (simulate.json and the
+    PNGs) and ``series_files`` (the figures' series as CSV, :func:`write_series`).
     """
     _check_arguments(trials, seed)
     reading = Reading() if reading is None else reading
@@ -685,7 +687,7 @@ def _rows(paper, ours, sec54, reading, paper_frame, may_lock, d_prev, d_cam, d_a
 #: cosines of system (1) is a quadratic alpha_j Z^2 + beta_j Z + gamma_j = 0 in Z = z^2 once
 #: (x', y') is known; "laws j-k" eliminates Z^2 between two of them, "printed" sums the three
 #: such eliminations (the printed formula's terms, signs restored), "least-squares" eliminates
-#: Z^2 with least-squares weights (track.lock, our default) and "previous" keeps the previous
+#: Z^2 with least-squares weights (track.lock's, the baseline) and "previous" keeps the previous
 #: estimate's Z.
 Z_VARIANTS = ("least-squares", "printed", "laws 1-2", "laws 2-3", "laws 3-1", "previous")
 #: The frame of Appendix C's closed form: DangerCylinder's (t = (-0.83, -0.22, 1.06)) or the
@@ -721,7 +723,7 @@ GRUNERT_NEAR = ("previous", "new")
 GRUNERT_ERRORS_OVER = ("all", "locked")
 GRUNERT_COSTOLS = (COSTOL, COSTOL_LOOSE)
 
-#: The switches in the order of the table, each with its levels (the first is the default).
+#: The switches in the order of the table, each with its levels (the first: the baseline's).
 SWITCHES = {"z": Z_VARIANTS, "frame": FRAMES, "refine": REFINES, "bounds": BOUNDS,
             "move": MOVES, "heights": HEIGHT_LIMITS, "previous_band": PREVIOUS_BANDS,
             "rates_over": RATES_OVER, "errors_over": ERRORS_OVER, "statistic": STATISTICS,
@@ -1068,9 +1070,12 @@ def simulate_readings(trials: int = 500_000, seed: int = 0, progress: bool = Tru
                       levels: dict | None = None) -> dict:
     """Section 5.4's six numbers under every reading (every combination of :data:`SWITCHES`).
 
-    ``levels``: name -> the levels to sweep of that switch (None: all of every switch); the
-    others sweep all theirs. Returns a dict: ``switches`` (name -> levels swept), ``levels``
-    (int array (R, S): each reading's level index per switch), ``values`` ((R, 6): the numbers
+    ``trials`` and ``seed`` as for :func:`simulate` (the same seed draws the same trials for the
+    default sampling); ``levels``: name -> the levels to sweep of that switch (None: all of
+    every switch); the others sweep all theirs.
+
+    Returns a dict: ``switches`` (name -> levels swept), ``levels`` (int array (R, S): each
+    reading's level index per switch), ``values`` ((R, 6): the numbers
     in :data:`NUMBER_NAMES`' order, rates in %, errors in R), ``hits`` ((R,): cells within MATCH
     of the paper's), ``changes`` ((R,): switches that differ from :data:`BASELINE`),
     ``distance`` ((R,): sum of squared log ratios to the paper's), ``order`` (rows from the

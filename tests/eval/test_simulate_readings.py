@@ -10,15 +10,15 @@ import pytest
 
 from eval.cli import build_parser, main
 from eval.errors import EvalError
-from eval.simulate import (BAND, BASELINE, NUMBER_NAMES, PAPER_NUMBERS, SWITCHES, Reading, canonical_to_world, cosine_mismatch,
-                           cylinder_distance, exact_bearings, format_readings, law_coefficients,
-                           lock_height, paper_frame_constants, parse_reading,
+from eval.simulate import (BAND, BASELINE, GRUNERT_MOVE, NUMBER_NAMES, PAPER_NUMBERS, SWITCHES,
+                           Reading, canonical_to_world, cosine_mismatch, cylinder_distance,
+                           exact_bearings, format_readings, grunert_with_lock, law_coefficients,
+                           lock_height, lock_points, paper_frame_constants, parse_reading,
                            reading_lock_points, reading_of, readings_shown, sample_band,
-                           sample_trials, simulate, simulate_readings)
+                           sample_near, sample_trials, simulate, simulate_readings)
 from track import DangerCylinder
 from track._lock_generated import z_prime_fraction
 from track.conventions import cosines_from_bearings
-from track.lock import lock_onto_cylinder
 from track.synthetic import PAPER_T, points_on_circle
 
 TRIALS = 6000
@@ -196,7 +196,6 @@ def test_each_move_shape_puts_the_camera_where_it_says():
     # the default draws exactly as simulate() does
     a = sample_trials(np.random.default_rng(9), 100, 0.1)
     b_rng = np.random.default_rng(9)
-    from eval.simulate import sample_near
     P0 = sample_band(b_rng, 100)
     np.testing.assert_array_equal(a[1], sample_near(b_rng, P0, 0.1))
 
@@ -271,7 +270,6 @@ def test_a_reading_gives_simulates_own_numbers_under_it(reading):
 def test_the_baseline_reading_keeps_the_earlier_numbers():
     # the rows as computed before the readings (the tracker's own lock kernel at COSTOL 5e-4,
     # Grunert with the tracker's lock at COSTOL 1e-6 over the whole comparison)
-    from eval.simulate import (GRUNERT_MOVE, grunert_with_lock, lock_points, sample_near)
     n, seed = 3000, 4
     res = simulate(trials=n, seed=seed, progress=False, reading=BASELINE)
     rng_main, _, rng_g = (np.random.default_rng(s)
