@@ -248,6 +248,22 @@ def test_grunert_lock_switches_move_its_error_the_expected_way(sweep):
     assert value(sweep, "Grunert", grunert_near="new") == value(sweep, "Grunert")
 
 
+def test_grunert_lock_costol_is_grunert_with_locks_own_tolerance(sweep):
+    # the sweep's Grunert with locking against eval.simulate.grunert_with_lock on the same
+    # trials, at each COSTOL (baseline lock: least-squares Z', no refinement, sum of squares)
+    _, _, rng_g = (np.random.default_rng(s) for s in np.random.SeedSequence(5).spawn(3))
+    G0 = sample_band(rng_g, TRIALS)
+    G1 = sample_near(rng_g, G0, GRUNERT_MOVE)
+    m = (np.abs(cylinder_distance(G0)) <= 0.01) & (np.abs(cylinder_distance(G1)) <= 0.02)
+    got = []
+    for costol in (1e-6, 5e-4):
+        est, _ = grunert_with_lock(measured(G1[m]), G0[m], K, costol=costol)
+        want = np.mean(np.linalg.norm(est - G1[m], axis=1))
+        got.append(value(sweep, "Grunert+lock", grunert_costol=costol))
+        assert got[-1] == pytest.approx(want, rel=1e-9)
+    assert got[0] != got[1]
+
+
 # -- the sweep ----------------------------------------------------------------------------------
 @pytest.mark.parametrize("reading", [Reading(), BASELINE], ids=["default", "baseline"])
 def test_a_reading_gives_simulates_own_numbers_under_it(reading):
