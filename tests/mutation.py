@@ -34,7 +34,7 @@ MODULES = {
     "track/filter.py": ["tests/track/test_filter.py"],
     "track/smoother.py": ["tests/track/test_filter.py", "tests/eval/test_smoothing.py"],
     "eval/metrics.py": ["tests/eval/test_metrics.py", "tests/eval/test_covariance.py"],
-    "detect/bearings.py": ["tests/detect/test_bearings.py"],
+    "detect/bearings.py": ["tests/detect/test_bearings.py", "tests/detect/test_geometry.py"],
 }
 
 #: mutmut's exit-code classes, as `mutmut export-cicd-stats` names them.
@@ -67,7 +67,9 @@ def prepare(module: str, work: Path) -> None:
 def mutate(module: str, work: Path, jobs: int) -> dict:
     """Runs mutmut for one module in ``work``; returns its counts (``killed``, ``survived``, ...)."""
     prepare(module, work)
-    env = dict(os.environ, PYTHONDONTWRITEBYTECODE="1")
+    # One thread per mutant: --jobs sets the parallelism, and small matrices gain nothing from more.
+    env = dict(os.environ, PYTHONDONTWRITEBYTECODE="1", OMP_NUM_THREADS="1",
+               OPENBLAS_NUM_THREADS="1", MKL_NUM_THREADS="1")
     with open(work / "mutmut.log", "w") as log:
         run = subprocess.run([sys.executable, "-m", "mutmut", "run", "--max-children", str(jobs)],
                              cwd=work, stdout=log, stderr=subprocess.STDOUT, env=env)

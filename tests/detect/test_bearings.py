@@ -8,6 +8,7 @@ import pytest
 
 from detect import (Camera, DetectError, bearings_from_pixels, control_point_bearings,
                     cosines_from_bearings, read_detections, sequence_bearings)
+from detect.bearings import distort_normalized, normalized_from_pixels
 
 K = np.array([[554.0, 0.0, 319.5], [0.0, 550.0, 239.5], [0.0, 0.0, 1.0]])
 
@@ -68,7 +69,8 @@ def test_control_point_bearings_follow_the_given_order_and_cosines_follow_rieck(
                                                cam))
     c = cosines_from_bearings(B)
     assert np.allclose(c, [B[1] @ B[2], B[2] @ B[0], B[0] @ B[1]])
-    with pytest.raises(DetectError, match="not usable"):
+    with pytest.raises(DetectError, match=r"^no centre for control tag\(s\) \[11, 7\]; this frame is "
+                                          r"not usable for P3P \(check its usable flag\)$"):
         control_point_bearings({3: [1.0, 2.0]}, (3, 11, 7), cam)
     with pytest.raises(DetectError, match="three distinct"):
         control_point_bearings(centers, (3, 3, 7), cam)
@@ -76,11 +78,12 @@ def test_control_point_bearings_follow_the_given_order_and_cosines_follow_rieck(
 
 def test_bad_pixels_are_clear_errors():
     cam = Camera(640, 480, K)
-    with pytest.raises(DetectError, match=r"shape \(..., 2\)"):
+    with pytest.raises(DetectError,
+                       match=r"^pixels_px must have shape \(\.\.\., 2\) \(u, v\), got \(3,\)$"):
         bearings_from_pixels([1.0, 2.0, 3.0], cam)
-    with pytest.raises(DetectError, match="NaN"):
+    with pytest.raises(DetectError, match=r"^pixels_px contains NaN or infinite values$"):
         bearings_from_pixels([np.nan, 2.0], cam)
-    with pytest.raises(DetectError, match="detect.Camera"):
+    with pytest.raises(DetectError, match=r"^camera must be a detect\.Camera, got ndarray$"):
         bearings_from_pixels([1.0, 2.0], K)
 
 
@@ -126,3 +129,51 @@ def test_under_lens_distortion_centres_are_the_distorted_images_of_the_tag_centr
     rms = np.sqrt(np.mean(np.sum(np.square(errors), axis=1)))
     print(f"centre RMS under distortion: {rms:.4f} px")
     assert rms <= 0.04  # six tags; 16 samples per pixel make these frames noisier than others
+
+
+def opencv_distorted(xy, k):
+    """Brown-Conrady as OpenCV documents it: k1, k2, p1, p2[, k3]."""
+    k1, k2, p1, p2, k3 = (list(k) + [0.0])[:5]
+    x, y = xy[:, 0], xy[:, 1]
+    r2 = x * x + y * y
+    radial = 1 + k1 * r2 + k2 * r2 ** 2 + k3 * r2 ** 3
+    return np.column_stack([x * radial + 2 * p1 * x * y + p2 * (r2 + 2 * x * x),
+                            y * radial + p1 * (r2 + 2 * y * y) + 2 * p2 * x * y])
+
+
+def fisheye_distorted(xy, k):
+    """Kannala-Brandt as OpenCV's fisheye module documents it: theta_d = theta (1 + k1 theta^2 + ...)."""
+    r = np.linalg.norm(xy, axis=1)
+    theta = np.arctan(r)
+    theta_d = theta * (1 + k[0] * theta ** 2 + k[1] * theta ** 4 + k[2] * theta ** 6
+                       + k[3] * theta ** 8)
+    return xy * (theta_d / r)[:, None]
+
+
+@pytest.mark.parametrize("model,coeffs", [
+    ("none", []),
+    ("opencv", [-0.28, 0.09, 0.0007, -0.0004, -0.01]),
+    ("opencv", [0.05, -0.02, 0.001, 0.002]),
+    ("fisheye", [0.05, -0.01, 0.002, -0.0005]),
+])
+def test_distort_normalized_is_the_documented_projection_and_normalized_from_pixels_its_inverse(
+        model, coeffs):
+    K2 = np.array([[554.0, 0.0, 301.5], [0.0, 550.0, 251.5], [0.0, 0.0, 1.0]])
+    cam = Camera(640, 480, K2, model, np.array(coeffs, float))
+    xy = np.random.default_rng(3).uniform(-0.5, 0.5, size=(200, 2))
+    distorted = {"none": lambda a: a, "opencv": lambda a: opencv_distorted(a, coeffs),
+                 "fisheye": lambda a: fisheye_distorted(a, coeffs)}[model](xy)
+    expected = distorted @ K2[:2, :2].T + K2[:2, 2]
+    uv = distort_normalized(xy, cam)
+    assert np.allclose(uv, expected, rtol=0, atol=1e-9)
+    assert distort_normalized(xy.reshape(4, 50, 2), cam).shape == (4, 50, 2)
+    # Undistortion converges to 1e-14 in normalised coordinates (OpenCV's default stops at
+    # about 1e-5 for the strong radial model above).
+    assert np.allclose(normalized_from_pixels(uv, cam), xy, rtol=0, atol=1e-13)
+
+
+def test_integer_pixels_are_undistorted_like_floats():
+    cam = Camera(640, 480, K, "opencv", np.array([-0.28, 0.09, 0.0007, -0.0004, -0.01]))
+    px = np.array([[10, 20], [320, 240], [600, 470]])
+    assert np.allclose(normalized_from_pixels(px, cam), normalized_from_pixels(px.astype(float), cam),
+                       rtol=0, atol=1e-15)
