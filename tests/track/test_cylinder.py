@@ -135,3 +135,79 @@ def test_the_papers_frame_can_be_chosen():
         for _ in range(4):
             est = trk.step(b)
         assert np.allclose(est.C_world, C, atol=1e-9)
+
+
+def brute_force_zero_t_sum_frames(cyl, n=200_000):
+    """Every rotation about the axis with t1 + t2 + t3 = 0, found by scanning the angle of P1.
+
+    Independent of the module's bisection: the points' angles in the canonical frame are those of
+    ``cyl`` shifted by one common angle; the t-sum changes sign (through a root or a pole) between
+    scan points, and a root is where it is small on both sides. Returns the (3,) t of each root.
+    """
+    phi = np.arctan2(cyl.canonical.y1, cyl.canonical.x1), \
+        np.arctan2(cyl.canonical.y2, cyl.canonical.x2), np.arctan2(cyl.canonical.y3, cyl.canonical.x3)
+    shifts = np.linspace(-np.pi, np.pi, n, endpoint=False)
+    t = np.tan((np.array(phi)[None, :] + shifts[:, None]) / 2)
+    s = t.sum(axis=1)
+    found = []
+    for i in np.nonzero(np.sign(s[:-1]) != np.sign(s[1:]))[0]:
+        if np.abs(t[i]).max() < 1e3 and np.abs(t[i + 1]).max() < 1e3:  # not a pole
+            w = s[i] / (s[i] - s[i + 1])
+            root = (1 - w) * t[i] + w * t[i + 1]
+            if not any(np.allclose(root, f, atol=1e-6) for f in found):  # a zero on a scan point
+                found.append(root)
+    return np.array(found)
+
+
+def test_the_default_frame_is_the_zero_t_sum_rotation_with_the_smallest_t():
+    for P in random_triangles(60, seed=4):
+        cyl = DangerCylinder(P)
+        roots = brute_force_zero_t_sum_frames(cyl)
+        assert 1 <= len(roots) <= 3
+        best = roots[np.argmin(np.abs(roots).max(axis=1))]
+        assert np.allclose(cyl.canonical.t, best, rtol=1e-3, atol=1e-3)
+        # and with a hint, the root nearest the hint
+        for hint in roots:
+            hinted = DangerCylinder(P, t_hint=hint)
+            nearest = roots[np.argmin(((roots - hinted.canonical.t) ** 2).sum(axis=1))]
+            assert np.allclose(hinted.canonical.t, nearest, rtol=1e-3, atol=1e-3)
+            assert np.allclose(hinted.canonical.t, hint, rtol=1e-3, atol=1e-3)
+
+
+def test_the_canonical_constants_are_their_definitions():
+    """Appendix A's constants from the points themselves: coordinates, t, squared sides, t_pi,
+    t_sigma and iota."""
+    for P in random_triangles(100, seed=5):
+        cyl = DangerCylinder(P)
+        k = cyl.canonical
+        assert np.array_equal(cyl.points_world, P)
+        pc = cyl.to_canonical(P)
+        assert np.allclose([k.x1, k.x2, k.x3], pc[:, 0], atol=1e-12)
+        assert np.allclose([k.y1, k.y2, k.y3], pc[:, 1], atol=1e-12)
+        t = np.tan(np.arctan2(pc[:, 1], pc[:, 0]) / 2)
+        assert np.allclose(k.t, t, rtol=1e-9, atol=1e-12)
+        sides = [np.sum((P[b] - P[c]) ** 2) / cyl.radius ** 2 for b, c in ((1, 2), (2, 0), (0, 1))]
+        assert np.allclose([k.D1, k.D2, k.D3], sides, rtol=1e-10)
+        assert np.isclose(k.t_pi, t.prod(), rtol=1e-9, atol=1e-12)
+        assert np.isclose(k.t_sigma, (t ** 2).sum(), rtol=1e-9)
+        det = np.linalg.det(np.array([[k.x1 - k.x3, k.y1 - k.y3], [k.x2 - k.x3, k.y2 - k.y3]]))
+        assert np.isclose(k.iota, det, rtol=1e-9, atol=1e-12)
+
+
+def test_directions_and_heights():
+    """Directions rotate without the scale; height is the signed distance from the plane."""
+    rng = np.random.default_rng(6)
+    for P in random_triangles(30, seed=6):
+        cyl = DangerCylinder(P)
+        X, v = rng.normal(size=(5, 3)) * 4, rng.normal(size=(5, 3))
+        moved = (cyl.to_canonical(X + v) - cyl.to_canonical(X)) * cyl.radius
+        assert np.allclose(cyl.directions_to_canonical(v), moved, atol=1e-10)
+        assert np.allclose(cyl.directions_to_canonical(v[0]), moved[0], atol=1e-10)
+        h = cyl.height(X)
+        assert np.allclose(h, cyl.to_canonical(X)[:, 2] * cyl.radius, atol=1e-10)
+        assert isinstance(cyl.height(X[0]), float) and np.isclose(cyl.height(X[0]), h[0])
+        assert isinstance(cyl.signed_distance(X[0]), float)
+        assert cyl.signed_distance(X).shape == (5,)
+    with pytest.raises(TrackError, match=r"^C_world must have shape \(3,\) or \(N, 3\), got \(2,\)$"):
+        cyl.signed_distance([1.0, 2.0])
+    assert "DangerCylinder(radius=" in repr(cyl) and f"{cyl.canonical.t1:.4g}" in repr(cyl)
