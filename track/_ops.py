@@ -42,6 +42,12 @@ def is_negative(v):
     return v < 0.0 if type(v) is float else np.asarray(v) < 0.0
 
 
+def side(z):
+    """-1.0 below the control points' plane, +1.0 above: the sign of z, with -0.0 counted below
+    (a point clamped onto the plane from below keeps its side)."""
+    return math.copysign(1.0, z) if type(z) is float else np.copysign(1.0, z)
+
+
 def cos(v):
     return math.cos(v) if type(v) is float else np.cos(v)
 

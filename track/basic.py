@@ -38,7 +38,7 @@ def basic_iteration(x, y, z, c1h, c2h, c3h, k, jclip=1e-50, steps=1, max_step=No
     None) for callers that only want the position. z' keeps the sign of z (the camera's side of the control points' plane); Z' < 0 (the
     new distances admit no real point) is clamped to z' = 0 and returned so callers can flag it.
     """
-    side = _ops.where(_ops.is_negative(z), -1.0, 1.0)
+    side = _ops.side(z)
     r1, r2, r3 = distances(x, y, z, k)
     for n in range(steps):
         dr1, dr2, dr3 = newton_delta(r1, r2, r3, c1h, c2h, c3h, k, jclip)

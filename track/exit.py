@@ -85,7 +85,7 @@ def exit_points(x, y, z, c1h, c2h, c3h, k):
 
     Returns (x+, y+, z+), (x-, y-, z-), kappa in the canonical frame; z keeps the sign of z.
     """
-    side = _ops.where(_ops.is_negative(z), -1.0, 1.0)
+    side = _ops.side(z)
     r1, r2, r3 = distances(x, y, z, k)
     plus, minus, kappa = exit_candidates(r1, r2, r3, c1h, c2h, c3h, k)
     out = []

@@ -156,6 +156,11 @@ def test_the_step_mirrors_below_the_control_points_plane():
         down = basic_iteration(start[0], start[1], -start[2], *c_hat, k, steps=2)
         assert np.allclose(down[:3], (up[0], up[1], -up[2]), rtol=0, atol=1e-12)
         assert down[2] < 0
+        # A point clamped onto the plane from below (z = -0.0) stays below.
+        on_plane = basic_iteration(start[0], start[1], -0.0, *c_hat, k)
+        assert np.signbit(on_plane[2])
+        assert np.allclose(on_plane[:3], np.array(basic_iteration(start[0], start[1], 0.0, *c_hat, k)[:3])
+                           * [1, 1, -1], rtol=0, atol=1e-12)
 
 
 def test_max_step_scales_the_step_down_to_the_cap_and_keeps_its_direction():

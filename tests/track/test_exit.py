@@ -81,3 +81,44 @@ def test_exit_vectorises():
         p1, m1, _ = exit_cylinder(*Q[i], *c[i], k)
         assert np.allclose(p1, [v[i] for v in plus], atol=1e-12)
         assert np.allclose(m1, [v[i] for v in minus], atol=1e-12)
+
+
+def test_below_the_plane_the_candidates_are_the_mirror_images():
+    rng = np.random.default_rng(7)
+    k = DangerCylinder(triangle_with_min_angle(rng, 20)).canonical
+    for _ in range(50):
+        Q, P = moved_off(k, rng, rng.uniform(0.01, 0.04))
+        c = cosines(*distances(*P, k), k)
+        up = exit_cylinder(*Q, *c, k, refine_steps=2)
+        down = exit_cylinder(Q[0], Q[1], -Q[2], *c, k, refine_steps=2)
+        for a, b in zip(up[:2], down[:2]):
+            assert np.allclose(b, (a[0], a[1], -a[2]), rtol=0, atol=1e-12) and np.signbit(b[2])
+        assert down[2] == up[2]
+    # Some of these candidates were clamped onto the plane (Z' < 0: z = -0.0 below it) before
+    # polishing; they must stay on the locked point's side.
+
+
+def test_refine_steps_are_basic_iteration_steps_from_the_candidates():
+    """refine_steps = 0 gives exit_points' candidates; n gives n basic-iteration steps (capped
+    by polish's max_step when one is given)."""
+    from track.basic import basic_iteration
+    from track.exit import polish
+
+    rng = np.random.default_rng(8)
+    k = DangerCylinder(points_on_circle()).canonical
+    moved = 0
+    for _ in range(50):
+        Q, P = moved_off(k, rng, rng.uniform(0.01, 0.04))
+        c = cosines(*distances(*P, k), k)
+        raw = exit_points(*Q, *c, k)
+        assert np.allclose(exit_cylinder(*Q, *c, k, refine_steps=0)[:2], raw[:2], rtol=0, atol=0)
+        for steps in (1, 3):
+            got = exit_cylinder(*Q, *c, k, jclip=1e-3, refine_steps=steps)
+            for cand, g in zip(raw[:2], got[:2]):
+                want = basic_iteration(*cand, *c, k, 1e-3, steps)[:3]
+                assert np.allclose(g, want, rtol=0, atol=1e-14)
+                moved += np.linalg.norm(np.subtract(g, cand)) > 1e-9
+        assert np.allclose(exit_cylinder(*Q, *c, k)[:2], exit_cylinder(*Q, *c, k, 1e-50, 1)[:2])
+        capped = polish(raw[0], *c, k, steps=1, max_step=1e-6)
+        assert np.allclose(capped, basic_iteration(*raw[0], *c, k, 1e-50, 1, 1e-6)[:3], atol=1e-15)
+    assert moved > 0
