@@ -80,8 +80,9 @@ def follow_on_cylinder(x, y, z, c1h, c2h, c3h, k, steps=3, converged=None, exact
     the first ``steps`` steps (in R; small once converged).
     """
     rho = _ops.sqrt(x * x + y * y)
-    rho = _ops.where(rho == 0.0, 1.0, rho)
-    x, y = x / rho, y / rho
+    on_axis = rho == 0.0  # no direction to project along: start from the canonical x axis
+    rho = _ops.where(on_axis, 1.0, rho)
+    x, y = _ops.where(on_axis, 1.0, x / rho), _ops.where(on_axis, 0.0, y / rho)
     moved = 0.0 * x
     for _ in range(steps):
         xn, yn, zn = refine_on_cylinder(x, y, z, c1h, c2h, c3h, k)

@@ -10,7 +10,8 @@ import pytest
 from track import _lock_generated
 from track.cosines import cosines, distances
 from track.cylinder import DangerCylinder
-from track.lock import lock_onto_cylinder
+from track.lock import (_polish_on_cylinder, follow_on_cylinder, lock_onto_cylinder,
+                        refine_on_cylinder)
 from track.theorem import corollary3_gh, mu_nu
 
 from .conftest import triangle_with_min_angle
@@ -119,3 +120,74 @@ def test_mu_nu_vectorises():
 
 if __name__ == "__main__":
     sys.exit(pytest.main([__file__]))
+
+
+def on_cylinder_cosines(k, phi, z):
+    return cosines(*distances(math.cos(phi), math.sin(phi), z, k), k)
+
+
+def test_refine_on_cylinder_is_a_gauss_newton_step_in_phi_and_z():
+    """Against the normal equations with a finite-difference Jacobian of c(phi, z)."""
+    for cyl, X in cameras_on_cylinder(100, 6, min_angle=15.0):
+        k = cyl.canonical
+        c_hat = np.array(cosines(*distances(*X, k), k))
+        phi0 = math.atan2(X[1], X[0]) + 0.02
+        z0 = X[2] + 0.03
+        J = np.zeros((3, 2))
+        h = 1e-6
+        for j, (dp, dz) in enumerate(((h, 0.0), (0.0, h))):
+            J[:, j] = (np.array(on_cylinder_cosines(k, phi0 + dp, z0 + dz))
+                       - np.array(on_cylinder_cosines(k, phi0 - dp, z0 - dz))) / (2 * h)
+        e = c_hat - np.array(on_cylinder_cosines(k, phi0, z0))
+        dphi, dz = np.linalg.solve(J.T @ J, J.T @ e)
+        x, y, z = refine_on_cylinder(math.cos(phi0), math.sin(phi0), z0, *c_hat, k)
+        assert abs(x * x + y * y - 1.0) < 1e-14
+        assert np.allclose([math.atan2(y, x) - phi0, z - z0], [dphi, dz], rtol=1e-5, atol=1e-9)
+
+
+def test_follow_on_cylinder_projects_then_takes_gauss_newton_steps():
+    for cyl, X in cameras_on_cylinder(60, 7, min_angle=15.0):
+        k = cyl.canonical
+        c_hat = cosines(*distances(*X, k), k)
+        phi = math.atan2(X[1], X[0]) + 0.05
+        start = (1.3 * math.cos(phi), 1.3 * math.sin(phi), X[2] - 0.04)
+        p = (math.cos(phi), math.sin(phi), start[2])
+        for _ in range(2):
+            q = refine_on_cylinder(*p, *c_hat, k)
+            last = math.dist(p, q)
+            p = q
+        (x, y, z), res, moved = follow_on_cylinder(*start, *c_hat, k, steps=2)
+        assert np.allclose((x, y, z), p, rtol=0, atol=1e-10) and moved == pytest.approx(last, rel=1e-6)
+        c = cosines(*distances(x, y, z, k), k)
+        assert res == pytest.approx(sum((a - b) ** 2 for a, b in zip(c, c_hat)), rel=1e-9, abs=1e-30)
+        # Converged: polished to the camera itself (exact bearings); otherwise left where it is.
+        near = (1.3 * math.cos(phi - 0.04), 1.3 * math.sin(phi - 0.04), X[2] - 0.005)
+        (x, y, z), *_ = follow_on_cylinder(*near, *c_hat, k, steps=3, converged=1.0)
+        assert math.dist((x, y, z), X) < 1e-11
+        (xs, ys, zs), *_ = follow_on_cylinder(*start, *c_hat, k, steps=1, converged=1e-12)
+        assert (xs, ys, zs) == pytest.approx(refine_on_cylinder(math.cos(phi), math.sin(phi),
+                                                                start[2], *c_hat, k), abs=1e-11)
+    # A start on the axis has no direction to project along; it must still give a number.
+    (x, y, z), res, _ = follow_on_cylinder(0.0, 0.0, 2.0, *c_hat, k, steps=1)
+    assert all(math.isfinite(v) for v in (x, y, z, res))
+    (x, y, z), res, _ = follow_on_cylinder(np.array([0.0, 0.6]), np.array([0.0, 0.8]),
+                                           np.array([2.0, 2.0]), *c_hat, k, steps=1)
+    assert np.all(np.isfinite([x, y, z, res])) and np.allclose(x * x + y * y, 1.0)
+
+
+def test_polish_moves_only_the_rows_that_go_and_stops_each_at_exact():
+    cyl, X = next(cameras_on_cylinder(1, 8, min_angle=20.0))
+    k = cyl.canonical
+    phi = math.atan2(X[1], X[0]) + np.array([0.01, 0.02, 0.03, 0.0])
+    x, y, z = np.cos(phi), np.sin(phi), np.full(4, X[2])
+    c_hat = cosines(*distances(*X, k), k)
+    going = np.array([True, False, True, True])
+    px, py, pz = _polish_on_cylinder(x, y, z, *c_hat, k, going, 1e-13, 20)
+    assert (px[1], py[1], pz[1]) == (x[1], y[1], z[1])
+    for i in (0, 2):
+        assert math.dist((px[i], py[i], pz[i]), X) < 1e-12
+    assert np.allclose((px[3], py[3], pz[3]), X, rtol=0, atol=1e-15)  # already there: no step
+    one = _polish_on_cylinder(float(x[0]), float(y[0]), float(z[0]), *c_hat, k, True, 1e-13, 20)
+    assert all(type(v) is float for v in one) and math.dist(one, X) < 1e-12
+    few = _polish_on_cylinder(x, y, z, *c_hat, k, going, 1e-13, 1)
+    assert math.dist((few[0][2], few[1][2], few[2][2]), X) > 1e-12  # one step is not enough
