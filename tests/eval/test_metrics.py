@@ -1,7 +1,11 @@
 """eval.metrics: the weak-direction split of errors near the danger cylinder."""
 
-import numpy as np
+import json
 
+import numpy as np
+import pytest
+
+from eval.errors import EvalError
 from eval.metrics import MethodErrors, weak_direction_split
 from track import DangerCylinder
 from track.cosines import weak_direction
@@ -81,3 +85,137 @@ def test_an_estimate_between_the_true_solution_and_its_ghost_is_not_on_the_ghost
     recs = [{"C_world": [0.005 * radius, 0, 0], "R_world_cam": np.eye(3).tolist(),
              "state": "unlocked", "event": "basic"}] * n
     assert not method_errors("m", recs, gt, near, np.zeros(n, int), radius).on_ghost.any()
+
+
+# -- the per-frame errors and the summary, on hand-made records ---------------------------------
+def _rotation(axis, angle):
+    a = np.asarray(axis, float) / np.linalg.norm(axis)
+    K = np.array([[0, -a[2], a[1]], [a[2], 0, -a[0]], [-a[1], a[0], 0]])
+    return np.eye(3) + np.sin(angle) * K + (1 - np.cos(angle)) * K @ K
+
+
+def test_rotation_error_is_the_angle_between_the_rotations():
+    from eval.metrics import rotation_error_deg
+
+    rng = np.random.default_rng(0)
+    R0 = _rotation(rng.normal(size=3), 1.0)
+    angles = np.array([0.0, 1e-3, 0.5, 2.0, np.pi])
+    R1 = np.stack([R0 @ _rotation(rng.normal(size=3), a) for a in angles])
+    got = rotation_error_deg(np.broadcast_to(R0, R1.shape), R1)
+    assert np.allclose(got, np.degrees(angles), atol=1e-6)
+    assert np.isclose(rotation_error_deg(R1[2], R0), np.degrees(0.5))   # symmetric, unbatched
+
+
+def test_ghost_events_are_runs_of_at_least_three_frames():
+    from eval.metrics import ghost_events
+
+    g = np.array([1, 1, 0, 1, 1, 1, 0, 0, 1, 1, 1, 1], bool)
+    assert ghost_events(g) == [(3, 6), (8, 12)]            # a run at the end counts
+    assert ghost_events(g, min_frames=2) == [(0, 2), (3, 6), (8, 12)]
+    assert ghost_events(g, min_frames=4) == [(8, 12)]
+    assert ghost_events(np.zeros(5, bool)) == []
+
+
+def _records(C, state="unlocked", event="basic"):
+    return [{"C_world": None if c is None else list(c), "R_world_cam": None if c is None else
+             np.eye(3).tolist(), "state": state, "event": event} for c in C]
+
+
+def test_method_errors_counts_lost_and_coasting_frames_and_measures_the_rest():
+    from eval.metrics import method_errors, summarise
+    from eval.sequence import GroundTruth
+
+    n, radius = 8, 2.0
+    truth = np.stack([np.arange(n) * 1.0, np.zeros(n), np.full(n, 3.0)], axis=1)
+    gt = GroundTruth(np.arange(n), np.arange(n) / 30.0, truth,
+                     np.tile(_rotation([0, 0, 1], 0.3), (n, 1, 1)), np.zeros(n))
+    sols = [t[None] for t in truth]
+    C = [t + [0.0, 0.01 * (k + 1), 0.0] for k, t in enumerate(truth)]
+    C[2] = None
+    recs = _records(C, state="locked")
+    recs[5]["event"] = "coast"          # kept the last pose: a lost frame
+    recs[6]["state"] = "unlocked"
+    e = method_errors("m", recs, gt, sols, np.zeros(n, int), radius)
+    assert e.lost.tolist() == [k in (2, 5) for k in range(n)]
+    assert e.locked.tolist() == [k != 6 for k in range(n)]
+    want = np.array([0.01 * (k + 1) for k in range(n)])
+    assert np.allclose(e.position[~e.lost], want[~e.lost]) and np.isnan(e.position[e.lost]).all()
+    assert np.allclose(e.rotation_deg[~e.lost], np.degrees(0.3)) and np.isnan(e.rotation_deg[2])
+    assert e.solution.tolist() == [-1 if k == 2 else 0 for k in range(n)]
+    assert not e.on_ghost.any() and e.mahalanobis_sq is not None and np.isnan(e.mahalanobis_sq).all()
+
+    d = np.array([0.0, 0.005, 0.02, 0.03, 0.04, 0.1, -0.2, 0.009])
+    s = summarise(e, d)
+    kept = want[~e.lost]
+    assert s["position_error_median"] == pytest.approx(np.median(kept))
+    assert s["position_error_p95"] == pytest.approx(np.percentile(kept, 95))
+    assert s["rotation_error_median_deg"] == pytest.approx(np.degrees(0.3))
+    assert s["rotation_error_p95_deg"] == pytest.approx(np.degrees(0.3))
+    assert (s["frames_lost"], s["frames_locked"], s["ghost_events"], s["frames_on_ghost"]) == (2, 7, 0, 0)
+    assert s["covariance_coverage_95"] is None
+    bands = s["by_cylinder_distance"]
+    assert [bands[k]["frames"] for k in ("within_0.01R", "0.01R_to_0.05R", "beyond_0.05R")] == [3, 3, 2]
+    assert bands["within_0.01R"]["position_error_median"] == pytest.approx(np.median(want[[0, 1, 7]]))
+    assert bands["0.01R_to_0.05R"]["frames_lost"] == 1 and bands["beyond_0.05R"]["frames_lost"] == 1
+    assert bands["0.01R_to_0.05R"]["position_error_median"] == pytest.approx(np.median(want[[3, 4]]))
+    none = summarise(method_errors("m", _records([None] * n), gt, sols, np.zeros(n, int), radius), d)
+    assert none["position_error_median"] is None and none["position_error_p95"] is None
+    assert none["by_cylinder_distance"]["within_0.01R"]["position_error_median"] is None
+
+    with pytest.raises(EvalError, match=r"^estimates of m have 7 frames, the ground truth 8: "
+                                        r"rerun p3p track$"):
+        method_errors("m", recs[:7], gt, sols, np.zeros(n, int), radius)
+
+
+def test_a_run_on_the_ghost_is_one_event():
+    from eval.metrics import method_errors, summarise
+    from eval.sequence import GroundTruth
+
+    n, radius = 10, 1.0
+    truth, ghost = np.zeros((n, 3)), np.tile([0.5, 0.0, 0.0], (n, 1))
+    gt = GroundTruth(np.arange(n), np.arange(n) / 30.0, truth, np.tile(np.eye(3), (n, 1, 1)),
+                     np.zeros(n))
+    sols = [np.stack([g, t]) for t, g in zip(truth, ghost)]   # the true one second: index 1
+    C = [g if 2 <= k < 6 else t for k, (t, g) in enumerate(zip(truth, ghost))]
+    e = method_errors("m", _records(C), gt, sols, np.ones(n, int), radius)
+    assert e.on_ghost.tolist() == [2 <= k < 6 for k in range(n)]
+    assert e.solution.tolist() == [0 if 2 <= k < 6 else 1 for k in range(n)]
+    s = summarise(e, np.zeros(n))
+    assert (s["ghost_events"], s["frames_on_ghost"]) == (1, 4)
+
+
+def test_the_frames_solutions_hold_the_true_pose():
+    from eval.metrics import frame_solutions
+    from eval.sequence import GroundTruth
+    from track.synthetic import look_at
+
+    P = points_on_circle(radius=2.0)
+    cyl = DangerCylinder(P)
+    C = cyl.to_world(np.array([[1.6, 0.3, 2.0], [0.2, -0.5, 1.5], [-1.2, 0.9, 3.0]]))
+    R = np.stack([look_at(c, cyl.center_world) for c in C])
+    gt = GroundTruth(np.arange(3), np.arange(3) / 30.0, C, R, cyl.signed_distance(C))
+    sols, true_idx = frame_solutions(gt, P)
+    for k in range(3):
+        assert 1 <= len(sols[k]) <= 4 and sols[k].shape[1] == 3
+        assert np.linalg.norm(sols[k][true_idx[k]] - C[k]) < 1e-8
+        others = np.delete(sols[k], true_idx[k], axis=0)
+        assert np.all(np.linalg.norm(others - C[k], axis=1) > 1e-6)
+
+
+def test_methods_in_names_the_estimates_and_says_what_to_run(tmp_path):
+    from eval.metrics import Evaluation, methods_in, write_metrics
+
+    with pytest.raises(EvalError, match=r"estimates is missing; run p3p track .* first$"):
+        methods_in(tmp_path)
+    (tmp_path / "estimates").mkdir()
+    with pytest.raises(EvalError, match=r"estimates holds no estimates; run p3p track .* first$"):
+        methods_in(tmp_path)
+    for name in ("rieck", "my_pkg.mod__Tracker", "gao-chen+cv"):
+        (tmp_path / "estimates" / f"{name}.jsonl").write_text("")
+    (tmp_path / "estimates" / "notes.txt").write_text("")
+    assert methods_in(tmp_path) == ["gao-chen+cv", "my_pkg.mod:Tracker", "rieck"]
+    ev = Evaluation(None, 1.0, np.zeros(0), {}, {"radius": 1.0, "methods": {"a": {"x": None}}})
+    path = write_metrics(tmp_path, ev)
+    assert path == tmp_path / "metrics.json"
+    text = path.read_text()
+    assert text.endswith("}\n") and json.loads(text) == ev.metrics
