@@ -122,3 +122,53 @@ def test_refine_steps_are_basic_iteration_steps_from_the_candidates():
         capped = polish(raw[0], *c, k, steps=1, max_step=1e-6)
         assert np.allclose(capped, basic_iteration(*raw[0], *c, k, 1e-50, 1, 1e-6)[:3], atol=1e-15)
     assert moved > 0
+
+
+def test_the_candidates_fit_the_cosines_to_third_order():
+    """The expansion is exact through second order (the Q(dr) term of J w' = Delta c - Q(dr)/2),
+    so the cosine residual at the unpolished candidates falls like delta^3 as the camera nears
+    the cylinder; without the second-order term it falls like delta^2."""
+    from track.exit import exit_candidates
+
+    rng = np.random.default_rng(9)
+    for layout in (points_on_circle(), triangle_with_min_angle(rng, 25)):
+        k = DangerCylinder(layout).canonical
+        for phi, h in ((0.7, 2.0), (2.0, 1.0), (-1.0, 3.0)):
+            res = []
+            for delta in (0.01, 0.005, 0.0025):
+                Q = np.array([math.cos(phi), math.sin(phi), h])
+                P = Q * [1 + delta, 1 + delta, 1]
+                c = cosines(*distances(*P, k), k)
+                plus, minus, _ = exit_candidates(*distances(*Q, k), *c, k)
+                res.append(max(np.linalg.norm(np.subtract(cosines(*r, k), c)) for r in (plus, minus)))
+            order = np.log2(np.array(res[:-1]) / np.array(res[1:]))
+            assert np.all(order > 2.5), order
+
+
+def test_where_the_nearby_solutions_are_complex_the_two_candidates_are_one():
+    """kappa < 0 (the cosines moved away from any real pair of solutions) is returned as 0, and
+    the two candidates coincide; polish defaults to one paper step (JCLIP 1e-50)."""
+    from track.basic import basic_iteration
+    from track.exit import exit_candidates, polish
+
+    rng = np.random.default_rng(10)
+    k = DangerCylinder(points_on_circle()).canonical
+    complex_pairs = 0
+    for _ in range(40):
+        phi, h = rng.uniform(-np.pi, np.pi), rng.uniform(0.5, 3.0)
+        Q = np.array([math.cos(phi), math.sin(phi), h])
+        c = np.array(cosines(*distances(*Q, k), k)) + rng.normal(size=3) * 1e-5
+        plus, minus, kappa = exit_candidates(*distances(*Q, k), *c, k)
+        assert kappa >= 0.0
+        if kappa == 0.0:
+            complex_pairs += 1
+            assert np.allclose(plus, minus, rtol=0, atol=1e-15)
+        else:
+            assert not np.allclose(plus, minus, rtol=0, atol=1e-9)
+        raw = exit_points(*Q, *c, k)
+        assert np.allclose(polish(raw[0], *c, k), basic_iteration(*raw[0], *c, k, 1e-50, 1)[:3],
+                           rtol=0, atol=1e-15)
+        assert polish(raw[0], *c, k, steps=0) is raw[0]
+    # l . Delta c is symmetric about 0 for isotropic noise, so about half the pairs are complex:
+    # binomial(40, 1/2) lies in [5, 35] with probability 1 - 2e-7.
+    assert 5 <= complex_pairs <= 35
