@@ -112,8 +112,7 @@ def check_output_root(root) -> Path:
 
 def render_dataset(planned, root, *, engine: str = "local", jobs: int | None = None,
                    address: str | None = None, cpus_per_task: int = 1, retries: int = 2,
-                   progress: bool = True, _inject_failures=(), _stop_after: int | None = None,
-                   ) -> DatasetRun:
+                   progress: bool = True) -> DatasetRun:
     """Render the planned sequences (:mod:`render.sweep`) into ``root/<id>/`` on ``engine``.
 
     Parameters
@@ -130,8 +129,6 @@ def render_dataset(planned, root, *, engine: str = "local", jobs: int | None = N
     A sequence whose folder holds its complete render (same fingerprint, every image) is
     skipped; a partial one is resumed. ``root/manifest.jsonl`` gets one line per sequence as it
     finishes. Raises :class:`RenderError` after all ran if any failed, naming each.
-    ``_inject_failures`` (ids whose first attempt fails) and ``_stop_after`` (raise
-    KeyboardInterrupt after that many sequences finished) are test hooks.
 
     The run holds ``root``'s write lock (:mod:`render.lock`): a second ``render_dataset`` (or
     ``p3p dataset``) into the same root is refused with :class:`RenderError` naming the holder.
@@ -152,12 +149,22 @@ def render_dataset(planned, root, *, engine: str = "local", jobs: int | None = N
     with folder_lock(root, "p3p dataset", RenderError):   # one writer per dataset root
         return _render_dataset(planned, root, ids, t_start, engine=engine, jobs=jobs,
                                address=address, cpus_per_task=cpus_per_task, retries=retries,
-                               progress=progress, _inject_failures=_inject_failures,
-                               _stop_after=_stop_after)
+                               progress=progress)
+
+
+def _fails_first_attempt(sequence_id: str) -> bool:
+    """Whether the first attempt of a sequence is made to fail: never (tests replace this to
+    exercise the retries)."""
+    return False
+
+
+def _after_sequence(finished: int) -> None:
+    """Called each time a sequence is recorded, with how many have finished (tests replace this
+    to interrupt a run)."""
 
 
 def _render_dataset(planned, root, ids, t_start, *, engine, jobs, address, cpus_per_task,
-                    retries, progress, _inject_failures, _stop_after) -> DatasetRun:
+                    retries, progress) -> DatasetRun:
     from .engines import make_engine
     from .manifest import Manifest
     from .sequence import completed_render
@@ -203,7 +210,6 @@ def _render_dataset(planned, root, ids, t_start, *, engine, jobs, address, cpus_
     if todo:
         eng = make_engine(engine, jobs=jobs, address=address, cpus_per_task=cpus_per_task,
                           variant=planned[0].job.variant)
-        inject = set(_inject_failures)
         queue = [(p, 1) for p in todo]
         inflight: dict = {}  # handle -> (planned, attempt, start time)
         n_done = n_failed = 0
@@ -226,7 +232,7 @@ def _render_dataset(planned, root, ids, t_start, *, engine, jobs, address, cpus_
                     # absolute: a worker's working folder need not be this one
                     job = dataclasses.replace(p.job, threads=eng.threads,
                                               out_dir=os.path.abspath(p.job.out_dir))
-                    h = eng.submit(run_task, job, attempt == 1 and p.id in inject)
+                    h = eng.submit(run_task, job, attempt == 1 and _fails_first_attempt(p.id))
                     inflight[h] = (p, attempt, time.perf_counter())
                 show(bar, len(inflight))
                 for h, ok, value in eng.wait(list(inflight), timeout=0.5):
@@ -246,8 +252,7 @@ def _render_dataset(planned, root, ids, t_start, *, engine, jobs, address, cpus_
                     if bar is not None:
                         bar.update(1)
                         show(bar, len(inflight))
-                    if _stop_after is not None and n_done + n_failed >= _stop_after:
-                        raise KeyboardInterrupt
+                    _after_sequence(n_done + n_failed)
         except BaseException:
             eng.cancel(list(inflight))
             raise

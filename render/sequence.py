@@ -175,7 +175,7 @@ def render_sequence(scene: Scene | str | os.PathLike, out_dir: str | os.PathLike
                     frames: int | None = None, quality: str = "clean",
                     variant: str | None = None, spp: int | None = None,
                     progress: bool = True, overwrite: bool = False,
-                    threads: int | None = None, _after_frame=None) -> RenderResult:
+                    threads: int | None = None) -> RenderResult:
     """Render ``scene`` (a :class:`Scene`, preset name or TOML path) into the dataset ``out_dir``.
 
     Parameters
@@ -195,11 +195,16 @@ def render_sequence(scene: Scene | str | os.PathLike, out_dir: str | os.PathLike
     with folder_lock(out_dir, "p3p render", RenderError):
         return _render_sequence(scene, out_dir, frames=frames, quality=quality,
                                 variant=variant, spp=spp, progress=progress,
-                                overwrite=overwrite, threads=threads, _after_frame=_after_frame)
+                                overwrite=overwrite, threads=threads)
+
+
+def _after_frame(position: int) -> None:
+    """Called after each image is written, with its position (tests replace this to interrupt
+    a render)."""
 
 
 def _render_sequence(scene, out_dir, *, frames, quality, variant, spp, progress, overwrite,
-                     threads, _after_frame) -> RenderResult:
+                     threads) -> RenderResult:
     t_start = time.perf_counter()
     if not isinstance(scene, Scene):
         scene = scenes.load(scene)
@@ -284,8 +289,7 @@ def _render_sequence(scene, out_dir, *, frames, quality, variant, spp, progress,
                 result.rendered += 1
                 if bar is not None:
                     bar.update(1)
-                if _after_frame is not None:
-                    _after_frame(i)
+                _after_frame(i)
         finally:
             if bar is not None:
                 bar.close()

@@ -8,6 +8,7 @@ import cv2
 import numpy as np
 import pytest
 
+import render.sequence
 import scenes
 from render import RenderError, render_sequence
 from render.files import atomic_write_bytes
@@ -72,15 +73,18 @@ def test_dataset_has_the_contracted_files_and_fields(dataset, small):
 
 
 def test_an_interrupted_render_resumes_without_losing_or_duplicating_frames(tmp_path, small,
-                                                                           dataset, llvm_variant):
+                                                                           dataset, llvm_variant,
+                                                                           monkeypatch):
     out = tmp_path / "seq"
 
     def stop_after_three(i):
         if i == 2:
             raise KeyboardInterrupt
 
-    with pytest.raises(KeyboardInterrupt):
-        render_sequence(small, out, progress=False, _after_frame=stop_after_three)
+    with monkeypatch.context() as m:
+        m.setattr(render.sequence, "_after_frame", stop_after_three)
+        with pytest.raises(KeyboardInterrupt):
+            render_sequence(small, out, progress=False)
     done = sorted(p.name for p in (out / "images").iterdir())
     assert done == ["000000.png", "000001.png", "000002.png"]  # complete files only
     assert json.loads((out / "metadata.json").read_text())["complete"] is False

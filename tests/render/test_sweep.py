@@ -12,6 +12,7 @@ import pytest
 import scenes
 from eval.cli import main
 from render import RenderError
+import render.dataset
 from render.dataset import render_dataset
 from render.manifest import read_manifest
 from render.sweep import expand_sweep
@@ -144,11 +145,17 @@ def test_a_worker_that_cannot_see_the_root_is_named(tmp_path):
 
 
 # -- the local engine -------------------------------------------------------------------------
+def fail_first_attempt_of(monkeypatch, sequence_id):
+    monkeypatch.setattr(render.dataset, "_fails_first_attempt", lambda i: i == sequence_id)
+
+
 def test_local_engine_retries_a_failed_sequence_and_skips_finished_ones(sweep, tmp_path,
-                                                                        llvm_variant):
+                                                                        llvm_variant,
+                                                                        monkeypatch):
     root = tmp_path / "root"
     planned = expand_sweep(sweep, root)[:2]
-    run = render_dataset(planned, root, progress=False, _inject_failures={IDS[1]})
+    fail_first_attempt_of(monkeypatch, IDS[1])
+    run = render_dataset(planned, root, progress=False)
     assert run.retried == 1 and run.rendered == 2
     records = assert_complete(root, IDS[:2])
     assert [r["attempts"] for r in records] == [1, 2] and records[0]["node"]
@@ -190,10 +197,11 @@ def test_ray_writes_the_same_images_as_local(sweep, tmp_path, ray_cluster, llvm_
                 tmp_path / "ray" / b["out_dir"] / f).read_bytes()
 
 
-def test_ray_retries_a_task_that_fails_once(sweep, tmp_path, ray_cluster, llvm_variant):
+def test_ray_retries_a_task_that_fails_once(sweep, tmp_path, ray_cluster, llvm_variant,
+                                            monkeypatch):
     root = tmp_path / "root"
-    run = render_dataset(expand_sweep(sweep, root), root, engine="ray", progress=False,
-                         _inject_failures={IDS[2]})
+    fail_first_attempt_of(monkeypatch, IDS[2])
+    run = render_dataset(expand_sweep(sweep, root), root, engine="ray", progress=False)
     assert run.retried == 1
     records = assert_complete(root)
     assert [r["attempts"] for r in records] == [1, 1, 2, 1]
@@ -202,11 +210,19 @@ def test_ray_retries_a_task_that_fails_once(sweep, tmp_path, ray_cluster, llvm_v
 
 def test_ray_resumes_an_interrupted_run_without_redoing_finished_ones(sweep, tmp_path,
                                                                       ray_cluster,
-                                                                      llvm_variant):
+                                                                      llvm_variant,
+                                                                      monkeypatch):
     root = tmp_path / "root"
     planned = expand_sweep(sweep, root)
-    with pytest.raises(KeyboardInterrupt):
-        render_dataset(planned, root, engine="ray", jobs=2, progress=False, _stop_after=2)
+
+    def stop_after_two(finished):
+        if finished >= 2:
+            raise KeyboardInterrupt
+
+    with monkeypatch.context() as m:
+        m.setattr(render.dataset, "_after_sequence", stop_after_two)
+        with pytest.raises(KeyboardInterrupt):
+            render_dataset(planned, root, engine="ray", jobs=2, progress=False)
     finished = {r["id"]: r for r in read_manifest(root)}
     assert len(finished) == 2 and all(r["status"] == "done" for r in finished.values())
     kept, partial = sorted(finished)
