@@ -13,6 +13,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from track.synthetic import random_rotation
+
 
 @dataclass
 class Problems:
@@ -32,22 +34,11 @@ class Problems:
         return -np.einsum("nji,nj->ni", self.R_cam_world, self.t_cam)
 
 
-def random_rotations(n, rng):
-    """(n, 3, 3) uniformly random rotations (unit quaternions)."""
-    q = rng.normal(size=(n, 4))
-    q /= np.linalg.norm(q, axis=1, keepdims=True)
-    w, x, y, z = q.T
-    return np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w),
-                     2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w),
-                     2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
-                    -1).reshape(n, 3, 3)
-
-
 def from_camera_points(Xc, rng):
     """Problems from camera-frame points (n, 3, 3) with a random pose of the world."""
     n = len(Xc)
     b = Xc / np.linalg.norm(Xc, axis=-1, keepdims=True)
-    R = random_rotations(n, rng)
+    R = random_rotation(rng, n)
     t = rng.uniform(-1, 1, size=(n, 3))
     X = np.einsum("nji,nkj->nki", R, Xc - t[:, None])  # X = R^T (x_cam - t)
     return Problems(b, X, R, t)
@@ -70,7 +61,7 @@ def bearings_with_cosines(p, q, r, rng):
     G = np.stack([np.stack([np.ones_like(p), r, q], -1), np.stack([r, np.ones_like(p), p], -1),
                   np.stack([q, p, np.ones_like(p)], -1)], -2)
     L = np.linalg.cholesky(G)  # rows have the Gram matrix G
-    return np.einsum("nij,nkj->nik", L, random_rotations(len(p), rng))
+    return np.einsum("nij,nkj->nik", L, random_rotation(rng, len(p)))
 
 
 def _cosines(rng, n, zero=(), tie=None):
