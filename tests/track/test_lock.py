@@ -170,6 +170,10 @@ def test_follow_on_cylinder_projects_then_takes_gauss_newton_steps():
     # A start on the axis has no direction to project along; it must still give a number.
     (x, y, z), res, _ = follow_on_cylinder(0.0, 0.0, 2.0, *c_hat, k, steps=1)
     assert all(math.isfinite(v) for v in (x, y, z, res))
+    assert (x, y, z) == follow_on_cylinder(1.0, 0.0, 2.0, *c_hat, k, steps=1)[0]
+    # no step: the start projected radially, and no move
+    (x, y, z), res, moved = follow_on_cylinder(3.0, 4.0, 2.0, *c_hat, k, steps=0)
+    assert (x, y, z) == pytest.approx((0.6, 0.8, 2.0), abs=1e-15) and moved == 0.0
     (x, y, z), res, _ = follow_on_cylinder(np.array([0.0, 0.6]), np.array([0.0, 0.8]),
                                            np.array([2.0, 2.0]), *c_hat, k, steps=1)
     assert np.all(np.isfinite([x, y, z, res])) and np.allclose(x * x + y * y, 1.0)
@@ -178,16 +182,38 @@ def test_follow_on_cylinder_projects_then_takes_gauss_newton_steps():
 def test_polish_moves_only_the_rows_that_go_and_stops_each_at_exact():
     cyl, X = next(cameras_on_cylinder(1, 8, min_angle=20.0))
     k = cyl.canonical
-    phi = math.atan2(X[1], X[0]) + np.array([0.01, 0.02, 0.03, 0.0])
-    x, y, z = np.cos(phi), np.sin(phi), np.full(4, X[2])
+    phi = math.atan2(X[1], X[0]) + np.array([0.01, 0.02, 0.03, 0.0, -0.03, -0.01])
+    x, y, z = np.cos(phi), np.sin(phi), X[2] + np.array([0.01, 0.0, -0.02, 0.0, 0.02, -0.01])
     c_hat = cosines(*distances(*X, k), k)
-    going = np.array([True, False, True, True])
+    going = np.array([True, False, True, True, True, True])
     px, py, pz = _polish_on_cylinder(x, y, z, *c_hat, k, going, 1e-13, 20)
     assert (px[1], py[1], pz[1]) == (x[1], y[1], z[1])
-    for i in (0, 2):
+    for i in (0, 2, 4, 5):
         assert math.dist((px[i], py[i], pz[i]), X) < 1e-12
     assert np.allclose((px[3], py[3], pz[3]), X, rtol=0, atol=1e-15)  # already there: no step
     one = _polish_on_cylinder(float(x[0]), float(y[0]), float(z[0]), *c_hat, k, True, 1e-13, 20)
     assert all(type(v) is float for v in one) and math.dist(one, X) < 1e-12
     few = _polish_on_cylinder(x, y, z, *c_hat, k, going, 1e-13, 1)
     assert math.dist((few[0][2], few[1][2], few[2][2]), X) > 1e-12  # one step is not enough
+    # integer coordinates are polished in floating point
+    ints = _polish_on_cylinder(np.array([1, 0]), np.array([0, 1]), np.array([2, 2]), *c_hat, k,
+                               True, 1e-13, 2)
+    floats = _polish_on_cylinder(np.array([1.0, 0.0]), np.array([0.0, 1.0]), np.array([2.0, 2.0]),
+                                 *c_hat, k, True, 1e-13, 2)
+    assert np.allclose(ints, floats, rtol=0, atol=1e-15) and not np.allclose(floats[2], 2.0)
+
+
+def test_lock_defaults_and_what_it_returns():
+    """One refinement step on the camera's side by default; r', c', Z' describe the point."""
+    for cyl, X in cameras_on_cylinder(30, 9, min_angle=15.0):
+        k = cyl.canonical
+        off = X * [1.03, 1.03, 1.0]   # off the cylinder: the refinement moves the point
+        c = cosines(*distances(*off, k), k)
+        default = lock_onto_cylinder(*c, k)
+        explicit = lock_onto_cylinder(*c, k, side=1.0, refine_steps=1)
+        assert default[0] == explicit[0]
+        assert default[0] != lock_onto_cylinder(*c, k, 1.0, 2)[0]
+        (x, y, z), r, c_lock, Z = default
+        assert z > 0 and Z == pytest.approx(z * z, rel=1e-15)
+        assert np.allclose(r, distances(x, y, z, k), rtol=0, atol=1e-15)
+        assert np.allclose(c_lock, cosines(*r, k), rtol=0, atol=1e-15)
