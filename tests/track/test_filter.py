@@ -212,6 +212,47 @@ def test_smooth_returns_one_estimate_per_frame_and_is_better_near_the_cylinder()
     assert np.median(es) < 0.7 * np.median(ef)
 
 
+def test_the_smoothed_estimates_are_whole_estimates():
+    """Each smoothed frame: the orientation from its bearings at the smoothed centre (NaN on a
+    frame with bad bearings), "locked" within CLOSE of the cylinder, event "smooth"; and the
+    last frame's best hypothesis is the line followed back."""
+    P = points_on_circle(radius=2.0)
+    cyl = DangerCylinder(P)
+    t = np.arange(40)
+    rho = 1.1 - 0.005 * t           # from 0.1 R outside to 0.095 R inside
+    can = np.stack([rho * np.cos(1.0), rho * np.sin(1.0), 2.5 + 0.01 * t], axis=1)
+    C, B = _path(cyl, can)
+    B[17] = np.nan                  # a frame the detector could not use
+    trk = _filter(P, 1e-6)
+    trk.reset(C[0])
+    filt = [trk.step(b) for b in B]
+    sm = trk.smooth()
+    assert [e.event for e in sm] == ["smooth"] * len(t)
+    assert all(e.candidates is None and e.flags == 0 for e in sm)
+    d = np.abs(np.array([cyl.signed_distance(e.C_world) for e in sm])) / cyl.radius
+    assert [e.state for e in sm] == ["locked" if x <= trk.config.close else "unlocked" for x in d]
+    assert {e.state for e in sm} == {"locked", "unlocked"}
+    for k, e in enumerate(sm):
+        if k == 17:
+            assert np.isnan(e.R_world_cam).all() and np.isfinite(e.C_world).all()
+            continue
+        seen = (P - e.C_world) @ e.R_world_cam       # camera-frame directions to the points
+        seen /= np.linalg.norm(seen, axis=1, keepdims=True)
+        assert np.allclose(seen, B[k], atol=1e-5), k
+        assert np.allclose(e.R_world_cam.T @ e.R_world_cam, np.eye(3), atol=1e-12)
+    # exact bearings: smoothed and filtered agree with the truth
+    assert np.allclose([e.C_world for e in sm], C, atol=1e-4 * cyl.radius)
+    assert np.allclose(sm[-1].C_world, filt[-1].C_world, atol=1e-9)
+    unrecorded = FilterTracker(P, record=False)
+    unrecorded.reset(C[0])
+    unrecorded.step(B[0])
+    with pytest.raises(TrackError, match=r"^smooth\(\) needs the frames' moments: construct with "
+                                         r"record=True$"):
+        unrecorded.smooth()
+    with pytest.raises(TrackError, match=r"^call reset\(C_world\) and step\(\) before smooth\(\)$"):
+        FilterTracker(P).smooth()
+
+
 def _turning_back(pi, frames=32, turn=20):
     """A camera far from the cylinder (rho ~ 1.8) moving at 0.03 R per frame that reverses at
     frame ``turn``; per frame the truth's squared Mahalanobis distance in the filter's
