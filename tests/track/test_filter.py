@@ -253,6 +253,78 @@ def test_the_smoothed_estimates_are_whole_estimates():
         FilterTracker(P).smooth()
 
 
+def _independent_map(p0, p_prior, Pinv, c_meas, W, k, iterations=60):
+    """The same MAP by Newton's method on the cost itself, with finite-difference derivatives."""
+    from track.cosines import cosines, distances
+
+    def cost(q):
+        r = c_meas - np.array(cosines(*distances(*q, k), k))
+        return r @ W @ r + (q - p_prior) @ Pinv @ (q - p_prior)
+
+    q, h = np.array(p0, float), 1e-5
+    for _ in range(iterations):
+        E = np.eye(3) * h
+        g = np.array([(cost(q + e) - cost(q - e)) / (2 * h) for e in E])
+        Hs = np.array([[(cost(q + a + b) - cost(q + a - b) - cost(q - a + b) + cost(q - a - b))
+                        / (4 * h * h) for b in E] for a in E])
+        step = -np.linalg.solve(Hs, g)
+        step *= min(1.0, 0.1 / np.linalg.norm(step))
+        q = q + step
+    return q, cost(q)
+
+
+def test_the_map_position_is_the_minimum_of_its_cost():
+    """_map_position against Newton's method on the same cost (finite differences), from starts
+    near and far (beyond its 0.25 R step cap), with weak and strong priors."""
+    from track.filter import _map_position
+
+    cyl = DangerCylinder(points_on_circle(radius=1.0))
+    k = cyl.canonical
+    rng = np.random.default_rng(11)
+    for truth, prior_sd, start_off in (([1.6, 0.4, 2.0], 0.05, 0.02), ([1.6, 0.4, 2.0], 0.05, 0.6),
+                                       ([0.5, -0.9, 1.5], 0.01, 0.3), ([-1.3, 0.2, 2.5], 0.2, 0.1)):
+        truth = np.array(truth)
+        from track.cosines import cosines, distances
+        c_meas = np.array(cosines(*distances(*truth, k), k)) + rng.normal(scale=1e-4, size=3)
+        W = np.eye(3) / 1e-4 ** 2
+        p_prior = truth + rng.normal(scale=prior_sd, size=3)
+        Pinv = np.eye(3) / prior_sd ** 2
+        start = truth + start_off * np.array([0.6, -0.8, 0.0])
+        p, f = _map_position(start[None], p_prior[None], Pinv[None], c_meas[None], W[None], k, 30)
+        q, fq = _independent_map(p_prior, p_prior, Pinv, c_meas, W, k)
+        assert np.allclose(p[0], q, atol=1e-7), (truth, start_off, p[0], q)
+        assert np.isclose(f[0], fq, rtol=1e-6, atol=1e-9)
+
+
+def test_the_geometry_candidates_hold_the_camera_on_either_side_of_the_plane():
+    """Near the cylinder the lock point lies on it, on the camera's side of the control points'
+    plane, and one exit candidate is nearer the camera (0.02 R off the cylinder, exact
+    bearings) than the lock point: a first guess for the filter's update."""
+    P = points_on_circle(radius=2.0)
+    cyl = DangerCylinder(P)
+    trk = FilterTracker(P)
+    k = cyl.canonical
+    from track.cosines import cosines, distances
+    for sign in (1.0, -1.0):
+        cams = np.array([[1.02 * np.cos(a), 1.02 * np.sin(a), sign * h]
+                         for a, h in ((0.3, 2.0), (2.0, 1.5), (-1.2, 3.0))])
+        c_meas = np.array([cosines(*distances(*X, k), k) for X in cams])
+        pb = cams + 0.01
+        found = list(trk._geometry_candidates(np.arange(3), pb, c_meas))
+        assert len(found) == 3                           # lock point, plus, minus
+        lock_i, lock_p = found[0]
+        assert lock_i.tolist() == [0, 1, 2]
+        assert np.allclose(np.hypot(lock_p[:, 0], lock_p[:, 1]), 1.0, atol=1e-9)
+        assert np.all(np.sign(lock_p[:, 2]) == sign)
+        for j, X in enumerate(cams):
+            best = min(np.linalg.norm(pts[list(idx).index(j)] - X)
+                       for idx, pts in found[1:] if j in idx)
+            assert best < 0.5 * np.linalg.norm(lock_p[j] - X), (sign, j, best)
+    # a prediction far from every candidate gates them all out
+    far = list(trk._geometry_candidates(np.arange(3), cams + 1.0, c_meas))
+    assert all(idx.size == 0 for idx, _ in far)
+
+
 def _turning_back(pi, frames=32, turn=20):
     """A camera far from the cylinder (rho ~ 1.8) moving at 0.03 R per frame that reverses at
     frame ``turn``; per frame the truth's squared Mahalanobis distance in the filter's
