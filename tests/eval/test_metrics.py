@@ -104,6 +104,14 @@ def test_rotation_error_is_the_angle_between_the_rotations():
     got = rotation_error_deg(np.broadcast_to(R0, R1.shape), R1)
     assert np.allclose(got, np.degrees(angles), atol=1e-6)
     assert np.isclose(rotation_error_deg(R1[2], R0), np.degrees(0.5))   # symmetric, unbatched
+    # Equal and opposite rotations: round-off takes (trace - 1) / 2 past +-1, which must not
+    # give NaN.
+    Rs = np.stack([_rotation(rng.normal(size=3), rng.uniform(0, np.pi)) for _ in range(200)])
+    same = rotation_error_deg(Rs, Rs)
+    assert np.all(np.isfinite(same)) and np.all(same < 1e-5)
+    flips = np.stack([R @ _rotation(rng.normal(size=3), np.pi) for R in Rs])
+    opposite = rotation_error_deg(Rs, flips)
+    assert np.all(np.isfinite(opposite)) and np.allclose(opposite, 180.0, atol=1e-5)
 
 
 def test_ghost_events_are_runs_of_at_least_three_frames():
@@ -125,7 +133,7 @@ def test_method_errors_counts_lost_and_coasting_frames_and_measures_the_rest():
     from eval.metrics import method_errors, summarise
     from eval.sequence import GroundTruth
 
-    n, radius = 8, 2.0
+    n, radius = 9, 2.0
     truth = np.stack([np.arange(n) * 1.0, np.zeros(n), np.full(n, 3.0)], axis=1)
     gt = GroundTruth(np.arange(n), np.arange(n) / 30.0, truth,
                      np.tile(_rotation([0, 0, 1], 0.3), (n, 1, 1)), np.zeros(n))
@@ -135,34 +143,40 @@ def test_method_errors_counts_lost_and_coasting_frames_and_measures_the_rest():
     recs = _records(C, state="locked")
     recs[5]["event"] = "coast"          # kept the last pose: a lost frame
     recs[6]["state"] = "unlocked"
+    for r in recs:
+        r["covariance"] = (np.eye(3) * 1e-4).tolist()
     e = method_errors("m", recs, gt, sols, np.zeros(n, int), radius)
+    assert e.name == "m"
     assert e.lost.tolist() == [k in (2, 5) for k in range(n)]
     assert e.locked.tolist() == [k != 6 for k in range(n)]
+    # e^T Sigma^-1 e of the error itself (0.01 (k + 1) along y), not of the position
+    m2 = np.array([(0.01 * (k + 1)) ** 2 / 1e-4 for k in range(n)])
+    assert np.allclose(e.mahalanobis_sq[~e.lost], m2[~e.lost]) and np.isnan(e.mahalanobis_sq[2])
     want = np.array([0.01 * (k + 1) for k in range(n)])
     assert np.allclose(e.position[~e.lost], want[~e.lost]) and np.isnan(e.position[e.lost]).all()
     assert np.allclose(e.rotation_deg[~e.lost], np.degrees(0.3)) and np.isnan(e.rotation_deg[2])
     assert e.solution.tolist() == [-1 if k == 2 else 0 for k in range(n)]
-    assert not e.on_ghost.any() and e.mahalanobis_sq is not None and np.isnan(e.mahalanobis_sq).all()
+    assert not e.on_ghost.any()
 
-    d = np.array([0.0, 0.005, 0.02, 0.03, 0.04, 0.1, -0.2, 0.009])
+    d = np.array([0.0, 0.005, 0.02, 0.03, 0.04, 0.1, -0.2, 0.009, 0.01])   # 0.01: the next band
     s = summarise(e, d)
     kept = want[~e.lost]
     assert s["position_error_median"] == pytest.approx(np.median(kept))
     assert s["position_error_p95"] == pytest.approx(np.percentile(kept, 95))
     assert s["rotation_error_median_deg"] == pytest.approx(np.degrees(0.3))
     assert s["rotation_error_p95_deg"] == pytest.approx(np.degrees(0.3))
-    assert (s["frames_lost"], s["frames_locked"], s["ghost_events"], s["frames_on_ghost"]) == (2, 7, 0, 0)
-    assert s["covariance_coverage_95"] is None
+    assert (s["frames_lost"], s["frames_locked"], s["ghost_events"], s["frames_on_ghost"]) == (2, 8, 0, 0)
+    assert s["covariance_coverage_95"] == pytest.approx(np.mean(m2[~e.lost] <= 7.814728))
     bands = s["by_cylinder_distance"]
-    assert [bands[k]["frames"] for k in ("within_0.01R", "0.01R_to_0.05R", "beyond_0.05R")] == [3, 3, 2]
+    assert [bands[k]["frames"] for k in ("within_0.01R", "0.01R_to_0.05R", "beyond_0.05R")] == [3, 4, 2]
     assert bands["within_0.01R"]["position_error_median"] == pytest.approx(np.median(want[[0, 1, 7]]))
     assert bands["0.01R_to_0.05R"]["frames_lost"] == 1 and bands["beyond_0.05R"]["frames_lost"] == 1
-    assert bands["0.01R_to_0.05R"]["position_error_median"] == pytest.approx(np.median(want[[3, 4]]))
+    assert bands["0.01R_to_0.05R"]["position_error_median"] == pytest.approx(np.median(want[[3, 4, 8]]))
     none = summarise(method_errors("m", _records([None] * n), gt, sols, np.zeros(n, int), radius), d)
     assert none["position_error_median"] is None and none["position_error_p95"] is None
     assert none["by_cylinder_distance"]["within_0.01R"]["position_error_median"] is None
 
-    with pytest.raises(EvalError, match=r"^estimates of m have 7 frames, the ground truth 8: "
+    with pytest.raises(EvalError, match=r"^estimates of m have 7 frames, the ground truth 9: "
                                         r"rerun p3p track$"):
         method_errors("m", recs[:7], gt, sols, np.zeros(n, int), radius)
 
@@ -172,7 +186,8 @@ def test_a_run_on_the_ghost_is_one_event():
     from eval.sequence import GroundTruth
 
     n, radius = 10, 1.0
-    truth, ghost = np.zeros((n, 3)), np.tile([0.5, 0.0, 0.0], (n, 1))
+    truth = np.tile([3.0, -2.0, 4.0], (n, 1))       # away from the origin: differences matter
+    ghost = truth + [0.5, 0.0, 0.0]
     gt = GroundTruth(np.arange(n), np.arange(n) / 30.0, truth, np.tile(np.eye(3), (n, 1, 1)),
                      np.zeros(n))
     sols = [np.stack([g, t]) for t, g in zip(truth, ghost)]   # the true one second: index 1
