@@ -325,6 +325,43 @@ def test_the_geometry_candidates_hold_the_camera_on_either_side_of_the_plane():
     assert all(idx.size == 0 for idx, _ in far)
 
 
+def test_branches_start_near_the_cylinder_and_where_the_filter_is_surprised():
+    """Which tracks get candidate branches in a frame: near the cylinder, the lock point, the exit
+    candidates and the algebraic solutions within the gate; far from it, none unless the filter
+    was surprised (then every algebraic solution); none on a frame in the points' plane."""
+    P = points_on_circle(radius=2.0)
+    cyl = DangerCylinder(P)
+    trk = FilterTracker(P)
+    can = np.array([[1.5 * np.cos(0.4), 1.5 * np.sin(0.4), 2.0],     # far
+                    [1.02 * np.cos(2.0), 1.02 * np.sin(2.0), 1.5],   # near
+                    [1.02 * np.cos(-1.0), 1.02 * np.sin(-1.0), 2.5], # near, frame in the plane
+                    [1.6 * np.cos(-2.5), 1.6 * np.sin(-2.5), 3.0]])  # far, surprised
+    C, B = _path(cyl, can)
+    trk.reset(C)
+    st = trk._state
+    st["surprised"] = np.array([False, False, False, True])
+    in_plane = np.array([False, False, True, False])
+    mean_p, cov_p = trk.config.motion.predict(st["mean"], st["cov"])
+    active = np.isfinite(st["logw"])
+    trk._frame_bearings = B
+    found = list(trk._candidates(mean_p, cov_p, active, cosines_from_bearings(B), in_plane))
+    tracks = np.concatenate([t for t, _ in found])
+    assert set(tracks.tolist()) == {1, 3}
+    geometry, algebraic = found[:3], found[3:]
+    assert all(set(t.tolist()) == {1} for t, _ in geometry)
+    from track.solvers import solve_p3p
+    sols = solve_p3p(B, P, method="gao-chen")
+    for track in (1, 3):
+        got = np.concatenate([p[t == track] for t, p in algebraic])
+        every = cyl.to_canonical(sols.C_world[track][sols.valid[track]])
+        near = every[np.linalg.norm(every - mean_p[track, 0, :3], axis=1) <= trk.config.branches.gate]
+        want = every if track == 3 else near      # surprised: every solution, not only the gated
+        assert len(got) == len(want) and len(want) >= 1
+        assert np.allclose(np.sort(got, axis=0), np.sort(want, axis=0), atol=1e-12)
+        assert np.min(np.linalg.norm(got - can[track], axis=1)) < 1e-8   # the camera is one
+    assert len(np.concatenate([p[t == 3] for t, p in algebraic])) > 1
+
+
 def _turning_back(pi, frames=32, turn=20):
     """A camera far from the cylinder (rho ~ 1.8) moving at 0.03 R per frame that reverses at
     frame ``turn``; per frame the truth's squared Mahalanobis distance in the filter's
