@@ -150,6 +150,23 @@ def test_a_profile_with_two_modes_splits_at_the_dip_between_them():
     split = _modes(np.stack([two, one, small]))
     assert split[1] == -1 and split[2] == -1       # one mode, or a second one with < 5 % mass
     assert -0.3 < a[split[0]] < 0.4                # the dip between the modes at -0.4 and 0.5
+    # The dip itself: the lowest point between the two modes (exactly, on this grid).
+    lo, hi = np.argmax(two * (a < 0)), np.argmax(two * (a > 0))
+    assert split[0] == lo + np.argmin(two[lo:hi + 1])
+    # Modes on the grid's ends count; the two heaviest of three are split, at their dip.
+    edge = np.exp(-0.5 * ((a + 1.0) / 0.1) ** 2) + np.exp(-0.5 * ((a - 1.0) / 0.1) ** 2)
+    three = edge + 0.3 * np.exp(-0.5 * (a / 0.05) ** 2)
+    dip_edge, dip_three = _modes(np.stack([edge, three]))
+    assert dip_edge != -1 and abs(a[dip_edge]) < 0.1
+    assert dip_three != -1 and abs(a[dip_three]) > 0.2   # between an edge mode and the middle one
+    assert _modes(edge[None, ::-1])[0] == len(a) - 1 - dip_edge
+    # A shallow dip (more than half the lower mode's height) is one mode, not two.
+    shallow = np.exp(-0.5 * ((a - 0.15) / 0.15) ** 2) + np.exp(-0.5 * ((a + 0.15) / 0.15) ** 2)
+    assert _modes(shallow[None])[0] == -1
+    # The mass condition on either side: a second mode holding 4 % is not split, 10 % is.
+    def mixture(w):
+        return np.exp(-0.5 * ((a - 0.5) / 0.1) ** 2) + w * np.exp(-0.5 * ((a + 0.5) / 0.1) ** 2)
+    assert _modes(mixture(0.04)[None])[0] == -1 and _modes(mixture(0.1)[None])[0] != -1
 
 
 def test_a_batch_of_tracks_is_each_track_alone():
