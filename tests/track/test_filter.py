@@ -379,6 +379,43 @@ def test_branches_start_near_the_cylinder_and_where_the_filter_is_surprised():
     assert len(np.concatenate([p[t == 3] for t, p in algebraic])) > 1
 
 
+def test_the_profile_along_the_weak_direction_follows_the_valley_of_the_cost():
+    """On the grid alpha in [-span, span] along u (the direction Hp maps least), each point moves
+    only across u, the cost falls from the straight line to the valley, and the density is
+    exp(-(f - min f) / 2) of the cost recomputed at the valley points."""
+    from track.cosines import cosines, distances
+    from track.filter import _profile_along_weak
+
+    cyl = DangerCylinder(points_on_circle(radius=1.0))
+    k = cyl.canonical
+    p_hat = np.array([[1.01 * np.cos(0.7), 1.01 * np.sin(0.7), 2.0],
+                      [0.98 * np.cos(-2.0), 0.98 * np.sin(-2.0), 1.2]])
+    c_meas = np.array([cosines(*distances(*p, k), k) for p in p_hat]) + 1e-5
+    _, Hp = cosines_and_jacobian(p_hat, k)
+    W = np.stack([np.eye(3) / 1e-5 ** 2] * 2)
+    Pinv = np.stack([np.eye(3) / 0.05 ** 2] * 2)
+    prior = p_hat + [[0.01, 0.0, 0.0], [0.0, -0.02, 0.01]]
+    span = np.array([0.05, 0.1])
+    u, alpha, q, dens = _profile_along_weak(p_hat, Hp, prior, Pinv, c_meas, W, k, span, points=21)
+    assert np.allclose(alpha, np.linspace(-1, 1, 21)[None] * span[:, None])
+    for m in range(2):
+        weak = np.linalg.norm(Hp[m] @ u[m])
+        assert np.isclose(np.linalg.norm(u[m]), 1.0)
+        assert all(weak <= np.linalg.norm(Hp[m] @ v) + 1e-15 for v in np.eye(3))
+        across = q[m] - p_hat[m] - alpha[m][:, None] * u[m]
+        assert np.allclose(across @ u[m], 0.0, atol=1e-12)          # moved only across u
+
+        def cost(x):
+            r = c_meas[m] - np.array(cosines(*distances(*x, k), k))
+            return r @ W[m] @ r + (x - prior[m]) @ Pinv[m] @ (x - prior[m])
+
+        f = np.array([cost(x) for x in q[m]])
+        line = np.array([cost(p_hat[m] + a * u[m]) for a in alpha[m]])
+        assert np.all(f <= line * (1 + 1e-9))
+        assert np.allclose(dens[m], np.exp(-0.5 * (f - f.min())), rtol=1e-6, atol=1e-12)
+        assert dens[m].max() == 1.0
+
+
 def _turning_back(pi, frames=32, turn=20):
     """A camera far from the cylinder (rho ~ 1.8) moving at 0.03 R per frame that reverses at
     frame ``turn``; per frame the truth's squared Mahalanobis distance in the filter's
