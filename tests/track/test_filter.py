@@ -416,6 +416,62 @@ def test_the_profile_along_the_weak_direction_follows_the_valley_of_the_cost():
         assert dens[m].max() == 1.0
 
 
+def test_the_weak_posterior_splits_a_two_valley_hypothesis_and_keeps_its_weight():
+    """Far from the cylinder a hypothesis is left alone. Near it, its position becomes the mean
+    of the profile's valley points (one piece per mode of the profile), each piece weighted by its
+    share of the profile's mass, so the pieces of one hypothesis keep its total weight."""
+    from track.cosines import cosines, distances
+    from track.filter import _modes, _profile_along_weak, cosine_covariance
+
+    P = points_on_circle(radius=1.0)
+    trk = FilterTracker(P)
+    k = trk.cylinder.canonical
+    cams = np.array([[1.5 * np.cos(0.3), 1.5 * np.sin(0.3), 2.0],      # far
+                     [np.cos(0.7), np.sin(0.7), 2.0],                  # on the cylinder
+                     [1.03 * np.cos(2.0), 1.03 * np.sin(2.0), 1.5]])   # 0.03 R off: two valleys
+    c_meas = np.array([cosines(*distances(*X, k), k) for X in cams])
+    mean = np.zeros((3, 6))
+    mean[:, :3] = cams
+    mean[2, :2] /= 1.03                       # the hypothesis sits on the cylinder (locked)
+    mean[:, 3:] = [0.01, -0.02, 0.0]
+    _, Hp = cosines_and_jacobian(mean[:, :3], k)
+    Pm = np.stack([np.eye(6) * 0.05 ** 2] * 3)
+    Pm[:, :3, 3:] = Pm[:, 3:, :3] = np.eye(3) * 0.5 * 0.05 ** 2   # velocity tied to position
+    W = np.linalg.inv(cosine_covariance(c_meas, 1e-5))
+    Pinv = np.linalg.inv(Pm[:, :3, :3])
+    tr, par = np.array([0, 1, 2]), np.array([1, 0, 2])   # track of each row, its parent slot
+    logw = np.log([0.5, 0.3, 0.2])
+    f = np.array([1.0, 2.0, 3.0])
+    out = trk._weak_posterior(tr, par, mean.copy(), Pm.copy(), logw.copy(), f, Hp, mean.copy(),
+                              Pm.copy(), Pinv, c_meas, W)
+    tr2, par2, m2, P2, lw2, f2, src = out
+    assert src.tolist() == [0, 1, 2, 2] and tr2.tolist() == [0, 1, 2, 2]
+    assert par2.tolist() == [1, 0, 2, 2] and f2.tolist() == [1.0, 2.0, 3.0, 3.0]
+    assert np.array_equal(m2[0], mean[0]) and np.array_equal(P2[0], Pm[0]) and lw2[0] == logw[0]
+    for j in (1, 2):
+        assert np.isclose(np.exp(lw2[src == j]).sum(), np.exp(logw[j]), rtol=1e-12)
+    # the pieces' positions: the valley points' means under the profile, mode by mode
+    near = np.array([1, 2])
+    u0 = np.linalg.svd(Hp[near])[2][:, 2, :]
+    span = np.minimum(4.0 * np.sqrt(np.einsum("mi,mij,mj->m", u0, Pm[near, :3, :3], u0)), 0.3)
+    _, _, q, dens = _profile_along_weak(mean[near, :3], Hp[near], mean[near, :3], Pinv[near],
+                                        c_meas[near], W[near], k, span)
+    split = _modes(dens)
+    assert split[0] == -1 and split[1] > 0
+    whole = (dens[0] / dens[0].sum()) @ q[0]
+    assert np.allclose(m2[1, :3], whole, atol=1e-12)
+    for rows, piece in ((slice(None, split[1]), 2), (slice(split[1], None), 3)):
+        w = dens[1, rows] / dens[1, rows].sum()
+        assert np.allclose(m2[piece, :3], w @ q[1, rows], atol=1e-12)
+        assert np.isclose(np.exp(lw2[piece]) / 0.2, dens[1, rows].sum() / dens[1].sum())
+        # the velocity follows the position through their covariance (regression slope 1/2)
+        assert np.allclose(m2[piece, 3:] - mean[2, 3:], 0.5 * (m2[piece, :3] - mean[2, :3]),
+                           atol=1e-12)
+        assert np.all(np.linalg.eigvalsh(P2[piece]) > 0)
+    assert np.linalg.norm(m2[2, :3] - m2[3, :3]) > 0.02                  # two distinct branches
+    assert min(np.linalg.norm(m2[2:, :3] - cams[2], axis=1)) < 0.01      # one holds the camera
+
+
 def _turning_back(pi, frames=32, turn=20):
     """A camera far from the cylinder (rho ~ 1.8) moving at 0.03 R per frame that reverses at
     frame ``turn``; per frame the truth's squared Mahalanobis distance in the filter's
