@@ -472,6 +472,76 @@ def test_the_weak_posterior_splits_a_two_valley_hypothesis_and_keeps_its_weight(
     assert min(np.linalg.norm(m2[2:, :3] - cams[2], axis=1)) < 0.01      # one holds the camera
 
 
+def test_the_evidence_is_the_gaussian_likelihood_of_the_frame_where_the_model_is_nearly_linear():
+    """Far from the cylinder, with a tight prior, the update's log evidence is
+    log N(c^; c(m), H P H^T + S_c) (without its 1.5 log 2 pi), as for a linear model."""
+    from track.cosines import cosines, distances
+    from track.filter import _map_position, cosine_covariance
+
+    P = points_on_circle(radius=1.0)
+    trk = FilterTracker(P)
+    k = trk.cylinder.canonical
+    rng = np.random.default_rng(12)
+    truth = np.array([[1.6, 0.4, 2.0], [-0.4, 1.5, 1.5], [0.3, -1.7, 3.0]])
+    prior_m = np.zeros((3, 6))
+    prior_m[:, :3] = truth + rng.normal(scale=2e-4, size=(3, 3))
+    prior_P = np.stack([np.eye(6) * s ** 2 for s in (3e-4, 1e-3, 5e-4)])
+    c_meas = np.array([cosines(*distances(*X, k), k) for X in truth]) + rng.normal(scale=2e-6,
+                                                                                   size=(3, 3))
+    S_c = cosine_covariance(c_meas, 1e-5)
+    W = np.linalg.inv(S_c)
+    Pinv = np.linalg.inv(prior_P[:, :3, :3])
+    p_hat, f = _map_position(prior_m[:, :3], prior_m[:, :3], Pinv, c_meas, W, k, 10)
+    _, _, loglik, _ = trk._update_moments(p_hat, f, prior_m, prior_P, c_meas, S_c)
+    c0, H0 = cosines_and_jacobian(prior_m[:, :3], k)
+    for m in range(3):
+        S = H0[m] @ prior_P[m, :3, :3] @ H0[m].T + S_c[m]
+        r = c_meas[m] - c0[m]
+        expected = -0.5 * r @ np.linalg.solve(S, r) - 0.5 * np.linalg.slogdet(S)[1]
+        assert abs(loglik[m] - expected) < 1e-2, (m, loglik[m], expected)
+
+
+def test_the_manoeuvre_mixture_weighs_both_models_by_their_prior_probability():
+    """A row the prior explains keeps its update with weight (1 - pi) L; a surprised row gets
+    the mixture (1 - pi) L + pi L_m and the manoeuvre's update where L_m > (1 - pi) L."""
+    import math
+
+    from track.cosines import cosines, distances
+    from track.filter import MANOEUVRE_TEST, _map_position, cosine_covariance
+
+    P = points_on_circle(radius=1.0)
+    pi = 0.02
+    trk = FilterTracker(P, FilterConfig(motion=ConstantVelocity(manoeuvre_probability=pi)))
+    k = trk.cylinder.canonical
+    truth = np.array([[1.6, 0.4, 2.0], [-0.4, 1.5, 1.5]])
+    prior_m = np.zeros((2, 6))
+    prior_m[:, :3] = truth + [[1e-4, 0.0, 0.0], [0.08, -0.06, 0.0]]   # row 1: a jump of 0.1 R
+    prior_P = np.stack([np.eye(6) * 1e-3 ** 2] * 2)
+    c_meas = np.array([cosines(*distances(*X, k), k) for X in truth])
+    S_c = cosine_covariance(c_meas, 1e-5)
+    W = np.linalg.inv(S_c)
+    Pinv = np.linalg.inv(prior_P[:, :3, :3])
+    tr = np.arange(2)
+    p_hat, f = _map_position(prior_m[:, :3], prior_m[:, :3], Pinv, c_meas, W, k, 10)
+    assert f[0] < MANOEUVRE_TEST < f[1]
+    post_m, post_P, loglik, Hp = trk._update_moments(p_hat, f, prior_m, prior_P, c_meas, S_c)
+    out = trk._manoeuvre(tr, prior_m, c_meas, S_c, W, p_hat, f, post_m, post_P, loglik.copy(),
+                         Hp, prior_P, Pinv)
+    p2, f2, m2, P2, ll2 = out[:5]
+    assert ll2[0] == pytest.approx(loglik[0] + math.log1p(-pi), abs=1e-12)
+    assert np.array_equal(p2[0], p_hat[0]) and np.array_equal(P2[0], post_P[0])
+    # the manoeuvre model, computed here from its own prior
+    Pm = prior_P[1:] + (trk.config.motion.Q_manoeuvre - trk.config.motion.Q)
+    pm, fm = _map_position(p_hat[1:], prior_m[1:, :3], np.linalg.inv(Pm[:, :3, :3]), c_meas[1:],
+                           W[1:], k, trk.config.iterations)
+    _, _, llm, _ = trk._update_moments(pm, fm, prior_m[1:], Pm, c_meas[1:], S_c[1:])
+    mix = np.logaddexp(loglik[1] + math.log1p(-pi), llm[0] + math.log(pi))
+    assert ll2[1] == pytest.approx(mix, abs=1e-9)
+    assert llm[0] + math.log(pi) > loglik[1] + math.log1p(-pi)       # the manoeuvre explains it
+    assert np.allclose(p2[1], pm[0], atol=1e-12) and f2[1] == pytest.approx(fm[0])
+    assert np.linalg.norm(p2[1] - truth[1]) < 1e-3 < np.linalg.norm(p_hat[1] - truth[1])
+
+
 def _turning_back(pi, frames=32, turn=20):
     """A camera far from the cylinder (rho ~ 1.8) moving at 0.03 R per frame that reverses at
     frame ``turn``; per frame the truth's squared Mahalanobis distance in the filter's
