@@ -542,6 +542,46 @@ def test_the_manoeuvre_mixture_weighs_both_models_by_their_prior_probability():
     assert np.linalg.norm(p2[1] - truth[1]) < 1e-3 < np.linalg.norm(p_hat[1] - truth[1])
 
 
+def test_selection_merges_branches_that_met_prunes_the_unlikely_and_keeps_the_best_h():
+    """Per track, most likely first: a row within the merge distance of a kept one joins it (its
+    weight added when it came from another parent, dropped when from the same), rows below
+    prune x the best are dropped, at most H are kept, and the weights are normalised."""
+    import math
+
+    P = points_on_circle(radius=1.0)
+    trk = FilterTracker(P, FilterConfig(branches=Branches(max_hypotheses=3)))
+    cfg = trk.config.branches
+    rows = [  # (track, parent, position x, weight)
+        (0, 0, 1.5, 0.4), (0, 1, 1.5 + 1e-4, 0.2),   # another parent, same place: merged, added
+        (0, 0, 1.5 + 2e-4, 0.1),                      # same parent, same place: dropped
+        (0, 2, 1.8, 0.2), (0, 0, 2.1, 0.05), (0, 1, 2.4, 0.03),   # the fourth apart is one too many
+        (0, 2, 2.7, 0.4 * cfg.prune * 0.5),           # below prune x the best
+        (1, 0, 1.2, 1.0)]
+    tr = np.array([r[0] for r in rows])
+    par = np.array([r[1] for r in rows])
+    mean = np.zeros((len(rows), 6))
+    mean[:, 0] = [r[2] for r in rows]
+    mean[:, 2] = 2.0
+    cov = np.stack([np.eye(6) * 1e-3 ** 2] * len(rows))
+    logw = np.log([r[3] for r in rows])
+    f = np.array([1.0] * 7 + [50.0])
+    order = np.random.default_rng(13).permutation(len(rows))     # input order must not matter
+    out = trk._select(tr[order], par[order], mean[order], cov[order], logw[order], f[order],
+                      mean[order] * 0.5, cov[order] * 2.0, 3, 3)
+    w = np.exp(out["logw"])
+    kept = out["mean"][0, :, 0]
+    assert np.allclose(kept, [1.5, 1.8, 2.1])
+    total = 0.4 + 0.2 + 0.2 + 0.05
+    assert np.allclose(w[0], np.array([0.6, 0.2, 0.05]) / total)
+    assert out["parent"][0].tolist() == [0, 2, 0]
+    assert np.allclose(out["prior_m"][0, :, 0], 0.5 * kept) and np.allclose(out["prior_P"][0],
+                                                                           2.0 * cov[:3])
+    assert out["mean"][1, 0, 0] == 1.2 and w[1, 0] == pytest.approx(1.0)
+    assert out["parent"][1].tolist() == [0, -1, -1] and np.all(np.isinf(out["logw"][1, 1:]))
+    assert out["logw"][2].tolist() == [-math.inf] * 3 and out["parent"][2].tolist() == [-1] * 3
+    assert cfg.surprise < 50.0 and out["surprised"].tolist() == [False, True, False]
+
+
 def _turning_back(pi, frames=32, turn=20):
     """A camera far from the cylinder (rho ~ 1.8) moving at 0.03 R per frame that reverses at
     frame ``turn``; per frame the truth's squared Mahalanobis distance in the filter's
