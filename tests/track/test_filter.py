@@ -582,6 +582,83 @@ def test_selection_merges_branches_that_met_prunes_the_unlikely_and_keeps_the_be
     assert cfg.surprise < 50.0 and out["surprised"].tolist() == [False, True, False]
 
 
+@pytest.mark.parametrize("make, message", [
+    (lambda: MeasurementModel(bearing_noise_rad=0.0),
+     "MeasurementModel.bearing_noise_rad must be a positive number, got 0.0"),
+    (lambda: MeasurementModel(pixel_noise_px=-1.0),
+     "MeasurementModel.pixel_noise_px must be a positive number, got -1.0"),
+    (lambda: FilterConfig(iterations=0), "FilterConfig.iterations must be an integer >= 1, got 0"),
+    (lambda: FilterConfig(iterations=2.5), "FilterConfig.iterations must be an integer >= 1, got 2.5"),
+    (lambda: FilterConfig(close=0.0), "FilterConfig.close must be a positive number, got 0.0"),
+    (lambda: FilterConfig(branches=Branches(max_hypotheses=0)), "max_hypotheses"),
+    (lambda: FilterConfig(branches=Branches(gate=float("inf"))),
+     "Branches.gate must be a positive number, got inf"),
+    (lambda: FilterConfig(start=Start(position_std=0.0)),
+     "Start.position_std must be a positive number, got 0.0"),
+    (lambda: FilterConfig(start=Start(velocity_std=-2.0)),
+     "Start.velocity_std must be a positive number, got -2.0"),
+    (lambda: FilterTracker(points_on_circle(), config="fast"),
+     "config must be a FilterConfig, got str"),
+    (lambda: FilterTracker(points_on_circle()).reset([0.0, np.nan, 1.0]),
+     "C_world contains NaN or infinite values"),
+])
+def test_bad_configuration_is_a_one_line_error_naming_the_field(make, message):
+    with pytest.raises(TrackError) as e:
+        make()
+    assert str(e.value) == message or (message == "max_hypotheses" and message in str(e.value))
+
+
+def test_the_filter_noise_comes_from_the_detector_through_k_unless_given():
+    from detect import Camera
+
+    K = np.array([[500.0, 0, 320], [0, 540.0, 240], [0, 0, 1]])
+    cam = Camera(640, 480, K)
+    m = MeasurementModel(pixel_noise_px=0.26)
+    assert m.sigma_rad(cam) == pytest.approx(0.26 / np.sqrt(2) / 520.0)
+    assert FilterTracker(points_on_circle(), FilterConfig(measurement=m), camera=cam).sigma_rad \
+        == pytest.approx(0.26 / np.sqrt(2) / 520.0)
+    assert MeasurementModel(bearing_noise_rad=3e-5).sigma_rad(cam) == 3e-5
+    from track.filter import DEFAULT_BEARING_NOISE_RAD
+    assert m.sigma_rad() == DEFAULT_BEARING_NOISE_RAD
+
+
+def test_each_estimate_field_says_where_the_track_is():
+    """Per track of a batch: "locked" within CLOSE, event "lock" within the band, "basic" beyond,
+    "coast" on a frame in the points' plane (with the IN_PLANE flag); the covariance is that of
+    the significant hypotheses about the best one, in world units."""
+    from track.estimate import IN_PLANE
+    from track.filter import SIGNIFICANT
+
+    P = points_on_circle(radius=2.0)
+    cyl = DangerCylinder(P)
+    trk = FilterTracker(P, FilterConfig(measurement=MeasurementModel(bearing_noise_rad=1e-6)))
+    can = np.array([[1.6 * np.cos(0.3), 1.6 * np.sin(0.3), 2.0],          # far: basic
+                    [1.06 * np.cos(1.5), 1.06 * np.sin(1.5), 2.0],        # in the band: lock
+                    [1.001 * np.cos(-2.0), 1.001 * np.sin(-2.0), 1.5],    # within CLOSE: locked
+                    [1.5 * np.cos(2.5), 1.5 * np.sin(2.5), 1e-9]])         # in the plane: coast
+    C, B = _path(cyl, can)
+    trk.reset(C)
+    est = trk.step(B)
+    assert est.state.tolist() == ["unlocked", "unlocked", "locked", "unlocked"]
+    assert est.event.tolist() == ["basic", "lock", "lock", "coast"]
+    assert est.flags.tolist() == [0, 0, 0, IN_PLANE]
+    st = trk._state
+    w = np.exp(st["logw"])
+    for t in range(4):
+        best = np.argmax(st["logw"][t])
+        p = st["mean"][t, best, :3]
+        assert np.allclose(est.C_world[t], cyl.to_world(p), atol=1e-12)
+        sig = (w[t] >= SIGNIFICANT) | (np.arange(len(w[t])) == best)
+        ws = np.where(sig, w[t], 0.0) / np.where(sig, w[t], 0.0).sum()
+        d = st["mean"][t, :, :3] - p
+        P_can = sum(ws[h] * (st["cov"][t, h, :3, :3] + np.outer(d[h], d[h]))
+                    for h in range(len(ws)) if ws[h] > 0)
+        Rc = cyl.R_can_world
+        assert np.allclose(est.covariance[t], cyl.radius ** 2 * Rc.T @ P_can @ Rc, rtol=1e-9,
+                           atol=1e-18)
+    assert np.allclose(est.C_world[:3], C[:3], atol=0.01 * cyl.radius)   # one frame, from the truth
+
+
 def _turning_back(pi, frames=32, turn=20):
     """A camera far from the cylinder (rho ~ 1.8) moving at 0.03 R per frame that reverses at
     frame ``turn``; per frame the truth's squared Mahalanobis distance in the filter's
