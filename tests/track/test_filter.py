@@ -590,7 +590,8 @@ def test_selection_merges_branches_that_met_prunes_the_unlikely_and_keeps_the_be
     (lambda: FilterConfig(iterations=0), "FilterConfig.iterations must be an integer >= 1, got 0"),
     (lambda: FilterConfig(iterations=2.5), "FilterConfig.iterations must be an integer >= 1, got 2.5"),
     (lambda: FilterConfig(close=0.0), "FilterConfig.close must be a positive number, got 0.0"),
-    (lambda: FilterConfig(branches=Branches(max_hypotheses=0)), "max_hypotheses"),
+    (lambda: FilterConfig(branches=Branches(max_hypotheses=0)),
+     "Branches.max_hypotheses must be an integer >= 1, got 0"),
     (lambda: FilterConfig(branches=Branches(gate=float("inf"))),
      "Branches.gate must be a positive number, got inf"),
     (lambda: FilterConfig(start=Start(position_std=0.0)),
@@ -605,7 +606,7 @@ def test_selection_merges_branches_that_met_prunes_the_unlikely_and_keeps_the_be
 def test_bad_configuration_is_a_one_line_error_naming_the_field(make, message):
     with pytest.raises(TrackError) as e:
         make()
-    assert str(e.value) == message or (message == "max_hypotheses" and message in str(e.value))
+    assert str(e.value) == message
 
 
 def test_the_filter_noise_comes_from_the_detector_through_k_unless_given():
