@@ -1,6 +1,8 @@
 """Trackers that give a covariance and hypotheses: the estimate files keep them, metrics.json
 and the report give the 95 % covariance coverage, and the recording draws the 95 % ellipsoid."""
 
+import json
+
 import numpy as np
 import pytest
 
@@ -146,7 +148,13 @@ def test_the_estimate_files_keep_covariance_and_hypotheses(uncertain_dataset):
 
 def test_metrics_and_report_give_the_coverage(uncertain_dataset):
     assert main(["eval", str(uncertain_dataset)]) == 0
-    metrics = evaluate(uncertain_dataset).metrics["methods"]
+    ev = evaluate(uncertain_dataset)
+    metrics = ev.metrics["methods"]
+    written = json.loads((uncertain_dataset / "metrics.json").read_text())
+    assert written == json.loads(json.dumps(ev.metrics))        # what p3p eval wrote
+    assert (written["radius"], written["frames"], written["units"]) == (
+        pytest.approx(ev.radius), len(ev.gt), "world units (metres)")
+    assert all(e.name == m for m, e in ev.errors.items())
     n = len(read_estimates(uncertain_dataset, "rieck-basic"))
     assert metrics[PLUGINS[0]]["covariance_coverage_95"] == 1.0
     assert metrics[PLUGINS[1]]["covariance_coverage_95"] == 0.0
