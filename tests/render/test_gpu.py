@@ -5,15 +5,19 @@ comparison itself is checked on every machine: it accepts scalar_rgb against llv
 other back ends of the same scene) and rejects a frame moved by one pixel.
 """
 
+import subprocess
+import sys
+from pathlib import Path
+
 import cv2
 import numpy as np
 import pytest
 
-import scenes
-from render import render_sequence
 from render.variant import _cuda_available
 
-from .conftest import detect_tags, small_scene_dict
+from .conftest import detect_tags
+
+ROOT = Path(__file__).resolve().parents[2]
 
 FRAMES = 3
 #: Same scene, same sampler seed, different back end: the frames differ only by rounding.
@@ -24,9 +28,18 @@ CENTRE_TOLERANCE_PX = 0.02  # detected tag centres
 
 
 def render(tmp_path, variant: str):
+    """The frames rendered with ``variant`` in a process of their own, so that this one keeps
+    its Mitsuba variant and no thread of an earlier test can hold the renderer up."""
     out = tmp_path / variant
-    render_sequence(scenes.load(small_scene_dict(320, 240)), out, frames=FRAMES, variant=variant,
-                    progress=False)
+    script = (
+        "import sys, scenes\n"
+        "from render import render_sequence\n"
+        "from tests.render.conftest import small_scene_dict\n"
+        "render_sequence(scenes.load(small_scene_dict(320, 240)), sys.argv[1], "
+        f"frames={FRAMES}, variant={variant!r}, progress=False)\n")
+    run = subprocess.run([sys.executable, "-c", script, str(out)], cwd=ROOT, timeout=600,
+                         capture_output=True, text=True)
+    assert run.returncode == 0, run.stderr[-2000:]
     return sorted((out / "images").glob("*.png"))
 
 
