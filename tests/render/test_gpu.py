@@ -68,6 +68,8 @@ def assert_same_render(a: np.ndarray, b: np.ndarray, what: str) -> None:
 @pytest.mark.gpu
 def test_cuda_renders_the_frames_llvm_renders(tmp_path, llvm_variant):
     if not _cuda_available():
+        # A skip, not a hidden failure: without a CUDA device there is nothing to compare, the
+        # comparison itself is tested below on every machine, and the reason says what runs it.
         pytest.skip("no CUDA device: Dr.Jit finds no CUDA back end here (needs an NVIDIA GPU "
                     "and its driver); on a GPU machine this test runs with ./dev.sh test")
     cpu, gpu = render(tmp_path, "llvm_ad_rgb"), render(tmp_path, "cuda_ad_rgb")
