@@ -293,6 +293,7 @@ def _independent_map(p0, p_prior, Pinv, c_meas, W, k, iterations=60):
 def test_the_map_position_is_the_minimum_of_its_cost():
     """_map_position against Newton's method on the same cost (finite differences), from starts
     near and far (beyond its 0.25 R step cap), with weak and strong priors."""
+    from track.cosines import cosines, distances
     from track.filter import _map_position
 
     cyl = DangerCylinder(points_on_circle(radius=1.0))
@@ -301,7 +302,6 @@ def test_the_map_position_is_the_minimum_of_its_cost():
     for truth, prior_sd, start_off in (([1.6, 0.4, 2.0], 0.05, 0.02), ([1.6, 0.4, 2.0], 0.05, 0.6),
                                        ([0.5, -0.9, 1.5], 0.01, 0.3), ([-1.3, 0.2, 2.5], 0.2, 0.1)):
         truth = np.array(truth)
-        from track.cosines import cosines, distances
         c_meas = np.array(cosines(*distances(*truth, k), k)) + rng.normal(scale=1e-4, size=3)
         W = np.eye(3) / 1e-4 ** 2
         p_prior = truth + rng.normal(scale=prior_sd, size=3)
