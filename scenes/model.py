@@ -187,11 +187,11 @@ def segment_hits_box(A, B, center, half_extent) -> np.ndarray:
 
 @dataclass(frozen=True)
 class Sensor:
-    """Effects applied after rendering: Gaussian noise, motion blur by sub-frame averaging."""
+    """Effects applied after rendering (fields and defaults: :class:`scenes.schema.SensorTable`)."""
 
-    noise_sigma: float = 0.0  # standard deviation, fraction of full scale
-    blur_subframes: int = 1
-    shutter: float = 0.5  # exposure as a fraction of the frame interval, centred on the frame time
+    noise_sigma: float  # standard deviation, fraction of full scale
+    blur_subframes: int
+    shutter: float  # exposure as a fraction of the frame interval, centred on the frame time
 
 
 @dataclass(frozen=True)

@@ -196,6 +196,14 @@ BAD = [
     ("camera.K", [[500, 0, 700], [0, 500, 239.5], [0, 0, 1]], "camera.K"),
     ("sensor.shutter", 1.5, "sensor.shutter"),
     ("look.target", "centre", "look.target"),
+    ("camera.distortion", {"k9": 0.1}, "camera.distortion.k9: unknown key in camera.distortion; "
+                                       "known keys are: k1, k2, k3, p1, p2"),
+    ("trajectory.0.kind", _DELETE, "trajectory[0].kind: is missing: one of radial, graze, orbit, "
+                                   "helix, random, line"),
+    ("layout.t", [1.0, 2.0], "layout.t: = [1.0, 2.0] is not a list of 3 finite numbers"),
+    ("sensor.blur_subframes", 0, "sensor.blur_subframes: = 0 is impossible: must be >= 1"),
+    ("background.ground_albedo", [0.2, 1.5], "background.ground_albedo: = [0.2, 1.5] is "
+                                             "impossible: albedos lie in [0, 1]"),
 ]
 
 
