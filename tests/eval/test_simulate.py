@@ -13,12 +13,12 @@ import pytest  # noqa: E402
 from eval.cli import build_parser, main
 from eval.errors import EvalError
 from eval.simulate import (COSTOL, canonical_to_world, cylinder_distance, exact_bearings,
-                           grunert_nearest, grunert_positions, grunert_with_lock, lock_points,
-                           paper_frame_constants, sample_band, sample_near, simulate)
+                           grunert_nearest, grunert_positions, grunert_tracker, grunert_with_lock,
+                           lock_points, paper_frame_constants, sample_band, sample_near, simulate)
 from track import DangerCylinder
 from track.conventions import cosines_from_bearings
 from track.solvers import solve_p3p
-from track.synthetic import points_on_circle
+from track.testing import points_on_circle
 
 TRIALS = 20_000
 
@@ -173,7 +173,7 @@ def test_fast_grunert_positions_are_solve_p3ps_solutions():
     rng = np.random.default_rng(1)
     C = sample_band(rng, 300, band=0.3)
     B = exact_bearings(points, cyl.to_world(C))
-    from track.basic import basic_iteration
+    from track.tracker.basic import basic_iteration
 
     c = cosines_from_bearings(B)
     pos, ok = grunert_positions(c, cyl.canonical)
@@ -208,6 +208,54 @@ def test_grunert_with_lock_locks_exactly_on_the_cylinder():
     far = C * np.array([1.2, 1.2, 1.0])  # previous estimate beyond CLOSE: no locking
     _, locked = grunert_with_lock(cos, far, cyl.canonical)
     assert not locked.any()
+
+
+def test_tracks_grunert_with_locking_is_the_papers_with_the_lock_refined():
+    # track.baselines.SolverTracker(lock=True) against this package's Grunert with locking fed
+    # the refined lock point: the same lock decisions and points; elsewhere the same solution,
+    # track's Newton-polished, the paper's not
+    points = points_on_circle()
+    cyl = DangerCylinder(points)
+    k = cyl.canonical
+    rng = np.random.default_rng(6)
+    prev = sample_band(rng, 4000, band=0.01)
+    C = sample_near(rng, prev, 0.5, distance=(0.0, 0.02))
+    B = exact_bearings(points, canonical_to_world(cyl, C))
+    cos = cosines_from_bearings(B)
+    j = np.nonzero(np.abs(cylinder_distance(prev)) <= 0.03)[0]
+    refined = lock_points(cos[j], np.where(prev[j, 2] >= 0, 1.0, -1.0), k, refine_steps=1)
+    est, locked = grunert_with_lock(cos, prev, k, lock=(j, *refined))
+    tracked = grunert_tracker(points, canonical_to_world(cyl, prev), B)
+    assert 0 < locked.sum() < len(locked)
+    np.testing.assert_array_equal(tracked.state == "locked", locked)
+    ours = canonical_to_world(cyl, est)
+    np.testing.assert_allclose(tracked.C_world[locked], ours[locked], rtol=0, atol=1e-12)
+    err_t = np.linalg.norm(tracked.C_world - canonical_to_world(cyl, C), axis=1) / cyl.radius
+    err_p = np.linalg.norm(est - C, axis=1)
+    assert np.abs(err_t - err_p).max() < 1e-2  # an unpolished pick near a double root
+    assert np.mean(err_t) == pytest.approx(np.mean(err_p), rel=1e-6)
+
+
+def test_each_module_of_the_package_is_small_and_imports_none_that_imports_it():
+    import ast
+    from pathlib import Path
+
+    import eval.simulate
+
+    folder = Path(eval.simulate.__file__).parent
+    deps = {}
+    for path in folder.glob("*.py"):
+        assert len(path.read_text().splitlines()) <= 500, path.name
+        tree = ast.parse(path.read_text())
+        deps[path.stem] = {n.module for n in ast.walk(tree)
+                           if isinstance(n, ast.ImportFrom) and n.level == 1 and n.module}
+    assert {"sampling", "study", "tables", "figures"} <= set(deps)
+
+    def reaches(a, b, seen=()):
+        return any(d == b or (d not in seen and reaches(d, b, (*seen, d)))
+                   for d in deps.get(a, ()))
+
+    assert not [m for m in deps if reaches(m, m)]
 
 
 def test_cli_prints_the_table_and_writes_the_outputs(tmp_path, capsys):

@@ -17,9 +17,9 @@ from eval.simulate import (BAND, BASELINE, GRUNERT_MOVE, NUMBER_NAMES, PAPER_NUM
                            reading_lock_points, reading_of, readings_shown, sample_band,
                            sample_near, sample_trials, simulate, simulate_readings)
 from track import DangerCylinder
-from track._lock_generated import z_prime_fraction
+from track.tracker._lock_generated import z_prime_fraction
 from track.conventions import cosines_from_bearings
-from track.synthetic import PAPER_T, points_on_circle
+from track.testing import PAPER_T, points_on_circle
 
 TRIALS = 6000
 POINTS = points_on_circle()
