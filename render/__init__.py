@@ -9,7 +9,8 @@ a sweep's sequences, in local processes or as Ray tasks, with a manifest, retrie
 """
 
 from .errors import RenderError, RenderWarning
-from .dataset import DatasetRun, RenderJob, render_dataset, render_datasets, run_job
+from .dataset import DatasetRun, render_dataset, render_datasets
+from .job import RenderJob, run_job
 from .sequence import RenderResult, render_sequence
 from .sweep import PlannedSequence, expand_sweep, plan_scenes
 from .variant import choose_variant, set_variant

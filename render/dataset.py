@@ -1,8 +1,8 @@
 """Many sequences: each one is a self-contained :class:`RenderJob`, run by an engine.
 
-A job names its scene (preset name, TOML path, or the scene table itself), its output folder and
-its settings, and nothing else: it can be pickled and run anywhere that has the project
-installed. :func:`render_dataset` runs planned sequences (:mod:`render.sweep`) on an engine
+A job (:mod:`render.job`) names its scene, its output folder and its settings, and nothing
+else: it can be pickled and run anywhere that has the project installed. :func:`render_dataset`
+runs planned sequences (:mod:`render.sweep`) on an engine
 (:mod:`render.engines`: ``local`` processes or ``ray`` tasks), skips those complete on disk,
 resumes partial ones, retries failed ones a bounded number of times and keeps
 ``ROOT/manifest.jsonl`` (:mod:`render.manifest`) up to date. :func:`render_datasets` is the
@@ -18,41 +18,13 @@ import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
-import scenes
-
 from .errors import RenderError
 from .files import TMP_MARK, atomic_write_json, remove_stale_temporaries
+from .job import RenderJob, run_job
 from .lock import folder_lock
+from .sweep import plan_scenes
 
 INJECTED_FAILURE = "injected failure (test hook)"
-
-
-@dataclass(frozen=True)
-class RenderJob:
-    scene: str | dict
-    out_dir: str
-    frames: int | None = None
-    quality: str = "clean"
-    variant: str | None = None
-    spp: int | None = None
-    threads: int | None = None
-    source: str | None = None  # where a scene table came from (metadata.json's scene_source)
-
-
-def run_job(job: RenderJob, progress: bool = False) -> dict:
-    """Render one job (in this process); returns a JSON-able summary."""
-    from .sequence import render_sequence
-
-    scene = job.scene
-    if isinstance(scene, dict):
-        scene = scenes.load(scene)
-        if job.source:
-            scene = dataclasses.replace(scene, source=job.source)
-    r = render_sequence(scene, job.out_dir, frames=job.frames, quality=job.quality,
-                        variant=job.variant, spp=job.spp, threads=job.threads, progress=progress)
-    return {"scene": job.source or job.scene, "out_dir": str(r.out_dir), "frames": r.frames,
-            "rendered": r.rendered, "skipped": r.skipped, "variant": r.variant,
-            "seconds": round(r.seconds, 3)}
 
 
 def run_task(job: RenderJob, inject_failure: bool = False) -> dict:
@@ -70,8 +42,6 @@ def plan_jobs(scene_names, out_root, *, frames=None, quality="clean", variant=No
     """One job per scene, each into ``out_root/<scene name>`` (made unique); scenes are loaded
     here first so that a bad one fails before anything renders (see
     :func:`render.sweep.plan_scenes`, which this is the jobs of)."""
-    from .sweep import plan_scenes
-
     threads = max(1, (os.cpu_count() or 1) // max(1, jobs)) if jobs > 1 else None
     return [p.job for p in plan_scenes(scene_names, out_root, frames=frames, quality=quality,
                                        variant=variant, spp=spp, threads=threads)]
@@ -295,8 +265,6 @@ def render_datasets(scene_names, out_root, *, jobs: int = 1, frames=None, qualit
     Writes ``out_root/datasets.json`` listing the sequences. Raises :class:`RenderError` after
     all jobs ran if any failed, naming each failed scene and its error.
     """
-    from .sweep import plan_scenes
-
     if jobs is not None and jobs < 1:
         raise RenderError(f"--jobs must be >= 1, got {jobs}")
     planned = plan_scenes(scene_names, out_root, frames=frames, quality=quality,

@@ -37,8 +37,8 @@ from pathlib import Path
 
 import scenes
 
-from .dataset import RenderJob
 from .errors import RenderError
+from .job import RenderJob
 from .mitsuba_scene import QUALITIES
 from .sequence import render_fingerprint
 
