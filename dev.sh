@@ -82,8 +82,8 @@ ensure_venv() {
     say "installing the project and its dependencies into $VENV"
     "$VENV/bin/python" -m pip install -q --upgrade pip >/dev/null
     "$VENV/bin/python" -m pip install -q -e '.[dev]'
-    say "compiling the Gao & Chen kernel (numba caches it in track/__pycache__)"
-    "$VENV/bin/python" -c 'from track.gao_chen_kernel import warm_up; warm_up()'
+    say "compiling the Gao & Chen kernel (numba caches it in track/solvers/__pycache__)"
+    "$VENV/bin/python" -c 'from track.solvers.front import warm_up; warm_up()'
     echo "$want" >"$stamp"
 }
 

@@ -13,7 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from track import DangerCylinder, RieckTracker, TrackerConfig
-from track.synthetic import bearings, look_at, points_on_circle
+from track.testing import bearings, look_at, points_on_circle
 
 METHODS = {
     "rieck": TrackerConfig(),

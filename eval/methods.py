@@ -13,7 +13,7 @@ import inspect
 from typing import Callable
 
 from track import RieckTracker, TrackerConfig
-from track.filter import FilterConfig, FilterTracker, MeasurementModel
+from track.tracker.filter import FilterConfig, FilterTracker, MeasurementModel
 
 from .errors import EvalError
 
@@ -51,10 +51,10 @@ def _solver_methods() -> dict[str, Callable]:
     previous estimate (the paper's rule: the nearest is always taken), ``<solver>+cv`` the one
     nearest a constant-velocity prediction; each also with ``+hold``, which keeps the previous
     position for a frame whose nearest solution is farther than
-    :data:`track.select.MAX_JUMP` (0.25 R) from the reference instead of jumping to it (such a
+    :data:`track.baselines.MAX_JUMP` (0.25 R) from the reference instead of jumping to it (such a
     frame counts as lost). And ``grunert-lock``, Grunert with section 5.4's locking onto the
     cylinder."""
-    from track.select import MAX_JUMP, SolverTracker
+    from track.baselines import MAX_JUMP, SolverTracker
     from track.solvers import METHODS
 
     def factory(method, selection="nearest-previous", lock=False, max_jump=None):

@@ -62,7 +62,7 @@ def rotation_error_deg(R_a, R_b) -> np.ndarray:
 def frame_solutions(gt, points_world) -> tuple[list[np.ndarray], np.ndarray]:
     """Per frame: the (S, 3) centres of all solutions from exact bearings, and the true index."""
     from track.solvers import solve_p3p
-    from track.synthetic import bearings
+    from track.testing import bearings
 
     B = bearings(points_world, gt.C_world, gt.R_world_cam)
     batch = solve_p3p(B, np.broadcast_to(points_world, B.shape), method="gao-chen")

@@ -225,7 +225,7 @@ def _coverage(share) -> str:
 
 def _method_notes(names) -> list[str]:
     """A legend for the coverage column and for the methods' suffixes, for those present."""
-    from track.select import MAX_JUMP
+    from track.baselines import MAX_JUMP
     from track.solvers import METHODS
 
     notes = [f"The 95 % covariance coverage is the share of the frames a method answered with a "

@@ -121,7 +121,7 @@ def initial_centre(frame: FrameInput, k: int, init: str, camera, tags, gt) -> np
     # On the danger cylinder noise can make the true (double) solution complex: the nearest
     # one left is then another branch, far from the tag's pose, which is the better start.
     from track.cylinder import circumcircle
-    from track.select import MAX_JUMP
+    from track.baselines import MAX_JUMP
 
     if np.linalg.norm(best - guess) > MAX_JUMP * circumcircle(tags.points_world)[1]:
         return guess

@@ -24,15 +24,15 @@ PACKAGES = ("scenes", "render", "detect", "track", "eval")
 
 #: Each mutated module and the tests that are meant to check it.
 MODULES = {
-    "track/lock.py": ["tests/track/test_lock.py"],
-    "track/exit.py": ["tests/track/test_exit.py"],
-    "track/basic.py": ["tests/track/test_basic.py"],
+    "track/tracker/lock.py": ["tests/track/test_lock.py"],
+    "track/tracker/exit.py": ["tests/track/test_exit.py"],
+    "track/tracker/basic.py": ["tests/track/test_basic.py"],
     "track/cosines.py": ["tests/track/test_cosines.py", "tests/track/test_basic.py",
                          "tests/track/test_theorem.py"],
     "track/cylinder.py": ["tests/track/test_cylinder.py"],
-    "track/motion.py": ["tests/track/test_filter.py"],
-    "track/filter.py": ["tests/track/test_filter.py"],
-    "track/smoother.py": ["tests/track/test_filter.py", "tests/eval/test_smoothing.py"],
+    "track/tracker/motion.py": ["tests/track/test_filter.py"],
+    "track/tracker/filter.py": ["tests/track/test_filter.py"],
+    "track/tracker/smoother.py": ["tests/track/test_filter.py", "tests/eval/test_smoothing.py"],
     "eval/metrics.py": ["tests/eval/test_metrics.py", "tests/eval/test_covariance.py"],
     "detect/bearings.py": ["tests/detect/test_bearings.py", "tests/detect/test_geometry.py"],
 }

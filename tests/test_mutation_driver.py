@@ -13,7 +13,7 @@ def test_unknown_modules_and_bad_jobs_are_refused_naming_the_choices(capsys):
         mutation.main(["track/nope.py"])
     assert e.value.code == 2
     err = capsys.readouterr().err
-    assert "unknown module(s) track/nope.py; choose from track/lock.py" in err
+    assert "unknown module(s) track/nope.py; choose from track/tracker/lock.py" in err
     with pytest.raises(SystemExit) as e:
         mutation.main(["--jobs", "0"])
     assert e.value.code == 2 and "--jobs must be at least 1, got 0" in capsys.readouterr().err
@@ -26,19 +26,21 @@ def test_every_module_and_its_tests_exist():
 
 
 def test_the_copy_configures_mutmut_for_one_module(tmp_path):
-    work = tmp_path / "track.exit"
-    mutation.prepare("track/exit.py", work)
+    work = tmp_path / "track.tracker.exit"
+    mutation.prepare("track/tracker/exit.py", work)
     config = tomllib.loads((work / "pyproject.toml").read_text())["tool"]["mutmut"]
-    assert config["only_mutate"] == ["track/exit.py"]
-    assert config["pytest_add_cli_args_test_selection"] == mutation.MODULES["track/exit.py"]
+    assert config["only_mutate"] == ["track/tracker/exit.py"]
+    assert config["pytest_add_cli_args_test_selection"] == \
+        mutation.MODULES["track/tracker/exit.py"]
     assert set(config["source_paths"]) == set(mutation.PACKAGES)
-    assert (work / "track" / "exit.py").read_text() == (mutation.ROOT / "track/exit.py").read_text()
+    module = "track/tracker/exit.py"
+    assert (work / module).read_text() == (mutation.ROOT / module).read_text()
     assert (work / "tests" / "track" / "test_exit.py").is_file()
     assert not list(work.rglob("__pycache__"))
 
 
 def test_the_table_gives_the_share_killed():
-    rows = {"track/exit.py": {"total": 200, "killed": 170, "survived": 30, "no_tests": 0,
-                              "timeout": 0, "seconds": 12.0}}
+    rows = {"track/tracker/exit.py": {"total": 200, "killed": 170, "survived": 30, "no_tests": 0,
+                                      "timeout": 0, "seconds": 12.0}}
     line = mutation.format_table(rows).splitlines()[-1].split()
-    assert line == ["track/exit.py", "200", "170", "30", "0", "0", "85.0%", "12s"]
+    assert line == ["track/tracker/exit.py", "200", "170", "30", "0", "0", "85.0%", "12s"]

@@ -15,8 +15,8 @@ locking onto the danger cylinder under the same nearness conditions" as the iter
   follow that branch, the guarded one holds its pose until the true solution is back;
 * ``lock=True`` (section 5.4's altered version): while the previous estimate lies within
   CLOSE of the cylinder (|1 - sqrt(x^2 + y^2)| <= CLOSE in the canonical frame), run
-  lock-onto-cylinder (Appendix C, :func:`track.lock.lock_onto_cylinder`); if its cosines match
-  the measured ones ((c'_1 - c^_1)^2 + ... <= COSTOL) the estimate is that point on the
+  lock-onto-cylinder (Appendix C, :func:`track.tracker.lock.lock_onto_cylinder`); if its cosines
+  match the measured ones ((c'_1 - c^_1)^2 + ... <= COSTOL) the estimate is that point on the
   cylinder (state "locked"), otherwise the solver's selection (event "lock-rejected").
   ``exit_distance`` (default 0.045 R, as :class:`track.TrackerConfig`; None for the paper's
   COSTOL test alone) also refuses the lock when the selected algebraic solution lies farther
@@ -38,13 +38,13 @@ from .conventions import check_control_points, cosines_from_bearings, screen_bea
 from .cylinder import DangerCylinder
 from .errors import TrackError
 from .estimate import BAD_BEARINGS, LOCKED, UNLOCKED, Estimate
-from .lock import lock_onto_cylinder
-from .orientation import rotation_from_bearings
-from .paper import CLOSE, COSTOL
 from .solvers import METHODS, solve_p3p
+from .tracker.lock import lock_onto_cylinder
+from .tracker.orientation import rotation_from_bearings
+from .tracker.paper import CLOSE, COSTOL
 
 SELECTIONS = ("nearest-previous", "constant-velocity")
-# CLOSE and COSTOL, section 5.3's values, come from track.paper (still importable from here).
+# CLOSE and COSTOL, section 5.3's values, come from track.tracker.paper.
 #: A lock is refused when the selected solution is farther than this (in R) from the cylinder.
 EXIT_DISTANCE = 0.045
 #: The guard of the ``+hold`` methods: a solution farther than this (in R) from the reference

@@ -55,7 +55,7 @@ import numpy as np
 
 from eval.metrics import CHI2_3DOF_95
 from track import DangerCylinder
-from track.synthetic import bearings, look_at
+from track.testing import bearings, look_at
 
 #: The motions, in table order.
 MOTIONS = ("along-arc", "weave", "random-walk", "rest-leave", "radial-slow", "along-axis",

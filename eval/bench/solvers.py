@@ -3,9 +3,9 @@
     python -m eval.bench.solvers                  # 100,000 PoseLib-style problems
     python -m eval.bench.solvers --n 10000 --degenerate 500
 
-First table: PoseLib's benchmark problems (:func:`eval.bench.problems.poselib_problems`).
+First table: PoseLib's benchmark problems (:func:`track.testing.poselib_problems`).
 Gao & Chen runs batched (one call for all N) compiled, as ``solve_p3p`` runs it
-(:mod:`track.gao_chen_kernel`), and for reference through its numpy implementation (the rows
+(:mod:`track.solvers.gao_chen_kernel`), and for reference through its numpy implementation (the rows
 the kernel flags, none of these problems today, take that path in the compiled call too);
 Grunert runs batched in numpy; both also run per problem from Python. ``poselib.p3p`` and
 ``cv2.solveP3P`` (P3P, AP3P) are called once per problem. Time per problem is the median of
@@ -25,10 +25,12 @@ import time
 
 import numpy as np
 
-from eval.bench.problems import DEGENERATE_FAMILIES, danger_cylinder_problems, \
+from track.testing import DEGENERATE_FAMILIES, danger_cylinder_problems, \
     degenerate_problems, ground_truth_found, poselib_problems
-from track.gao_chen_kernel import solve_batch
-from track.solvers import _solve, check_problem, solve_p3p
+from track.solvers import solve_p3p
+from track.solvers.checks import check_problem
+from track.solvers.front import _solve
+from track.solvers.gao_chen_kernel import solve_batch
 
 ALGEBRAIC = ("gao-chen", "grunert")
 PEERS = ("poselib", "opencv-p3p", "opencv-ap3p")

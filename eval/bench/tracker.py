@@ -26,7 +26,7 @@ import time
 import numpy as np
 
 from track import DangerCylinder, RieckTracker, TrackerConfig
-from track.synthetic import bearings, crossing_final_error, look_at, points_on_circle
+from track.testing import bearings, crossing_final_error, look_at, points_on_circle
 
 
 def _frames(cyl, rng, n, distance_range):
@@ -140,7 +140,7 @@ def time_per_frame(points, n_frames, rng):
 def time_filter(points, n_frames, rng):
     """The filter (method ``rieck``) per frame from Python: tracking far from the cylinder and
     on it, beside the rule-based tracker's steps in the table above."""
-    from track.filter import FilterConfig, FilterTracker, MeasurementModel
+    from track.tracker.filter import FilterConfig, FilterTracker, MeasurementModel
 
     cyl = DangerCylinder(points)
     cfg = FilterConfig(measurement=MeasurementModel(bearing_noise_rad=1e-5))
@@ -161,7 +161,7 @@ def time_filter(points, n_frames, rng):
 
 
 def time_filter_batch(points, n, rng, repeats=3):
-    from track.filter import FilterConfig, FilterTracker, MeasurementModel
+    from track.tracker.filter import FilterConfig, FilterTracker, MeasurementModel
 
     cyl = DangerCylinder(points)
     C, R = _frames(cyl, rng, n, (0.0, 1.0))

@@ -157,7 +157,7 @@ def test_random_layout_chords_and_plane():
 def test_noisy_bearings_are_unit_and_perturbed_by_sigma():
     P = M.random_layout(np.random.default_rng(0))
     C = np.array([[0.3, 0.2, 3.0]] * 2000)
-    from track.synthetic import bearings, look_at
+    from track.testing import bearings, look_at
     R = look_at(C, P.mean(axis=0))
     B = M.noisy_bearings(P, C, R, 1e-3, np.random.default_rng(1))
     np.testing.assert_allclose(np.linalg.norm(B, axis=-1), 1.0, atol=1e-12)

@@ -12,7 +12,7 @@ from eval.metrics import GHOST_MIN_FRAMES, SAME_SOLUTION_R, evaluate, method_err
 from eval.sequence import read_control_tags, read_groundtruth
 from eval.tracking import read_estimates, write_estimates
 from track import DangerCylinder, solve_p3p
-from track.synthetic import bearings
+from track.testing import bearings
 
 
 def _ghost_run(gt, points, frames):

@@ -5,7 +5,7 @@ import pytest
 
 from eval.errors import EvalError
 from eval.methods import builtin_methods, make_tracker
-from track.synthetic import bearings, look_at, points_on_circle
+from track.testing import bearings, look_at, points_on_circle
 
 
 def test_every_solver_comes_in_four_flavours():

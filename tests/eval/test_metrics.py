@@ -9,7 +9,7 @@ from eval.errors import EvalError
 from eval.metrics import MethodErrors, weak_direction_split
 from track import DangerCylinder
 from track.cosines import weak_direction
-from track.synthetic import points_on_circle
+from track.testing import points_on_circle
 
 
 def _errors(C_est, C_gt):
@@ -202,7 +202,7 @@ def test_a_run_on_the_ghost_is_one_event():
 def test_the_frames_solutions_hold_the_true_pose():
     from eval.metrics import frame_solutions
     from eval.sequence import GroundTruth
-    from track.synthetic import look_at
+    from track.testing import look_at
 
     P = points_on_circle(radius=2.0)
     cyl = DangerCylinder(P)

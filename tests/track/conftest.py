@@ -2,7 +2,7 @@ import numpy as np
 import pytest
 
 from track import DangerCylinder
-from track.synthetic import points_on_circle
+from track.testing import points_on_circle
 
 
 def triangle_with_min_angle(rng, min_angle_deg=15.0):

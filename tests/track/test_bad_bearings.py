@@ -6,8 +6,8 @@ import pytest
 
 from track import DangerCylinder, FilterTracker, RieckTracker, TrackError
 from track.estimate import BAD_BEARINGS, describe_flags
-from track.select import SolverTracker
-from track.synthetic import bearings, look_at, points_on_circle
+from track.baselines import SolverTracker
+from track.testing import bearings, look_at, points_on_circle
 
 PAPER = points_on_circle(radius=1.0)
 BAD = [np.full((3, 3), np.nan), np.eye(3) * 2, np.array([[1, 0, 0], [0, 1, 0], [0, 0, 1.1]]),

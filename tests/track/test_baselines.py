@@ -6,8 +6,8 @@ import pytest
 
 from track import DangerCylinder, TrackError
 from track.estimate import describe_flags
-from track.select import SolverTracker, select_nearest
-from track.synthetic import bearings, points_on_circle, straight_crossing
+from track.baselines import SolverTracker, select_nearest
+from track.testing import bearings, points_on_circle, straight_crossing
 
 
 def crossing_errors(tracker_factory, n, speed=0.05, seed=0, batch=False):
@@ -140,8 +140,8 @@ def test_a_frame_without_a_nearby_solution_coasts_instead_of_jumping():
     tracker keeps its position rather than jump to a far branch and follow it."""
     import numpy as np
 
-    from track.select import SolverTracker
-    from track.synthetic import bearings, look_at, points_on_circle
+    from track.baselines import SolverTracker
+    from track.testing import bearings, look_at, points_on_circle
 
     P = points_on_circle(radius=1.0)
     C = np.array([0.3, 1.8, 2.5])

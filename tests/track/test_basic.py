@@ -2,7 +2,7 @@
 
 import numpy as np
 
-from track.basic import basic_iteration, newton_delta
+from track.tracker.basic import basic_iteration, newton_delta
 from track.cosines import cosines, distances, jacobian, jacobian_scalar, position_from_distances
 from track.cylinder import DangerCylinder
 

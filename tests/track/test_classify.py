@@ -3,9 +3,9 @@ of distinct positive solutions."""
 
 import numpy as np
 
-from eval.bench.problems import bearings_with_cosines
+from track.testing import bearings_with_cosines
 from track import solve_p3p
-from track.classify import count_equilateral, count_equilateral_as_listed, count_isosceles, \
+from track.solvers.classify import count_equilateral, count_equilateral_as_listed, count_isosceles, \
     theorem4
 
 

@@ -118,7 +118,7 @@ def test_canonical_round_trip_and_distance_for_any_triangle(pts, cam):
 
 def test_the_papers_frame_can_be_chosen():
     from track import RieckTracker, TrackerConfig
-    from track.synthetic import PAPER_T, bearings, look_at, points_on_circle
+    from track.testing import PAPER_T, bearings, look_at, points_on_circle
 
     P = points_on_circle(radius=2.0)
     default = DangerCylinder(P)

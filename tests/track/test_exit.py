@@ -6,9 +6,9 @@ import numpy as np
 
 from track.cosines import cosines, distances
 from track.cylinder import DangerCylinder
-from track.exit import exit_cylinder, exit_points
-from track.lock import lock_onto_cylinder
-from track.synthetic import points_on_circle
+from track.tracker.exit import exit_cylinder, exit_points
+from track.tracker.lock import lock_onto_cylinder
+from track.testing import points_on_circle
 
 from .conftest import triangle_with_min_angle
 
@@ -101,8 +101,8 @@ def test_below_the_plane_the_candidates_are_the_mirror_images():
 def test_refine_steps_are_basic_iteration_steps_from_the_candidates():
     """refine_steps = 0 gives exit_points' candidates; n gives n basic-iteration steps (capped
     by polish's max_step when one is given)."""
-    from track.basic import basic_iteration
-    from track.exit import polish
+    from track.tracker.basic import basic_iteration
+    from track.tracker.exit import polish
 
     rng = np.random.default_rng(8)
     k = DangerCylinder(points_on_circle()).canonical
@@ -128,7 +128,7 @@ def test_the_candidates_fit_the_cosines_to_third_order():
     """The expansion is exact through second order (the Q(dr) term of J w' = Delta c - Q(dr)/2),
     so the cosine residual at the unpolished candidates falls like delta^3 as the camera nears
     the cylinder; without the second-order term it falls like delta^2."""
-    from track.exit import exit_candidates
+    from track.tracker.exit import exit_candidates
 
     rng = np.random.default_rng(9)
     for layout in (points_on_circle(), triangle_with_min_angle(rng, 25)):
@@ -148,8 +148,8 @@ def test_the_candidates_fit_the_cosines_to_third_order():
 def test_where_the_nearby_solutions_are_complex_the_two_candidates_are_one():
     """kappa < 0 (the cosines moved away from any real pair of solutions) is returned as 0, and
     the two candidates coincide; polish defaults to one paper step (JCLIP 1e-50)."""
-    from track.basic import basic_iteration
-    from track.exit import exit_candidates, polish
+    from track.tracker.basic import basic_iteration
+    from track.tracker.exit import exit_candidates, polish
 
     rng = np.random.default_rng(10)
     k = DangerCylinder(points_on_circle()).canonical

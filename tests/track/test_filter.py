@@ -4,13 +4,13 @@ import numpy as np
 import pytest
 
 from track import DangerCylinder, TrackError
-from track.basic import basic_iteration
+from track.tracker.basic import basic_iteration
 from track.conventions import cosines_from_bearings
-from track.filter import (Branches, FilterConfig, FilterTracker, MeasurementModel, Start,
-                          cosine_covariance, cosines_and_jacobian)
-from track.motion import ConstantVelocity
-from track.smoother import rts_smooth
-from track.synthetic import bearings, look_at, points_on_circle
+from track.tracker.filter import (Branches, FilterConfig, FilterTracker, MeasurementModel, Start,
+                                  cosine_covariance, cosines_and_jacobian)
+from track.tracker.motion import ConstantVelocity
+from track.tracker.smoother import rts_smooth
+from track.testing import bearings, look_at, points_on_circle
 
 
 def _noisy(rng, B, sigma):
@@ -141,7 +141,7 @@ def test_a_camera_crossing_at_constant_speed_leaves_the_cylinder_the_way_it_move
 
 
 def test_a_profile_with_two_modes_splits_at_the_dip_between_them():
-    from track.filter import _modes
+    from track.tracker.filter import _modes
 
     a = np.linspace(-1, 1, 41)
     two = np.exp(-0.5 * ((a - 0.5) / 0.1) ** 2) + 0.6 * np.exp(-0.5 * ((a + 0.4) / 0.1) ** 2)
@@ -294,7 +294,7 @@ def test_the_map_position_is_the_minimum_of_its_cost():
     """_map_position against Newton's method on the same cost (finite differences), from starts
     near and far (beyond its 0.25 R step cap), with weak and strong priors."""
     from track.cosines import cosines, distances
-    from track.filter import _map_position
+    from track.tracker.filter import _map_position
 
     cyl = DangerCylinder(points_on_circle(radius=1.0))
     k = cyl.canonical
@@ -384,7 +384,7 @@ def test_the_profile_along_the_weak_direction_follows_the_valley_of_the_cost():
     only across u, the cost falls from the straight line to the valley, and the density is
     exp(-(f - min f) / 2) of the cost recomputed at the valley points."""
     from track.cosines import cosines, distances
-    from track.filter import _profile_along_weak
+    from track.tracker.filter import _profile_along_weak
 
     cyl = DangerCylinder(points_on_circle(radius=1.0))
     k = cyl.canonical
@@ -421,7 +421,7 @@ def test_the_weak_posterior_splits_a_two_valley_hypothesis_and_keeps_its_weight(
     of the profile's valley points (one piece per mode of the profile), each piece weighted by its
     share of the profile's mass, so the pieces of one hypothesis keep its total weight."""
     from track.cosines import cosines, distances
-    from track.filter import _modes, _profile_along_weak, cosine_covariance
+    from track.tracker.filter import _modes, _profile_along_weak, cosine_covariance
 
     P = points_on_circle(radius=1.0)
     trk = FilterTracker(P)
@@ -476,7 +476,7 @@ def test_the_evidence_is_the_gaussian_likelihood_of_the_frame_where_the_model_is
     """Far from the cylinder, with a tight prior, the update's log evidence is
     log N(c^; c(m), H P H^T + S_c) (without its 1.5 log 2 pi), as for a linear model."""
     from track.cosines import cosines, distances
-    from track.filter import _map_position, cosine_covariance
+    from track.tracker.filter import _map_position, cosine_covariance
 
     P = points_on_circle(radius=1.0)
     trk = FilterTracker(P)
@@ -507,7 +507,7 @@ def test_the_manoeuvre_mixture_weighs_both_models_by_their_prior_probability():
     import math
 
     from track.cosines import cosines, distances
-    from track.filter import MANOEUVRE_TEST, _map_position, cosine_covariance
+    from track.tracker.filter import MANOEUVRE_TEST, _map_position, cosine_covariance
 
     P = points_on_circle(radius=1.0)
     pi = 0.02
@@ -619,7 +619,7 @@ def test_the_filter_noise_comes_from_the_detector_through_k_unless_given():
     assert FilterTracker(points_on_circle(), FilterConfig(measurement=m), camera=cam).sigma_rad \
         == pytest.approx(0.26 / np.sqrt(2) / 520.0)
     assert MeasurementModel(bearing_noise_rad=3e-5).sigma_rad(cam) == 3e-5
-    from track.filter import DEFAULT_BEARING_NOISE_RAD
+    from track.tracker.filter import DEFAULT_BEARING_NOISE_RAD
     assert m.sigma_rad() == DEFAULT_BEARING_NOISE_RAD
 
 
@@ -628,7 +628,7 @@ def test_each_estimate_field_says_where_the_track_is():
     "coast" on a frame in the points' plane (with the IN_PLANE flag); the covariance is that of
     the significant hypotheses about the best one, in world units."""
     from track.estimate import IN_PLANE
-    from track.filter import SIGNIFICANT
+    from track.tracker.filter import SIGNIFICANT
 
     P = points_on_circle(radius=2.0)
     cyl = DangerCylinder(P)

@@ -1,5 +1,5 @@
-"""The compiled Gao & Chen (track/gao_chen_kernel.py) against the numpy path it replaces: the
-same solutions (as sets, to round-off), the same double-root flags, on random, degenerate and
+"""The compiled Gao & Chen (track/solvers/gao_chen_kernel.py) against the numpy path it replaces:
+the same solutions (as sets, to round-off), the same double-root flags, on random, degenerate and
 danger-cylinder problems; each path finds the known true pose there on its own; the rows it
 leaves to numpy are rare; the input screen of check_problem changes no error.
 
@@ -13,11 +13,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from eval.bench.problems import DEGENERATE_FAMILIES, danger_cylinder_problems, \
+from track.testing import DEGENERATE_FAMILIES, danger_cylinder_problems, \
     degenerate_problems, ground_truth_found, poselib_problems
 from track import TrackError, solve_p3p
-from track.gao_chen_kernel import solve_batch
-from track.solvers import _solve, check_problem
+from track.solvers.gao_chen_kernel import solve_batch
+from track.solvers.checks import check_problem
+from track.solvers.front import _solve
 
 from ..stats import fewest_events, most_events
 
@@ -67,7 +68,7 @@ def assert_well_formed(sol):
 ULP_SENSITIVE = 1 / 20_000
 
 #: The rate at which a solver may miss the true pose of a random or degenerate problem (PoseLib's
-#: criterion, eval.bench.problems.ground_truth_found); Lambda Twist misses about 1 in 10^6.
+#: criterion, track.testing.ground_truth_found); Lambda Twist misses about 1 in 10^6.
 MISS_RATE = 1e-4
 
 
@@ -131,8 +132,8 @@ def test_danger_cylinder_problems_match_the_numpy_path_statistically(offset, dif
     # ``differ``: the rate at which the solutions themselves differ to 1e-9 between the paths
     # off the cylinder, measured on seeds 101-103 (1200 problems per offset: 80 and 3).
     # Next to the cylinder both paths polish the solutions against the inputs as given
-    # (track.precise): they agree to 1e-9 where the solutions are resolved. On the cylinder the
-    # repeated root is split by the inputs' own rounding (into two real roots or a complex
+    # (track.solvers.precise): they agree to 1e-9 where the solutions are resolved. On the cylinder
+    # the repeated root is split by the inputs' own rounding (into two real roots or a complex
     # pair, known to about 1e-8, a stalled candidate between them) and the paths round
     # differently: the numpy path's own answer changes to 1e-9 on 88 % (offset 0), 27 % (1e-6)
     # and 0.5 % (1e-3) of these problems when one bearing moves by one unit in the last place,
@@ -191,27 +192,29 @@ def test_large_batches_report_bad_rows_as_before(bad, match):
 
 
 def test_the_kernel_reads_each_tolerance_where_it_expects_it():
-    import track.gao_chen as gc
-    import track.gao_chen_kernel as k
-    import track.solvers as sv
+    import track.solvers.finish as fin
+    import track.solvers.gao_chen as gc
+    import track.solvers.gao_chen_kernel as k
+    import track.solvers.refine as rf
+    import track.solvers.roots as rt
     t = k._tolerances()
     expected = {
-        k._ACCEPT: sv.ACCEPT_TOL, k._DEDUP: sv.DEDUP_TOL, k._SLOW_LO: sv.SLOW_RESIDUAL[0],
-        k._SLOW_HI: sv.SLOW_RESIDUAL[1], k._PREFILTER: sv.PREFILTER,
-        k._FERRARI: sv.FERRARI_CHECK, k._ROUNDOFF: sv.ROUNDOFF, k._QUAD: sv.QUAD_TOL,
-        k._COMPANION_REAL: sv.COMPANION_REAL, k._TINY: sv.TINY,
+        k._ACCEPT: fin.ACCEPT_TOL, k._DEDUP: fin.DEDUP_TOL, k._SLOW_LO: fin.SLOW_RESIDUAL[0],
+        k._SLOW_HI: fin.SLOW_RESIDUAL[1], k._PREFILTER: fin.PREFILTER,
+        k._FERRARI: rt.FERRARI_CHECK, k._ROUNDOFF: rf.ROUNDOFF, k._QUAD: rt.QUAD_TOL,
+        k._COMPANION_REAL: rt.COMPANION_REAL, k._TINY: rt.TINY,
         k._DEGENERATE: gc.DEGENERATE_TOL, k._ILL: gc.ILL_CONDITIONED,
         k._NEAR_REAL: gc.NEAR_REAL, k._NEAR_REAL_SMALL: gc.NEAR_REAL_SMALL_I1,
         k._SMALL_I1: gc.SMALL_I1, k._CLUSTER: gc.CLUSTER, k._CONDITION: gc.CONDITION_TOL,
-        k._SLACK: gc.NEGATIVE_SLACK, k._NEAR_SINGULAR: sv.NEAR_SINGULAR,
-        k._POLISH_TOL: sv.POLISH_TOL, k._PRECISE_DEDUP: sv.PRECISE_DEDUP_TOL,
+        k._SLACK: gc.NEGATIVE_SLACK, k._NEAR_SINGULAR: rf.NEAR_SINGULAR,
+        k._POLISH_TOL: rf.POLISH_TOL, k._PRECISE_DEDUP: fin.PRECISE_DEDUP_TOL,
     }
     assert len(t) == len(expected)
     assert all(t[i] == v for i, v in expected.items())
 
 
 def test_flagged_rows_take_the_numpy_path(monkeypatch):
-    import track.gao_chen_kernel as k
+    import track.solvers.gao_chen_kernel as k
     real = k.solve_batch
 
     def flag_every_seventh(B, P, refine=True):
@@ -233,7 +236,7 @@ def test_flagged_rows_take_the_numpy_path(monkeypatch):
 
 
 def test_the_disk_cache_is_dropped_when_a_compiled_source_changes(tmp_path):
-    from track.gao_chen_kernel import COMPILED_SOURCES, drop_stale_cache
+    from track.solvers.gao_chen_kernel import COMPILED_SOURCES, drop_stale_cache
 
     src, cache = tmp_path / "src", tmp_path / "cache"
     src.mkdir()

@@ -7,11 +7,11 @@ import sys
 import numpy as np
 import pytest
 
-from track import _lock_generated
+from track.tracker import _lock_generated
 from track.cosines import cosines, distances
 from track.cylinder import DangerCylinder
-from track.lock import (_polish_on_cylinder, follow_on_cylinder, lock_onto_cylinder,
-                        refine_on_cylinder)
+from track.tracker.lock import (_polish_on_cylinder, follow_on_cylinder, lock_onto_cylinder,
+                                refine_on_cylinder)
 from track.theorem import corollary3_gh, mu_nu
 
 from .conftest import triangle_with_min_angle

@@ -2,8 +2,8 @@
 
 import numpy as np
 
-from track.orientation import rotation_from_bearings, rotation_from_bearings_scalar
-from track.synthetic import bearings, points_on_circle, random_rotation
+from track.tracker.orientation import rotation_from_bearings, rotation_from_bearings_scalar
+from track.testing import bearings, points_on_circle, random_rotation
 
 
 def kabsch(B, U):

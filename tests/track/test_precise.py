@@ -1,4 +1,4 @@
-"""track.precise: the double-double arithmetic of the polish next to a repeated root, exact
+"""track.solvers.precise: the double-double arithmetic of the polish next to a repeated root, exact
 against rational arithmetic, and the same bits in the compiled kernel as in numpy."""
 
 from fractions import Fraction
@@ -6,7 +6,7 @@ from fractions import Fraction
 import numpy as np
 import pytest
 
-from track import precise as pc
+from track.solvers import precise as pc
 
 
 def _exact(h, l):
@@ -55,14 +55,14 @@ def test_cosines_squared_distances_and_residuals_to_about_32_digits():
 
 
 def test_the_kernel_computes_the_same_bits():
-    import track.gao_chen_kernel as k
+    import track.solvers.gao_chen_kernel as k
 
     rng = np.random.default_rng(2)
     B = rng.normal(size=(20, 3, 3))
     B /= np.linalg.norm(B, axis=-1, keepdims=True)
     P = rng.normal(size=(20, 3, 3))
     scale = rng.uniform(0.5, 2, 20)
-    from track.solvers import precise_parameters
+    from track.solvers.refine import precise_parameters
 
     numpy_ = np.array(precise_parameters(B, P, scale)).T
     x = rng.uniform(0.5, 3, (20, 3))
@@ -82,8 +82,10 @@ def test_the_polish_converges_to_the_root_of_the_inputs_where_double_precision_c
     # about 1e-6 apart, and the rounding of p, q, r, a^2, b^2, c^2 alone moves them by 1e-9 ..
     # 1e-5 (median 2e-9 and one problem in four further than 1e-8, without the polish).
     # Polished, the solution agrees with the truth to the inputs' own rounding.
-    from eval.bench.problems import danger_cylinder_problems
-    from track.solvers import _solve, check_problem, sides_of
+    from track.testing import danger_cylinder_problems
+    from track.solvers.checks import check_problem
+    from track.solvers.front import _solve
+    from track.solvers.problem import sides_of
 
     prob = danger_cylinder_problems(40, seed=5, offset=1e-6)
     B, P, _ = check_problem(prob.bearings, prob.points_world)

@@ -8,9 +8,9 @@ import pytest
 from track import DangerCylinder, RieckTracker, TrackerConfig, TrackError
 from track.cosines import cosines, distances
 from track.estimate import IN_PLANE
-from track.lock import follow_on_cylinder
-from track.synthetic import (bearings, crossing_final_error, look_at, points_on_circle,
-                             random_rotation, straight_crossing)
+from track.tracker.lock import follow_on_cylinder
+from track.testing import (bearings, crossing_final_error, look_at, points_on_circle,
+                           random_rotation, straight_crossing)
 
 from .conftest import triangle_with_min_angle
 

@@ -7,7 +7,7 @@ import pytest
 
 from eval.methods import builtin_methods, make_tracker
 from track import DangerCylinder
-from track.synthetic import bearings, look_at, points_on_circle
+from track.testing import bearings, look_at, points_on_circle
 
 
 def _track(name, scale):

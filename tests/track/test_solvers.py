@@ -4,13 +4,17 @@ path against the scalar path, repeated roots on the danger cylinder, and bad inp
 import numpy as np
 import pytest
 
-from eval.bench.problems import danger_cylinder_problems, ground_truth_found, poselib_problems
+import track.solvers.finish as fin
+import track.solvers.solutions as sol
 from track import Pose, TrackError, solve_p3p
-from track.grunert import grunert_quartic
-import track.solvers as sv
-from track.solvers import DEDUP_TOL, Problem, _solve, check_problem, \
-    real_quartic_roots, sides_of
 from track.conventions import cosines_from_bearings
+from track.solvers.checks import check_problem
+from track.solvers.finish import DEDUP_TOL
+from track.solvers.front import _solve
+from track.solvers.grunert import grunert_quartic
+from track.solvers.problem import Problem, sides_of
+from track.solvers.roots import real_quartic_roots
+from track.testing import danger_cylinder_problems, ground_truth_found, poselib_problems
 
 from ..stats import fewest_events, most_events
 
@@ -118,11 +122,12 @@ def _crowded(prob, compiled, slots=8):
     B, P, _ = check_problem(prob.bearings, prob.points_world)
     with np.errstate(all="ignore"):
         four = _solve("gao-chen", B, P, True, compiled=compiled)
-        sv.MAX_SOLUTIONS = slots
+        # the back end (finish) and the kernel's outputs (solutions) read the slot count
+        fin.MAX_SOLUTIONS = sol.MAX_SOLUTIONS = slots
         try:
             more = _solve("gao-chen", B, P, True, compiled=compiled)
         finally:
-            sv.MAX_SOLUTIONS = 4
+            fin.MAX_SOLUTIONS = sol.MAX_SOLUTIONS = 4
     return four, more
 
 

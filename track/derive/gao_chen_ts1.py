@@ -1,4 +1,4 @@
-"""Derive the coefficients of Gao & Chen's main component TS1 and write ``track/_gao_chen_generated.py``.
+"""Derive the coefficients of Gao & Chen's main component TS1 and write ``track/solvers/_gao_chen_generated.py``.
 
 Gao & Chen (section 2.1) give the triangular set
 
@@ -25,7 +25,8 @@ of system (3) but leave C16 .. C10, C20 and C30 to their reference [14]. We re-d
    the unreduced linear equations of step 3, which are equivalent wherever S2 != 0 and lose
    only the roots with m_y(x^2) = 0, i.e. the degenerate components I2 = 0 or I3 = 0.
 
-Run ``python -m track.derive.gao_chen_ts1 [OUTPUT]`` (default: ``track/_gao_chen_generated.py``).
+Run ``python -m track.derive.gao_chen_ts1 [OUTPUT]`` (default:
+``track/solvers/_gao_chen_generated.py``).
 """
 
 from __future__ import annotations
@@ -44,7 +45,7 @@ I2 = C * q * (r * p - q) + B * r * (r - p * q)
 I3 = C * p * (r * q - p) + A * r * (r - p * q)
 I4 = B * p * (r * q - p) + A * q * (q - r * p)
 
-DEFAULT_OUTPUT = Path(__file__).resolve().parents[1] / "_gao_chen_generated.py"
+DEFAULT_OUTPUT = Path(__file__).resolve().parents[1] / "solvers" / "_gao_chen_generated.py"
 
 
 def _y_elimination(q_, r_, B_, C_):

@@ -17,7 +17,7 @@ Z'
     (lambda . beta) Z + (lambda . gamma) = 0 is linear in Z: it eliminates Z^2 with the
     least-squares weights, and is exact when the camera is on the cylinder.
 
-Run ``python -m track.derive.lock_onto_cylinder`` to rewrite ``track/_lock_generated.py``.
+Run ``python -m track.derive.lock_onto_cylinder`` to rewrite ``track/tracker/_lock_generated.py``.
 """
 
 from __future__ import annotations
@@ -27,7 +27,7 @@ from pathlib import Path
 
 import sympy as sp
 
-OUT = Path(__file__).resolve().parent.parent / "_lock_generated.py"
+OUT = Path(__file__).resolve().parent.parent / "tracker" / "_lock_generated.py"
 
 
 def derive_t_prime(flipped: bool = False):

@@ -1,8 +1,8 @@
-"""A compiled screen for the value checks of :func:`track.solvers.check_problem` on batches.
+"""A compiled screen for the value checks of :func:`track.solvers.checks.check_problem` on batches.
 
 The numpy checks of control points (coincident, collinear) and bearings (two identical) take
 about 0.3 us per problem on large batches, half as long as the compiled Gao & Chen solver
-(:mod:`track.gao_chen_kernel`). :func:`certainly_valid` runs
+(:mod:`track.solvers.gao_chen_kernel`). :func:`certainly_valid` runs
 the same tests in one compiled pass with a margin of ``MARGIN`` on each threshold: where it
 says True, the numpy checks would pass every row; otherwise check_problem runs them, so errors
 (and borderline rows) are decided and reported exactly as before. Compilation is lazy and

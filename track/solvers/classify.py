@@ -1,6 +1,6 @@
 """Gao & Chen's solution classification (sections 3 and 4): how many solutions P3P has.
 
-Symbols as in :mod:`track.gao_chen`: p = cos(alpha), q = cos(beta), r = cos(gamma) are the
+Symbols as in :mod:`track.solvers.gao_chen`: p = cos(alpha), q = cos(beta), r = cos(gamma) are the
 cosines of the angles at the camera (p = c1 = b2.b3, q = c2 = b3.b1, r = c3 = b1.b2); a, b, c the
 sides opposite P1, P2, P3. Every function takes floats or numpy arrays (broadcast) and returns
 integer counts (or booleans); values on a region's boundary follow the paper's statements.

@@ -3,7 +3,7 @@
 Symbols are the paper's (Fig. 1): x = |PA|, y = |PB|, z = |PC| are the distances from the
 optical centre P to P1 = A, P2 = B, P3 = C; p = cos(alpha) = c1, q = cos(beta) = c2,
 r = cos(gamma) = c3; A = (b^2 + c^2 - a^2)/2, B = (c^2 + a^2 - b^2)/2, C = (a^2 + b^2 - c^2)/2
-(equation (3)). See :mod:`track.solvers` for the mapping to bearings and control points.
+(equation (3)). See :mod:`track.solvers.problem` for the mapping to bearings and control points.
 
 * Main component TS1: f1 (a quartic in w = x^2, coefficients derived by
   ``track/derive/gao_chen_ts1.py``), then y and z from the linear equations
@@ -17,8 +17,8 @@ r = cos(gamma) = c3; A = (b^2 + c^2 - a^2)/2, B = (c^2 + a^2 - b^2)/2, C = (a^2 
 
 When |I_i| (the parameters are normalised so that the longest side is 1) is below
 ``DEGENERATE_TOL`` the I_i component runs as well as TS1; every candidate is then refined on
-system (1), checked and deduplicated by :func:`track.solvers.finish`, so a component that does
-not apply contributes nothing and none that does is lost.
+system (1), checked and deduplicated by :func:`track.solvers.finish.finish`, so a component that
+does not apply contributes nothing and none that does is lost.
 
 Numerical safeguards (not in the paper), for the few problems per hundred that need them:
 a root of f1 whose linear initial is nearly zero, that lies in a cluster of roots, or that
@@ -35,7 +35,9 @@ from __future__ import annotations
 import numpy as np
 
 from ._gao_chen_generated import ts1_f1, ts1_y_linear, ts1_z_linear
-from .solvers import Problem, real_quartic_roots
+from .grunert import grunert_distances
+from .problem import Problem
+from .roots import real_quartic_roots
 
 #: |I_i| below this (normalised units) runs the I_i = 0 component beside TS1.
 DEGENERATE_TOL = 1e-3
@@ -244,7 +246,7 @@ def gao_chen_distances(prob: Problem):
     """All candidate distances of N problems: TS1, plus the I2, I3, I4 components where needed.
 
     Returns (N, 4, 3) normalised TS1 distances, their (N, 4) mask, and ``(rows, dist, mask)``:
-    the further candidates of the few rows that need them, for :func:`track.solvers.finish`.
+    the further candidates of the few rows that need them, for :func:`track.solvers.finish.finish`.
     """
     par = (prob.p, prob.q, prob.r, prob.A, prob.B, prob.C)
     d1, ok1, (rows1, de1, oe1, clustered) = ts1(*par)
@@ -260,7 +262,6 @@ def gao_chen_distances(prob: Problem):
             blocks.append((rows_c, dp[..., list(back)], op))
             blocks.append((rows_c[rp], dpe[..., list(back)], ope))
         # and Grunert's quartic in s3 / s1, conditioned differently again
-        from .grunert import grunert_distances
         sub = Problem(*(getattr(prob, f)[rows_c] for f in
                         ("p", "q", "r", "a2", "b2", "c2", "scale")))
         dg, og, _ = grunert_distances(sub)

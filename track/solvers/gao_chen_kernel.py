@@ -1,26 +1,27 @@
 """Gao & Chen's P3P compiled with numba: what ``solve_p3p(..., method="gao-chen")`` runs.
 
-One problem at a time, the kernel does what the numpy code of :mod:`track.gao_chen` and
-:func:`track.solvers.finish` does for that problem, in the same order, with the same formulas
-and the same tolerances (read from those modules at each call, so the compiled code holds no
-copy of them):
+One problem at a time, the kernel does what the numpy code of :mod:`track.solvers.gao_chen`
+and :func:`track.solvers.finish.finish` does for that problem, in the same order, with the same
+formulas and the same tolerances (read from those modules at each call, so the compiled code
+holds no copy of them):
 
-* the set-up of :class:`track.solvers.Problem` (cosines p, q, r, sides normalised so that the
-  longest is 1, A, B, C) and the invariants I1 .. I4;
-* TS1: f1 from the generated coefficients of :mod:`track._gao_chen_generated` (compiled as they
-  are), its roots as :func:`track.solvers.real_quartic_roots` finds them (Ferrari, or the
-  companion matrix's eigenvalues where Ferrari's residual check fails: about one random
+* the set-up of :class:`track.solvers.problem.Problem` (cosines p, q, r, sides normalised so
+  that the longest is 1, A, B, C) and the invariants I1 .. I4;
+* TS1: f1 from the generated coefficients of :mod:`track.solvers._gao_chen_generated` (compiled
+  as they are), its roots as :func:`track.solvers.roots.real_quartic_roots` finds them (Ferrari,
+  or the companion matrix's eigenvalues where Ferrari's residual check fails: about one random
   problem in twenty), y and z from the linear equations;
-* the safeguards of :func:`track.gao_chen.ts1` (y and z from system (1)'s quadratics at
+* the safeguards of :func:`track.solvers.gao_chen.ts1` (y and z from system (1)'s quadratics at
   ill-conditioned, clustered or nearly real roots; where roots cluster or |I1| < SMALL_I1,
   TS1 with P2 and P3 in the role of P1, and Grunert's quartic) and the degenerate components
   I2 = 0, I3 = 0, I4 = 0 (TS2 .. TS12) where |I_i| < DEGENERATE_TOL, as
-  :func:`track.gao_chen.gao_chen_distances` adds them (about one random problem in five);
-* the back end of :func:`track.solvers.finish`: PREFILTER for the problems with extra
+  :func:`track.solvers.gao_chen.gao_chen_distances` adds them (about one random problem in
+  five);
+* the back end of :func:`track.solvers.finish.finish`: PREFILTER for the problems with extra
   candidates, Newton refinement (with the SLOW_RESIDUAL steps), the polish of the candidates
-  next to a repeated root (:func:`track.solvers.polish_distances`, in double-double with the
-  functions of :mod:`track.precise`, compiled as they are), reality conditions (2), poses
-  from the orthonormal frames of the two triangles, bearing errors, acceptance, ordering by
+  next to a repeated root (:func:`track.solvers.refine.polish_distances`, in double-double with
+  the functions of :mod:`track.solvers.precise`, compiled as they are), reality conditions (2),
+  poses from the orthonormal frames of the two triangles, bearing errors, acceptance, ordering by
   error, deduplication within DEDUP_TOL (PRECISE_DEDUP_TOL between polished roots) with the
   ``double_root`` flag, the pairwise merge of candidates beyond MAX_SOLUTIONS, padding to
   MAX_SOLUTIONS with NaN.
@@ -28,7 +29,7 @@ copy of them):
 Which problems take the full (numpy) path: those the kernel flags, where the compiled
 eigenvalue solver (EISPACK's double-shift QR, not LAPACK's) does not converge or the companion
 matrix is not finite, and those with non-finite parameters; none of 100,000 random problems
-today. :func:`track.solvers._solve` runs the numpy code on them and on nothing else; with
+today. :func:`track.solvers.front._solve` runs the numpy code on them and on nothing else; with
 ``compiled=False`` it runs the numpy code on everything, for comparison.
 
 The two paths agree to round-off, not bit for bit (numpy's powers, matrix products and
@@ -42,10 +43,10 @@ threads (the kernel releases the GIL); numba's ``parallel=True`` would add secon
 compilation and its OpenMP layer is not fork-safe.
 
 Compilation is lazy (importing this module compiles nothing) and cached on disk
-(``cache=True``, in ``track/__pycache__``): the first call on a machine compiles for about
+(``cache=True``, in ``track/solvers/__pycache__``): the first call on a machine compiles for about
 ten seconds, later processes load the cache in a fraction of a second. Numba keys that cache
 on this file alone; the kernel also compiles the generated coefficients,
-:func:`track.grunert.grunert_quartic` and :mod:`track.precise`, so on import
+:func:`track.solvers.grunert.grunert_quartic` and :mod:`track.solvers.precise`, so on import
 :func:`drop_stale_cache` deletes the cache when any of those sources changed.
 """
 
@@ -62,9 +63,12 @@ from pathlib import Path
 import numba
 import numpy as np
 
+from . import finish as _fin
 from . import gao_chen as _gc
 from . import precise as _pc
-from . import solvers as _sv
+from . import refine as _rf
+from . import roots as _rt
+from . import solutions as _sol
 from ._gao_chen_generated import ts1_f1, ts1_y_linear, ts1_z_linear
 from .grunert import grunert_quartic
 
@@ -120,7 +124,7 @@ def _jit_module(module, names):
     return glb
 
 
-# track.precise, compiled: the same formulas (and bits) as the numpy path's
+# track.solvers.precise, compiled: the same formulas (and bits) as the numpy path's
 _PRECISE = _jit_module(_pc, (
     "two_sum", "fast_two_sum", "split", "two_prod", "dd_add", "dd_mul", "dd_div", "dd_sqrt",
     "dd_dot", "dd_cosine", "_dd_add_square", "dd_squared_distance", "_law", "dd_residual",
@@ -150,19 +154,21 @@ _WEAK, _CLUSTERED = 1, 2
 
 
 def _tolerances():
-    """The tolerances of :mod:`track.solvers` and :mod:`track.gao_chen`, in the kernel's order."""
+    """The tolerances of :mod:`track.solvers.roots`, :mod:`track.solvers.refine`,
+    :mod:`track.solvers.finish` and :mod:`track.solvers.gao_chen`, in the kernel's order."""
     return np.array([
-        _sv.ACCEPT_TOL, _sv.DEDUP_TOL, _sv.SLOW_RESIDUAL[0], _sv.SLOW_RESIDUAL[1], _sv.PREFILTER,
-        _sv.FERRARI_CHECK, _sv.ROUNDOFF, _sv.QUAD_TOL, _sv.COMPANION_REAL, _sv.TINY,
+        _fin.ACCEPT_TOL, _fin.DEDUP_TOL, _fin.SLOW_RESIDUAL[0], _fin.SLOW_RESIDUAL[1],
+        _fin.PREFILTER, _rt.FERRARI_CHECK, _rf.ROUNDOFF, _rt.QUAD_TOL, _rt.COMPANION_REAL,
+        _rt.TINY,
         _gc.DEGENERATE_TOL, _gc.ILL_CONDITIONED,
         _gc.NEAR_REAL, _gc.NEAR_REAL_SMALL_I1, _gc.SMALL_I1, _gc.CLUSTER, _gc.CONDITION_TOL,
-        _gc.NEGATIVE_SLACK, _sv.NEAR_SINGULAR, _sv.POLISH_TOL, _sv.PRECISE_DEDUP_TOL],
+        _gc.NEGATIVE_SLACK, _rf.NEAR_SINGULAR, _rf.POLISH_TOL, _fin.PRECISE_DEDUP_TOL],
         dtype=np.float64)
 
 
 def _permutations():
     """(3, 9) int: rows I2, I3, I4; columns 0-5 the parameters' permutation into the I2
-    solver, 6-8 the distances' permutation back (:data:`track.gao_chen._PERMUTE`)."""
+    solver, 6-8 the distances' permutation back (:data:`track.solvers.gao_chen._PERMUTE`)."""
     out = np.zeros((3, 9), np.int64)
     out[0] = (0, 1, 2, 3, 4, 5, 0, 1, 2)
     for row, name in ((1, "I3"), (2, "I4")):
@@ -200,19 +206,20 @@ def _finite3(x, y, z):
 
 @numba.njit(**_OPTS)
 def _div(num, den):
-    """:func:`track.gao_chen._div`: NaN where den is zero."""
+    """:func:`track.solvers.gao_chen._div`: NaN where den is zero."""
     return num / den if den != 0 else math.nan
 
 
 @numba.njit(**_OPTS)
 def _gsqrt(v, slack):
-    """:func:`track.gao_chen._sqrt`: NaN for clearly negative v, tiny negatives count as 0."""
+    """:func:`track.solvers.gao_chen._sqrt`: NaN for clearly negative v, tiny negatives count
+    as 0."""
     return math.sqrt(_nanmax(v, 0.0)) if v >= -slack else math.nan
 
 
 @numba.njit(**_OPTS)
 def _quadratic_in_X(a2, a1, a0, slack):
-    """:func:`track.gao_chen._quadratic_in_X`: both roots (NaN when complex)."""
+    """:func:`track.solvers.gao_chen._quadratic_in_X`: both roots (NaN when complex)."""
     disc = a1 * a1 - 4 * a2 * a0
     scale = a1 * a1 + 4 * abs(a2 * a0)
     sq = math.sqrt(_nanmax(disc, 0.0)) if disc >= -slack * scale else math.nan
@@ -220,11 +227,12 @@ def _quadratic_in_X(a2, a1, a0, slack):
 
 
 # ---------------------------------------------------------------------------------------------
-# Quartic roots: track.solvers.real_quartic_roots for one polynomial
+# Quartic roots: track.solvers.roots.real_quartic_roots for one polynomial
 # ---------------------------------------------------------------------------------------------
 @numba.njit(**_OPTS)
 def _cubic_largest_real_root(a, b, c):
-    """:func:`track.solvers._cubic_largest_real_root` (only the branch it keeps is evaluated)."""
+    """:func:`track.solvers.roots._cubic_largest_real_root` (only the branch it keeps is
+    evaluated)."""
     p = b - a * a / 3.0
     q = 2.0 * a ** 3 / 27.0 - a * b / 3.0 + c
     D = (q / 2.0) ** 2 + (p / 3.0) ** 3
@@ -250,7 +258,7 @@ def _cubic_largest_real_root(a, b, c):
 
 @numba.njit(**_OPTS)
 def _quadratic_roots(beta, gamma, quad_tol):
-    """:func:`track.solvers._quadratic_roots`: (t1, t2, real, imag)."""
+    """:func:`track.solvers.roots._quadratic_roots`: (t1, t2, real, imag)."""
     disc = beta * beta - 4.0 * gamma
     scale = beta * beta + 4.0 * abs(gamma)
     real = disc >= -quad_tol * scale
@@ -270,7 +278,7 @@ def _poly(k0, k1, k2, k3, k4, w):
 @numba.njit(**_OPTS)
 def _ferrari(k0, k1, k2, k3, k4, tol, w, real, imag):
     """Ferrari's roots of k0 w^4 + ... + k4 into w, real, imag (4,) as
-    :func:`track.solvers.real_quartic_roots` finds them; True where its residual check sends
+    :func:`track.solvers.roots.real_quartic_roots` finds them; True where its residual check sends
     the polynomial to the companion matrix."""
     if abs(k0) < abs(k4):  # solve in u = 1 / w
         c0, c1, c2, c3, c4 = k4, k3, k2, k1, k0
@@ -504,7 +512,7 @@ def _hessenberg_eigenvalues(H, wr, wi):
 
 @numba.njit(**_OPTS)
 def _companion(k0, k1, k2, k3, k4, tol, H, ev, w, real, imag):
-    """:func:`track.solvers._companion_roots` for one quartic (the eigenvalues by
+    """:func:`track.solvers.roots._companion_roots` for one quartic (the eigenvalues by
     :func:`_hessenberg_eigenvalues` instead of LAPACK's; H (4, 4) and ev (2, 4) are scratch);
     False where they fail."""
     lead = k0 if k0 != 0 else tol[_TINY]
@@ -544,7 +552,7 @@ def _companion(k0, k1, k2, k3, k4, tol, H, ev, w, real, imag):
 
 @numba.njit(**_OPTS)
 def _roots(k0, k1, k2, k3, k4, tol, H, ev, w, real, imag):
-    """:func:`track.solvers.real_quartic_roots` for one quartic: Ferrari, or the companion
+    """:func:`track.solvers.roots.real_quartic_roots` for one quartic: Ferrari, or the companion
     matrix where Ferrari's residual check fails. False where the latter fails too (the row then
     takes the numpy path, which raises or decides)."""
     if _ferrari(k0, k1, k2, k3, k4, tol, w, real, imag):
@@ -553,11 +561,11 @@ def _roots(k0, k1, k2, k3, k4, tol, H, ev, w, real, imag):
 
 
 # ---------------------------------------------------------------------------------------------
-# Candidates: track.gao_chen.ts1, i2_component and Grunert's quartic for one problem
+# Candidates: track.solvers.gao_chen.ts1, i2_component and Grunert's quartic for one problem
 # ---------------------------------------------------------------------------------------------
 @numba.njit(**_OPTS)
 def _ts1(p, q, r, A, B, C, tol, w, real, imag, d, ok, e, eok):
-    """TS1 (:func:`track.gao_chen.ts1`) from the roots w, real, imag (4,) of its f1:
+    """TS1 (:func:`track.solvers.gao_chen.ts1`) from the roots w, real, imag (4,) of its f1:
     candidates d (4, 3) with mask ok (4,), and where a root is weak the quadratics' candidates
     e (16, 3) with mask eok (16,) (column 4 * combination + root, as numpy concatenates them).
     Returns status bits: _WEAK (e is used), _CLUSTERED (the row's roots cluster: the permuted
@@ -628,8 +636,8 @@ def _near(tol, *vals):
 
 @numba.njit(**_OPTS)
 def _i2_component(p, q, r, A, B, C, tol, back, cand, n):
-    """:func:`track.gao_chen.i2_component` (TS2 .. TS12): appends its finite candidates where
-    their conditions hold, permuted back, to cand; returns the count."""
+    """:func:`track.solvers.gao_chen.i2_component` (TS2 .. TS12): appends its finite candidates
+    where their conditions hold, permuted back, to cand; returns the count."""
     s_ = tol[_SLACK]
     ct = tol[_CONDITION]
     I1 = p * p + q * q + r * r - 2 * p * q * r - 1
@@ -714,8 +722,8 @@ def _i2_component(p, q, r, A, B, C, tol, back, cand, n):
 
 @numba.njit(**_OPTS)
 def _grunert(p, q, r, a2, b2, c2, w, real, cand, n, back):
-    """:func:`track.grunert.grunert_distances` for one problem from the roots w, real (4,) of
-    Grunert's quartic: appends its candidates; returns the count."""
+    """:func:`track.solvers.grunert.grunert_distances` for one problem from the roots w, real (4,)
+    of Grunert's quartic: appends its candidates; returns the count."""
     k1 = (a2 - c2) / b2
     for j in range(4):
         v = w[j]
@@ -728,11 +736,11 @@ def _grunert(p, q, r, a2, b2, c2, w, real, cand, n, back):
 
 
 # ---------------------------------------------------------------------------------------------
-# The back end: track.solvers.finish for one problem
+# The back end: track.solvers.finish.finish for one problem
 # ---------------------------------------------------------------------------------------------
 @numba.njit(**_OPTS)
 def _residual(x, y, z, p, q, r, a2, b2, c2):
-    """System (1)'s residuals, as :func:`track.solvers.law_of_cosines_residual`."""
+    """System (1)'s residuals, as :func:`track.solvers.problem.law_of_cosines_residual`."""
     return (y * y + z * z - 2 * y * z * p - a2,
             z * z + x * x - 2 * z * x * q - b2,
             x * x + y * y - 2 * x * y * r - c2)
@@ -740,7 +748,7 @@ def _residual(x, y, z, p, q, r, a2, b2, c2):
 
 @numba.njit(**_OPTS)
 def _refine(x, y, z, p, q, r, a2, b2, c2, steps, roundoff, backtrack):
-    """:func:`track.solvers.refine_distances` for one candidate."""
+    """:func:`track.solvers.refine.refine_distances` for one candidate."""
     F0_, F1_, F2_ = _residual(x, y, z, p, q, r, a2, b2, c2)
     for _ in range(steps):
         F0 = _absmax3(F0_, F1_, F2_)
@@ -769,7 +777,7 @@ def _refine(x, y, z, p, q, r, a2, b2, c2, steps, roundoff, backtrack):
 
 @numba.njit(**_OPTS)
 def _precise_parameters(b, P, scale, pp):
-    """:func:`track.solvers.precise_parameters` for one problem, into pp (12,)."""
+    """:func:`track.solvers.refine.precise_parameters` for one problem, into pp (12,)."""
     k = 0
     for i, j in ((1, 2), (2, 0), (0, 1)):
         pp[k], pp[k + 1] = _dd_cosine(b[i, 0], b[i, 1], b[i, 2], b[j, 0], b[j, 1], b[j, 2])
@@ -782,7 +790,7 @@ def _precise_parameters(b, P, scale, pp):
 
 @numba.njit(**_OPTS)
 def _polish(x, y, z, pp, steps, tol, backtrack):
-    """:func:`track.solvers.polish_distances` for one candidate: (x, y, z, converged)."""
+    """:func:`track.solvers.refine.polish_distances` for one candidate: (x, y, z, converged)."""
     F0, F1, F2 = _dd_residual(x, y, z, pp[0], pp[1], pp[2], pp[3], pp[4], pp[5], pp[6], pp[7],
                               pp[8], pp[9], pp[10], pp[11])
     for _ in range(steps):
@@ -820,7 +828,7 @@ def _cross(u0, u1, u2, v0, v1, v2):
 @numba.njit(**_OPTS)
 def _frame(X, Y, Z):
     """Orthonormal frame of a triangle (rows X, Y, Z of 3 values each): columns e1, e2, e3 as
-    in :func:`track.solvers.poses_from_distances`; returns them as 9 values."""
+    in :func:`track.solvers.solutions.poses_from_distances`; returns them as 9 values."""
     e10, e11, e12 = _unit(Y[0] - X[0], Y[1] - X[1], Y[2] - X[2])
     c0, c1, c2 = _cross(e10, e11, e12, Z[0] - X[0], Z[1] - X[1], Z[2] - X[2])
     e30, e31, e32 = _unit(c0, c1, c2)
@@ -832,7 +840,8 @@ def _frame(X, Y, Z):
 def _pose_error(d0, d1, d2, b, P, Fw, R, C):
     """Pose (R (3, 3), C (3,) written) from world-unit distances along the bearings b (3, 3),
     control points P (3, 3) with frame Fw; returns the largest bearing error (radians), as
-    :func:`track.solvers.poses_from_distances` and :func:`track.solvers.bearing_errors`."""
+    :func:`track.solvers.solutions.poses_from_distances` and
+    :func:`track.solvers.solutions.bearing_errors`."""
     X0 = (d0 * b[0, 0], d0 * b[0, 1], d0 * b[0, 2])
     X1 = (d1 * b[1, 0], d1 * b[1, 1], d1 * b[1, 2])
     X2 = (d2 * b[2, 0], d2 * b[2, 1], d2 * b[2, 2])
@@ -861,7 +870,7 @@ def _pose_error(d0, d1, d2, b, P, Fw, R, C):
 @numba.njit(**_OPTS)
 def _finish(cand, n, wide, prm, b, P, refine, tol, steps, backtrack, work, Rb, Cb, order,
             flags, pp, oR, oC, oD, oV, oDR, oE):
-    """:func:`track.solvers.finish` for one problem's n finite candidates cand (n, 3)
+    """:func:`track.solvers.finish.finish` for one problem's n finite candidates cand (n, 3)
     (normalised units, numpy's column order); ``wide``: numpy finishes the row with more than
     MAX_SOLUTIONS columns (then PREFILTER applies). Writes the padded outputs."""
     p, q, r, a2, b2, c2, scale = prm
@@ -905,7 +914,7 @@ def _finish(cand, n, wide, prm, b, P, refine, tol, steps, backtrack, work, Rb, C
         order[i] = m
         m += 1
     # deduplicate in order of error: flags bit 1 = repeats a better one, bit 2 = double root
-    # (track.solvers._copies)
+    # (track.solvers.finish._copies)
     live = 0
     for jj in range(m):
         j = order[jj]
@@ -927,7 +936,7 @@ def _finish(cand, n, wide, prm, b, P, refine, tol, steps, backtrack, work, Rb, C
                 flags[i] |= 2
         if not flags[j] & 1:
             live += 1
-    # more than MAX_SOLUTIONS left: merge pairs as track.solvers.finish (_closest_pair)
+    # more than MAX_SOLUTIONS left: merge pairs as track.solvers.finish.finish (_closest_pair)
     while live > oV.shape[0]:
         stalled = False
         for ii in range(m):
@@ -1124,7 +1133,7 @@ def solve_batch(bearings, points, refine: bool = True):
     bearings = np.require(bearings, np.float64, ("C", "W"))
     points = np.require(points, np.float64, ("C", "W"))
     n = len(bearings)
-    k = _sv.MAX_SOLUTIONS
+    k = _sol.MAX_SOLUTIONS
     R = np.empty((n, k, 3, 3))
     C = np.empty((n, k, 3))
     D = np.empty((n, k, 3))
@@ -1133,18 +1142,6 @@ def solve_batch(bearings, points, refine: bool = True):
     E = np.empty((n, k))
     full = np.empty(n, bool)
     _run(n, (bearings, points, bool(refine), _tolerances(), _permutations(),
-             np.array([_sv.REFINE_STEPS, _sv.SLOW_STEPS, _sv.POLISH_STEPS], np.int64),
-             np.array(_sv.BACKTRACK, np.float64)), (R, C, D, V, DR, E, full))
-    return _sv.BatchSolutions(R, C, D, V, DR, E), full
-
-
-def warm_up() -> None:
-    """Compile (or load from the disk cache) the kernel and the input screen: set-up calls this
-    once, so that the first run does not pay the compilation."""
-    from .solvers import _SCREEN_FROM, solve_p3p
-    from .synthetic import bearings, look_at, points_on_circle
-
-    P = points_on_circle()
-    C = np.array([0.3, -0.2, 2.0])
-    B = bearings(P, C, look_at(C, P.mean(axis=0)))
-    solve_p3p(np.broadcast_to(B, (_SCREEN_FROM, 3, 3)), P)
+             np.array([_rf.REFINE_STEPS, _rf.SLOW_STEPS, _rf.POLISH_STEPS], np.int64),
+             np.array(_rf.BACKTRACK, np.float64)), (R, C, D, V, DR, E, full))
+    return _sol.BatchSolutions(R, C, D, V, DR, E), full

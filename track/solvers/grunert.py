@@ -10,14 +10,15 @@ cos(alpha) = c1 = p, cos(beta) = c2 = q, cos(gamma) = c3 = r. With s2 = u s1 and
 
 two equations in u and v; eliminating u gives A4 v^4 + A3 v^3 + A2 v^2 + A1 v + A0 = 0, each
 real positive root v gives u linearly, then s1, s2, s3. The selection of section 5.4 (the
-solution nearest the previous estimate) and the locking variant live in :mod:`track.select`.
+solution nearest the previous estimate) and the locking variant live in :mod:`track.baselines`.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-from .solvers import Problem, real_quartic_roots
+from .problem import Problem
+from .roots import real_quartic_roots
 
 
 def grunert_quartic(p, q, r, a2, b2, c2):
@@ -39,7 +40,8 @@ def grunert_quartic(p, q, r, a2, b2, c2):
 def grunert_distances(prob: Problem):
     """Candidate distances (N, 4, 3) and mask (N, 4) from Grunert's quartic.
 
-    Returns also an empty ``extra`` triple, for the interface of :func:`track.solvers.finish`.
+    Returns also an empty ``extra`` triple, for the interface of
+    :func:`track.solvers.finish.finish`.
     """
     p, q, r, a2, b2, c2 = prob.p, prob.q, prob.r, prob.a2, prob.b2, prob.c2
     coeffs = np.stack(np.broadcast_arrays(*grunert_quartic(p, q, r, a2, b2, c2)), axis=-1)

@@ -1,8 +1,8 @@
 """Peer P3P solvers behind ``solve_p3p``'s interface: OpenCV's P3P and AP3P, PoseLib's p3p.
 
 Each adapter calls its library once per problem (they take one problem per call) and returns a
-:class:`track.solvers.BatchSolutions`, so callers swap methods by name. Conventions converted
-here: OpenCV takes pixel coordinates, so bearings are passed as normalised image points
+:class:`track.solvers.solutions.BatchSolutions`, so callers swap methods by name. Conventions
+converted here: OpenCV takes pixel coordinates, so bearings are passed as normalised image points
 (x/z, y/z) with an identity camera matrix (bearings must then have z > 0); PoseLib takes unit
 bearings. Both return world-to-camera poses x_cam = R X + t; solutions with a control point
 behind the camera are dropped, as our solvers do.
@@ -12,8 +12,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from .errors import TrackError
-from .solvers import MAX_SOLUTIONS, BatchSolutions, bearing_errors
+from ..errors import TrackError
+from .solutions import MAX_SOLUTIONS, BatchSolutions, bearing_errors
 
 _CV_FLAGS = {"opencv-p3p": "SOLVEPNP_P3P", "opencv-ap3p": "SOLVEPNP_AP3P"}
 

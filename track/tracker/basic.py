@@ -11,8 +11,8 @@ paper prescribes, which keeps the step finite on the danger cylinder (where J_B 
 
 from __future__ import annotations
 
-from . import _ops
-from .cosines import cosines, distances, jacobian, jacobian_scalar, position_from_distances
+from .. import _ops
+from ..cosines import cosines, distances, jacobian, jacobian_scalar, position_from_distances
 
 
 def newton_delta(r1, r2, r3, c1h, c2h, c3h, k, jclip):

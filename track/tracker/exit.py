@@ -24,9 +24,9 @@ which converge to the two distinct nearby solutions once they are apart.
 
 from __future__ import annotations
 
-from . import _ops
+from .. import _ops
+from ..cosines import cosines, distances, jacobian, position_from_distances
 from .basic import basic_iteration
-from .cosines import cosines, distances, jacobian, position_from_distances
 
 
 def _second_derivatives(r1, r2, r3, k):

@@ -6,7 +6,7 @@ also has two nearby solutions, one on each side of the cylinder, which merge on 
 filter carries what one frame cannot decide:
 
 - Each hypothesis is a Gaussian over s = (p, v), position and velocity in the canonical frame
-  (units of R, per frame), moved on by :class:`track.motion.ConstantVelocity`.
+  (units of R, per frame), moved on by :class:`track.tracker.motion.ConstantVelocity`.
 - Update: the MAP position under the prior and the frame's cosines,
   min_p |c^ - c(p)|^2_W + |p - p^-|^2_(P^-)^-1, by Gauss-Newton with step halving (an iterated
   EKF), W^-1 the cosines' covariance from the bearing noise (:func:`cosine_covariance`). The
@@ -18,7 +18,7 @@ filter carries what one frame cannot decide:
   u.p with variance 0.956 sigma_l / h (the variance of exp(-h^2 alpha^4 / (8 sigma_l^2))), so
   the covariance along u neither collapses nor grows without bound.
 - Manoeuvres: a hypothesis whose prior does not explain the frame is also updated under
-  :class:`track.motion.ConstantVelocity`'s manoeuvre noise (a position jump and a velocity
+  :class:`track.tracker.motion.ConstantVelocity`'s manoeuvre noise (a position jump and a velocity
   change), and keeps the model the evidence prefers. Within the band of the cylinder the
   velocity change is limited to the plane across u, which the frame can see.
 - Branches: near the cylinder, Rieck's lock point (Appendix C) and the two exit-cylinder
@@ -29,12 +29,12 @@ filter carries what one frame cannot decide:
   later frames decide between branches that one frame cannot tell apart. Hypotheses that meet
   are merged, unlikely ones pruned.
 - Out: the best hypothesis's position, the orientation from the bearings
-  (:func:`track.orientation.rotation_components`), the covariance of the significant
+  (:func:`track.tracker.orientation.rotation_components`), the covariance of the significant
   hypotheses (weight >= :data:`SIGNIFICANT`) about it, the others as ``Estimate.hypotheses``.
 
 With ``record=True`` (the default for one track) the filter keeps each frame's moments and the
 hypotheses' ancestry, and :meth:`FilterTracker.smooth` runs a Rauch-Tung-Striebel smoother along
-the final best hypothesis's line (:mod:`track.smoother`).
+the final best hypothesis's line (:mod:`track.tracker.smoother`).
 
 One implementation: the single-track step is the batch of one.
 """
@@ -46,16 +46,18 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .conventions import check_control_points, cosines_from_bearings, screen_bearings
-from .cosines import cosines, distances, eta_squared, jacobian
-from .cylinder import DangerCylinder
-from .errors import TrackError
-from .estimate import BAD_BEARINGS, IN_PLANE, LOCKED, UNLOCKED, Estimate, Hypotheses
+from ..conventions import check_control_points, cosines_from_bearings, screen_bearings
+from ..cosines import cosines, distances, eta_squared, jacobian
+from ..cylinder import DangerCylinder
+from ..errors import TrackError
+from ..estimate import BAD_BEARINGS, IN_PLANE, LOCKED, UNLOCKED, Estimate, Hypotheses
+from ..solvers import solve_p3p
 from .exit import exit_points, polish
 from .lock import lock_onto_cylinder
 from .motion import ConstantVelocity
 from .orientation import rotation_components
 from .paper import CLOSE
+from .smoother import rts_smooth
 
 #: The detector's centre error, 2-D RMS in pixels (detect/README.md: 0.016-0.03 px on renders).
 DETECTOR_PIXEL_NOISE_PX = 0.03
@@ -143,7 +145,7 @@ class Start:
 class FilterConfig:
     """Parameters of :class:`FilterTracker`, grouped by what they model.
 
-    motion : :class:`track.motion.ConstantVelocity` (process noise in R per frame^2).
+    motion : :class:`track.tracker.motion.ConstantVelocity` (process noise in R per frame^2).
     measurement : :class:`MeasurementModel` (bearing noise).
     branches : :class:`Branches`.
     start : :class:`Start`.
@@ -329,7 +331,7 @@ def _replace_position_moments(mean, P, p_new, Ppp_new):
 
 
 class FilterTracker:
-    """Rieck's geometry inside a multi-hypothesis iterated Kalman filter (:mod:`track.filter`).
+    """Rieck's geometry inside a multi-hypothesis iterated Kalman filter (:mod:`track.tracker.filter`).
 
     Parameters
     ----------
@@ -475,8 +477,6 @@ class FilterTracker:
         alg = (near | st["surprised"]) & ~in_plane
         i = np.nonzero(alg)[0]
         if i.size:
-            from .solvers import solve_p3p
-
             sol = solve_p3p(self._frame_bearings[i], self.points_world, method="gao-chen")
             Cc = self.cylinder.to_canonical(sol.C_world)  # (K, 4, 3)
             dist = np.linalg.norm(Cc[:, :, None, :] - mean_p[i][:, None, :, :3], axis=-1)
@@ -688,7 +688,7 @@ class FilterTracker:
         """The frames stepped since the last reset, smoothed (one track only).
 
         Follows the final best hypothesis back through its ancestors and runs
-        :func:`track.smoother.rts_smooth` over their filtered and predicted moments. Each
+        :func:`track.tracker.smoother.rts_smooth` over their filtered and predicted moments. Each
         estimate carries the smoothed position, the orientation from that frame's bearings and
         the smoothed covariance.
         """
@@ -701,8 +701,6 @@ class FilterTracker:
         hist = self._history
         if not hist:
             return []
-        from .smoother import rts_smooth
-
         T = len(hist)
         slot = int(np.argmax(hist[-1]["logw"][0]))
         xf, Pf, xp, Pp = (np.zeros((T, 6)), np.zeros((T, 6, 6)), np.zeros((T, 6)),

@@ -13,10 +13,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from . import _ops
+from .. import _ops
+from ..cosines import cosines, distances, jacobian
+from ..theorem import corollary3_gh, mu_nu
 from ._lock_generated import t_prime_fraction, t_prime_fraction_flipped, z_prime_fraction
-from .cosines import cosines, distances, jacobian
-from .theorem import corollary3_gh, mu_nu
 
 
 def lock_onto_cylinder(c1h, c2h, c3h, k, side=1.0, refine_steps=1):

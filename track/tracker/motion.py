@@ -26,7 +26,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .errors import TrackError
+from ..errors import TrackError
 
 
 @dataclass(frozen=True)

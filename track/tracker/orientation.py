@@ -19,7 +19,7 @@ import math
 
 import numpy as np
 
-from . import _ops
+from .. import _ops
 
 
 def _triad(a, b, c, sqrt):

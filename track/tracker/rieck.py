@@ -58,13 +58,9 @@ What this implementation adds to the paper, each switchable in :class:`TrackerCo
   it converges and matches COSTOL; otherwise the closed form of Appendix C. At some places on
   the cylinder (for the paper's layout 2.6 R up, near phi = 180 deg of the canonical frame)
   the cosines fit two places on it almost equally, and with noisy bearings the closed form
-  (which knows nothing of the track) takes the other one now and then, 0.2-0.4 R away. The
-  trade-off, measured (``python -m eval.bench.tracker`` and the rendered presets): it helps a
-  camera resting on the cylinder and the rendered helix and orbit, but a camera moving along
-  the cylinder at 0.3-1 deg per frame with no velocity learned (the motion model learns only
-  off the cylinder) can leave the fit behind in such a place, where COSTOL is met over a wide
-  stretch: with 1e-5 rad of noise, 50 % of such cameras have a frame more than 0.5 R off,
-  against 26 % without it.
+  (which knows nothing of the track) takes the other one now and then, 0.2-0.4 R away. A
+  camera moving along the cylinder with no velocity learned can leave the fit behind in such a
+  place (``python -m eval.bench.tracker`` measures both sides of the trade-off).
 - ``max_exit_jump`` (default 0.5 R): a candidate farther than this from the point it was
   expanded around is discarded (the expansion holds only nearby); if both are, the track leaves
   by basic-iteration from the prediction.
@@ -72,7 +68,7 @@ What this implementation adds to the paper, each switchable in :class:`TrackerCo
   singular and JCLIP = 1e-50 a Newton step can throw the estimate anywhere; it is scaled down so
   no r_j changes by more than this in one step.
 - ``lock_refine_steps`` (default 1): a Gauss-Newton step along the cylinder after the closed
-  form (see :func:`track.lock.lock_onto_cylinder`); 0 is the closed form alone.
+  form (see :func:`track.tracker.lock.lock_onto_cylinder`); 0 is the closed form alone.
 - ``newton_steps`` (default 1, the paper's): basic-iteration steps per frame;
   ``exit_refine_steps`` (default 1): basic-iteration steps that polish each exit candidate.
 
@@ -81,8 +77,7 @@ frame); CLOSE and the other distances are in R. COSTOL bounds a sum of squared c
 differences, which is scale-free: the paper's value means the same at any scale.
 
 The branching of Appendix A is written once, as masks over (N,) arrays (``_step_batch``); one
-track is stepped as a batch of one and returned with one track's shapes and types. The motion
-model is :class:`AlphaBetaMotion`.
+track is a batch of one. The motion model is :class:`AlphaBetaMotion`.
 """
 
 from __future__ import annotations
@@ -92,12 +87,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..conventions import check_control_points, screen_bearings
+from ..cosines import eta_squared
+from ..cylinder import DangerCylinder
+from ..errors import TrackError
+from ..estimate import BAD_BEARINGS, DIVERGED, IN_PLANE, LOCKED, NEGATIVE_Z, UNLOCKED, Estimate
 from .basic import basic_iteration
-from .conventions import check_control_points, screen_bearings
-from .cosines import eta_squared
-from .cylinder import DangerCylinder
-from .errors import TrackError
-from .estimate import BAD_BEARINGS, DIVERGED, IN_PLANE, LOCKED, NEGATIVE_Z, UNLOCKED, Estimate
 from .exit import exit_points, polish
 from .lock import follow_on_cylinder, lock_onto_cylinder
 from .orientation import rotation_components
@@ -144,7 +139,7 @@ class TrackerConfig:
     exit_selection : ``"motion"`` or ``"oracle"``.
     predict, exit_distance, max_exit_jump, max_newton_step, motion_alpha, motion_beta,
     learn_distance, newton_steps, exit_refine_steps, lock_refine_steps, exit_frames,
-    lock_follow : see :mod:`track.rieck`.
+    lock_follow : see :mod:`track.tracker.rieck`.
     """
 
     lock: bool = True
@@ -194,7 +189,7 @@ class TrackerConfig:
 
 class AlphaBetaMotion:
     """The motion model of :class:`RieckTracker` for N tracks: an alpha-beta filter on the
-    estimates, in canonical coordinates (units of R), as described in :mod:`track.rieck`.
+    estimates, in canonical coordinates (units of R), as described in :mod:`track.tracker.rieck`.
 
     Each frame, :meth:`predict` gives the prediction (coasting at constant velocity, or the last
     estimate before a track has a velocity) and restarts a track whose prediction has coasted

@@ -9,8 +9,8 @@ AIAA J. 3(8), 1965):
     x_t|T = x_t|t + G_t (x_t+1|T - x_t+1|t)
     P_t|T = P_t|t + G_t (P_t+1|T - P_t+1|t) G_t^T
 
-:class:`track.filter.FilterTracker` runs it along the line of its final best hypothesis, where
-the filter linearised the cosines at each frame's estimate.
+:class:`track.tracker.filter.FilterTracker` runs it along the line of its final best hypothesis,
+where the filter linearised the cosines at each frame's estimate.
 """
 
 from __future__ import annotations
