@@ -32,6 +32,8 @@ MODULES = {
     "track/cylinder.py": ["tests/track/test_cylinder.py"],
     "track/tracker/motion.py": ["tests/track/test_filter.py"],
     "track/tracker/filter.py": ["tests/track/test_filter.py"],
+    "track/tracker/update.py": ["tests/track/test_filter.py"],
+    "track/tracker/hypotheses.py": ["tests/track/test_filter.py"],
     "track/tracker/smoother.py": ["tests/track/test_filter.py", "tests/eval/test_smoothing.py"],
     "eval/metrics.py": ["tests/eval/test_metrics.py", "tests/eval/test_covariance.py"],
     "detect/bearings.py": ["tests/detect/test_bearings.py", "tests/detect/test_geometry.py"],

@@ -6,8 +6,10 @@ import pytest
 from track import DangerCylinder, TrackError
 from track.tracker.basic import basic_iteration
 from track.conventions import cosines_from_bearings
-from track.tracker.filter import (Branches, FilterConfig, FilterTracker, MeasurementModel, Start,
-                                  cosine_covariance, cosines_and_jacobian)
+from track.tracker.filter import Branches, FilterConfig, FilterTracker, MeasurementModel, Start
+from track.tracker.hypotheses import candidates, geometry_candidates, select_hypotheses
+from track.tracker.update import (cosine_covariance, cosines_and_jacobian, manoeuvre,
+                                  update_moments, weak_posterior)
 from track.tracker.motion import ConstantVelocity
 from track.tracker.smoother import rts_smooth
 from track.testing import bearings, look_at, points_on_circle
@@ -141,13 +143,13 @@ def test_a_camera_crossing_at_constant_speed_leaves_the_cylinder_the_way_it_move
 
 
 def test_a_profile_with_two_modes_splits_at_the_dip_between_them():
-    from track.tracker.filter import _modes
+    from track.tracker.update import modes
 
     a = np.linspace(-1, 1, 41)
     two = np.exp(-0.5 * ((a - 0.5) / 0.1) ** 2) + 0.6 * np.exp(-0.5 * ((a + 0.4) / 0.1) ** 2)
     one = np.exp(-0.5 * (a / 0.3) ** 2)
     small = np.exp(-0.5 * ((a - 0.5) / 0.1) ** 2) + 0.01 * np.exp(-0.5 * ((a + 0.5) / 0.05) ** 2)
-    split = _modes(np.stack([two, one, small]))
+    split = modes(np.stack([two, one, small]))
     assert split[1] == -1 and split[2] == -1       # one mode, or a second one with < 5 % mass
     assert -0.3 < a[split[0]] < 0.4                # the dip between the modes at -0.4 and 0.5
     # The dip itself: the lowest point between the two modes (exactly, on this grid).
@@ -156,17 +158,17 @@ def test_a_profile_with_two_modes_splits_at_the_dip_between_them():
     # Modes on the grid's ends count; the two heaviest of three are split, at their dip.
     edge = np.exp(-0.5 * ((a + 1.0) / 0.1) ** 2) + np.exp(-0.5 * ((a - 1.0) / 0.1) ** 2)
     three = edge + 0.3 * np.exp(-0.5 * (a / 0.05) ** 2)
-    dip_edge, dip_three = _modes(np.stack([edge, three]))
+    dip_edge, dip_three = modes(np.stack([edge, three]))
     assert dip_edge != -1 and abs(a[dip_edge]) < 0.1
     assert dip_three != -1 and abs(a[dip_three]) > 0.2   # between an edge mode and the middle one
-    assert _modes(edge[None, ::-1])[0] == len(a) - 1 - dip_edge
+    assert modes(edge[None, ::-1])[0] == len(a) - 1 - dip_edge
     # A shallow dip (more than half the lower mode's height) is one mode, not two.
     shallow = np.exp(-0.5 * ((a - 0.15) / 0.15) ** 2) + np.exp(-0.5 * ((a + 0.15) / 0.15) ** 2)
-    assert _modes(shallow[None])[0] == -1
+    assert modes(shallow[None])[0] == -1
     # The mass condition on either side: a second mode holding 4 % is not split, 10 % is.
     def mixture(w):
         return np.exp(-0.5 * ((a - 0.5) / 0.1) ** 2) + w * np.exp(-0.5 * ((a + 0.5) / 0.1) ** 2)
-    assert _modes(mixture(0.04)[None])[0] == -1 and _modes(mixture(0.1)[None])[0] != -1
+    assert modes(mixture(0.04)[None])[0] == -1 and modes(mixture(0.1)[None])[0] != -1
 
 
 def test_a_batch_of_tracks_is_each_track_alone():
@@ -291,10 +293,10 @@ def _independent_map(p0, p_prior, Pinv, c_meas, W, k, iterations=60):
 
 
 def test_the_map_position_is_the_minimum_of_its_cost():
-    """_map_position against Newton's method on the same cost (finite differences), from starts
+    """map_position against Newton's method on the same cost (finite differences), from starts
     near and far (beyond its 0.25 R step cap), with weak and strong priors."""
     from track.cosines import cosines, distances
-    from track.tracker.filter import _map_position
+    from track.tracker.update import map_position
 
     cyl = DangerCylinder(points_on_circle(radius=1.0))
     k = cyl.canonical
@@ -307,7 +309,7 @@ def test_the_map_position_is_the_minimum_of_its_cost():
         p_prior = truth + rng.normal(scale=prior_sd, size=3)
         Pinv = np.eye(3) / prior_sd ** 2
         start = truth + start_off * np.array([0.6, -0.8, 0.0])
-        p, f = _map_position(start[None], p_prior[None], Pinv[None], c_meas[None], W[None], k, 30)
+        p, f = map_position(start[None], p_prior[None], Pinv[None], c_meas[None], W[None], k, 30)
         q, fq = _independent_map(p_prior, p_prior, Pinv, c_meas, W, k)
         assert np.allclose(p[0], q, atol=1e-7), (truth, start_off, p[0], q)
         assert np.isclose(f[0], fq, rtol=1e-6, atol=1e-9)
@@ -327,7 +329,7 @@ def test_the_geometry_candidates_hold_the_camera_on_either_side_of_the_plane():
                          for a, h in ((0.3, 2.0), (2.0, 1.5), (-1.2, 3.0))])
         c_meas = np.array([cosines(*distances(*X, k), k) for X in cams])
         pb = cams + 0.01
-        found = list(trk._geometry_candidates(np.arange(3), pb, c_meas))
+        found = list(geometry_candidates(np.arange(3), pb, c_meas, k, trk.config.branches.gate))
         assert len(found) == 3                           # lock point, plus, minus
         lock_i, lock_p = found[0]
         assert lock_i.tolist() == [0, 1, 2]
@@ -338,7 +340,8 @@ def test_the_geometry_candidates_hold_the_camera_on_either_side_of_the_plane():
                        for idx, pts in found[1:] if j in idx)
             assert best < 0.5 * np.linalg.norm(lock_p[j] - X), (sign, j, best)
     # a prediction far from every candidate gates them all out
-    far = list(trk._geometry_candidates(np.arange(3), cams + 1.0, c_meas))
+    far = list(geometry_candidates(np.arange(3), cams + 1.0, c_meas, k,
+                                   trk.config.branches.gate))
     assert all(idx.size == 0 for idx, _ in far)
 
 
@@ -360,8 +363,9 @@ def test_branches_start_near_the_cylinder_and_where_the_filter_is_surprised():
     in_plane = np.array([False, False, True, False])
     mean_p, cov_p = trk.config.motion.predict(st["mean"], st["cov"])
     active = np.isfinite(st["logw"])
-    trk._frame_bearings = B
-    found = list(trk._candidates(mean_p, cov_p, active, cosines_from_bearings(B), in_plane))
+    found = list(candidates(trk.config.branches, trk.cylinder.canonical, trk.cylinder, P, B,
+                            st["logw"], st["surprised"], mean_p, active, cosines_from_bearings(B),
+                            in_plane))
     tracks = np.concatenate([t for t, _ in found])
     assert set(tracks.tolist()) == {1, 3}
     geometry, algebraic = found[:3], found[3:]
@@ -384,7 +388,7 @@ def test_the_profile_along_the_weak_direction_follows_the_valley_of_the_cost():
     only across u, the cost falls from the straight line to the valley, and the density is
     exp(-(f - min f) / 2) of the cost recomputed at the valley points."""
     from track.cosines import cosines, distances
-    from track.tracker.filter import _profile_along_weak
+    from track.tracker.update import profile_along_weak
 
     cyl = DangerCylinder(points_on_circle(radius=1.0))
     k = cyl.canonical
@@ -396,7 +400,7 @@ def test_the_profile_along_the_weak_direction_follows_the_valley_of_the_cost():
     Pinv = np.stack([np.eye(3) / 0.05 ** 2] * 2)
     prior = p_hat + [[0.01, 0.0, 0.0], [0.0, -0.02, 0.01]]
     span = np.array([0.05, 0.1])
-    u, alpha, q, dens = _profile_along_weak(p_hat, Hp, prior, Pinv, c_meas, W, k, span, points=21)
+    u, alpha, q, dens = profile_along_weak(p_hat, Hp, prior, Pinv, c_meas, W, k, span, points=21)
     assert np.allclose(alpha, np.linspace(-1, 1, 21)[None] * span[:, None])
     for m in range(2):
         weak = np.linalg.norm(Hp[m] @ u[m])
@@ -421,7 +425,7 @@ def test_the_weak_posterior_splits_a_two_valley_hypothesis_and_keeps_its_weight(
     of the profile's valley points (one piece per mode of the profile), each piece weighted by its
     share of the profile's mass, so the pieces of one hypothesis keep its total weight."""
     from track.cosines import cosines, distances
-    from track.tracker.filter import _modes, _profile_along_weak, cosine_covariance
+    from track.tracker.update import modes, profile_along_weak
 
     P = points_on_circle(radius=1.0)
     trk = FilterTracker(P)
@@ -442,8 +446,8 @@ def test_the_weak_posterior_splits_a_two_valley_hypothesis_and_keeps_its_weight(
     tr, par = np.array([0, 1, 2]), np.array([1, 0, 2])   # track of each row, its parent slot
     logw = np.log([0.5, 0.3, 0.2])
     f = np.array([1.0, 2.0, 3.0])
-    out = trk._weak_posterior(tr, par, mean.copy(), Pm.copy(), logw.copy(), f, Hp, mean.copy(),
-                              Pm.copy(), Pinv, c_meas, W)
+    out = weak_posterior(trk.config.branches.band, k, tr, par, mean.copy(), Pm.copy(), logw.copy(),
+                         f, Hp, mean.copy(), Pm.copy(), Pinv, c_meas, W)
     tr2, par2, m2, P2, lw2, f2, src = out
     assert src.tolist() == [0, 1, 2, 2] and tr2.tolist() == [0, 1, 2, 2]
     assert par2.tolist() == [1, 0, 2, 2] and f2.tolist() == [1.0, 2.0, 3.0, 3.0]
@@ -454,9 +458,9 @@ def test_the_weak_posterior_splits_a_two_valley_hypothesis_and_keeps_its_weight(
     near = np.array([1, 2])
     u0 = np.linalg.svd(Hp[near])[2][:, 2, :]
     span = np.minimum(4.0 * np.sqrt(np.einsum("mi,mij,mj->m", u0, Pm[near, :3, :3], u0)), 0.3)
-    _, _, q, dens = _profile_along_weak(mean[near, :3], Hp[near], mean[near, :3], Pinv[near],
-                                        c_meas[near], W[near], k, span)
-    split = _modes(dens)
+    _, _, q, dens = profile_along_weak(mean[near, :3], Hp[near], mean[near, :3], Pinv[near],
+                                       c_meas[near], W[near], k, span)
+    split = modes(dens)
     assert split[0] == -1 and split[1] > 0
     whole = (dens[0] / dens[0].sum()) @ q[0]
     assert np.allclose(m2[1, :3], whole, atol=1e-12)
@@ -476,7 +480,7 @@ def test_the_evidence_is_the_gaussian_likelihood_of_the_frame_where_the_model_is
     """Far from the cylinder, with a tight prior, the update's log evidence is
     log N(c^; c(m), H P H^T + S_c) (without its 1.5 log 2 pi), as for a linear model."""
     from track.cosines import cosines, distances
-    from track.tracker.filter import _map_position, cosine_covariance
+    from track.tracker.update import map_position
 
     P = points_on_circle(radius=1.0)
     trk = FilterTracker(P)
@@ -491,8 +495,8 @@ def test_the_evidence_is_the_gaussian_likelihood_of_the_frame_where_the_model_is
     S_c = cosine_covariance(c_meas, 1e-5)
     W = np.linalg.inv(S_c)
     Pinv = np.linalg.inv(prior_P[:, :3, :3])
-    p_hat, f = _map_position(prior_m[:, :3], prior_m[:, :3], Pinv, c_meas, W, k, 10)
-    _, _, loglik, _ = trk._update_moments(p_hat, f, prior_m, prior_P, c_meas, S_c)
+    p_hat, f = map_position(prior_m[:, :3], prior_m[:, :3], Pinv, c_meas, W, k, 10)
+    _, _, loglik, _ = update_moments(p_hat, f, prior_m, prior_P, c_meas, S_c, k)
     c0, H0 = cosines_and_jacobian(prior_m[:, :3], k)
     for m in range(3):
         S = H0[m] @ prior_P[m, :3, :3] @ H0[m].T + S_c[m]
@@ -507,7 +511,7 @@ def test_the_manoeuvre_mixture_weighs_both_models_by_their_prior_probability():
     import math
 
     from track.cosines import cosines, distances
-    from track.tracker.filter import MANOEUVRE_TEST, _map_position, cosine_covariance
+    from track.tracker.update import MANOEUVRE_TEST, map_position
 
     P = points_on_circle(radius=1.0)
     pi = 0.02
@@ -522,19 +526,19 @@ def test_the_manoeuvre_mixture_weighs_both_models_by_their_prior_probability():
     W = np.linalg.inv(S_c)
     Pinv = np.linalg.inv(prior_P[:, :3, :3])
     tr = np.arange(2)
-    p_hat, f = _map_position(prior_m[:, :3], prior_m[:, :3], Pinv, c_meas, W, k, 10)
+    p_hat, f = map_position(prior_m[:, :3], prior_m[:, :3], Pinv, c_meas, W, k, 10)
     assert f[0] < MANOEUVRE_TEST < f[1]
-    post_m, post_P, loglik, Hp = trk._update_moments(p_hat, f, prior_m, prior_P, c_meas, S_c)
-    out = trk._manoeuvre(tr, prior_m, c_meas, S_c, W, p_hat, f, post_m, post_P, loglik.copy(),
-                         Hp, prior_P, Pinv)
+    post_m, post_P, loglik, Hp = update_moments(p_hat, f, prior_m, prior_P, c_meas, S_c, k)
+    out = manoeuvre(trk.config, k, tr, prior_m, c_meas, S_c, W, p_hat, f, post_m, post_P,
+                    loglik.copy(), Hp, prior_P, Pinv)
     p2, f2, m2, P2, ll2 = out[:5]
     assert ll2[0] == pytest.approx(loglik[0] + math.log1p(-pi), abs=1e-12)
     assert np.array_equal(p2[0], p_hat[0]) and np.array_equal(P2[0], post_P[0])
     # the manoeuvre model, computed here from its own prior
     Pm = prior_P[1:] + (trk.config.motion.Q_manoeuvre - trk.config.motion.Q)
-    pm, fm = _map_position(p_hat[1:], prior_m[1:, :3], np.linalg.inv(Pm[:, :3, :3]), c_meas[1:],
-                           W[1:], k, trk.config.iterations)
-    _, _, llm, _ = trk._update_moments(pm, fm, prior_m[1:], Pm, c_meas[1:], S_c[1:])
+    pm, fm = map_position(p_hat[1:], prior_m[1:, :3], np.linalg.inv(Pm[:, :3, :3]), c_meas[1:],
+                          W[1:], k, trk.config.iterations)
+    _, _, llm, _ = update_moments(pm, fm, prior_m[1:], Pm, c_meas[1:], S_c[1:], k)
     mix = np.logaddexp(loglik[1] + math.log1p(-pi), llm[0] + math.log(pi))
     assert ll2[1] == pytest.approx(mix, abs=1e-9)
     assert llm[0] + math.log(pi) > loglik[1] + math.log1p(-pi)       # the manoeuvre explains it
@@ -566,8 +570,8 @@ def test_selection_merges_branches_that_met_prunes_the_unlikely_and_keeps_the_be
     logw = np.log([r[3] for r in rows])
     f = np.array([1.0] * 7 + [50.0])
     order = np.random.default_rng(13).permutation(len(rows))     # input order must not matter
-    out = trk._select(tr[order], par[order], mean[order], cov[order], logw[order], f[order],
-                      mean[order] * 0.5, cov[order] * 2.0, 3, 3)
+    out = select_hypotheses(trk.config.branches, tr[order], par[order], mean[order], cov[order],
+                            logw[order], f[order], mean[order] * 0.5, cov[order] * 2.0, 3, 3)
     w = np.exp(out["logw"])
     kept = out["mean"][0, :, 0]
     assert np.allclose(kept, [1.5, 1.8, 2.1])
@@ -628,7 +632,7 @@ def test_each_estimate_field_says_where_the_track_is():
     "coast" on a frame in the points' plane (with the IN_PLANE flag); the covariance is that of
     the significant hypotheses about the best one, in world units."""
     from track.estimate import IN_PLANE
-    from track.tracker.filter import SIGNIFICANT
+    from track.tracker.update import SIGNIFICANT
 
     P = points_on_circle(radius=2.0)
     cyl = DangerCylinder(P)

@@ -1,0 +1,298 @@
+"""The filter's update of each hypothesis: the MAP position under the prior and the frame's
+cosines (an iterated EKF), the Kalman moments linearised there, the manoeuvre's retry, and the
+posterior along the weak direction u profiled instead of linearised.
+
+Positions are canonical (units of R, :class:`track.cylinder.DangerCylinder`); a hypothesis's
+state is s = (p, v), (M, 6), with covariance (M, 6, 6); cosines c (M, 3) as in
+:mod:`track.cosines`.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from ..cosines import cosines, distances, jacobian
+
+#: Hypotheses with at least this weight make up the reported covariance.
+SIGNIFICANT = 0.05
+#: A hypothesis whose MAP cost exceeds this (the chi-square 99 % quantile, 3 dof) is also tried
+#: under the manoeuvre's process noise; below it the frame is explained and the retry is skipped.
+MANOEUVRE_TEST = 11.345
+
+
+# -- the measurement: cosines of a position, their Jacobian and their covariance ---------------
+def cosines_and_jacobian(p_can, k):
+    """c(p) (..., 3) and H = dc/dp (..., 3, 3) at canonical positions p (..., 3).
+
+    H = J G with J = dc/dr (zero diagonal, :func:`track.cosines.jacobian`) and G's rows
+    g_j = (p - P_j) / r_j.
+    """
+    x, y, z = p_can[..., 0], p_can[..., 1], p_can[..., 2]
+    r1, r2, r3 = distances(x, y, z, k)
+    c = np.stack(cosines(r1, r2, r3, k), axis=-1)
+    a12, a13, a21, a23, a31, a32 = jacobian(r1, r2, r3, k)
+    zero = np.zeros_like(a12)
+    J = np.stack([np.stack([zero, a12, a13], -1), np.stack([a21, zero, a23], -1),
+                  np.stack([a31, a32, zero], -1)], axis=-2)
+    G = np.stack([np.stack([(x - px) / r, (y - py) / r, z / r], -1)
+                  for px, py, r in ((k.x1, k.y1, r1), (k.x2, k.y2, r2), (k.x3, k.y3, r3))],
+                 axis=-2)
+    return c, J @ G
+
+
+def cosine_covariance(c, sigma_rad):
+    """Covariance (..., 3, 3) of the cosines c_j = b_k . b_l under isotropic bearing noise.
+
+    A perturbation d_k of b_k, orthogonal to it with sigma^2 per axis, moves c_j by d_k . b_l,
+    whose variance is sigma^2 |b_l - (b_l . b_k) b_k|^2 = sigma^2 (1 - c_j^2). Hence
+    var(c_j) = 2 sigma^2 (1 - c_j^2) and cov(c_1, c_2) = sigma^2 (c_3 - c_1 c_2), cyclically.
+    """
+    c1, c2, c3 = c[..., 0], c[..., 1], c[..., 2]
+    s2 = np.asarray(sigma_rad, float) ** 2
+    rows = [[2 * (1 - c1 * c1), c3 - c1 * c2, c2 - c1 * c3],
+            [c3 - c1 * c2, 2 * (1 - c2 * c2), c1 - c2 * c3],
+            [c2 - c1 * c3, c1 - c2 * c3, 2 * (1 - c3 * c3)]]
+    return s2[..., None, None] * np.stack([np.stack(r, -1) for r in rows], axis=-2) \
+        if np.ndim(s2) else s2 * np.stack([np.stack(r, -1) for r in rows], axis=-2)
+
+
+def _quad(A, x):
+    """x^T A x over leading axes."""
+    return np.einsum("...i,...ij,...j->...", x, A, x)
+
+
+def map_position(p_start, p_prior, Pinv, c_meas, W, k, iterations):
+    """Gauss-Newton for min_p |c^ - c(p)|^2_W + |p - p^-|^2_Pinv, with step halving.
+
+    Returns the MAP positions (M, 3) and their cost f (M,).
+    """
+    p = p_start.copy()
+
+    def cost(q):
+        c, _ = cosines_and_jacobian(q, k)
+        return _quad(W, c_meas - c) + _quad(Pinv, q - p_prior)
+
+    f = cost(p)
+    for _ in range(iterations):
+        c, H = cosines_and_jacobian(p, k)
+        r = c_meas - c
+        HtW = np.swapaxes(H, -1, -2) @ W
+        A = HtW @ H + Pinv
+        g = np.einsum("...ij,...j->...i", HtW, r) - np.einsum("...ij,...j->...i", Pinv,
+                                                              p - p_prior)
+        step = np.linalg.solve(A, g[..., None])[..., 0]
+        n = np.linalg.norm(step, axis=-1)
+        step *= np.minimum(1.0, 0.25 / np.maximum(n, 1e-300))[:, None]  # at most 0.25 R
+        t = np.ones(len(p))
+        for _halve in range(4):
+            q = p + t[:, None] * step
+            fq = cost(q)
+            worse = ~(fq <= f)
+            if not np.any(worse):
+                break
+            t = np.where(worse, 0.5 * t, t)
+        better = fq <= f
+        p = np.where(better[:, None], q, p)
+        f = np.where(better, fq, f)
+        if np.all(n < 1e-12):
+            break
+    return p, f
+
+
+def profile_along_weak(p_hat, Hp, p_prior, Pinv, c_meas, W, k, span, points=41):
+    """The posterior along the weak direction, evaluated instead of linearised.
+
+    Along u the cost is a quartic well (or two wells, one per nearby P3P solution), which a
+    linearisation at the MAP gets wrong. For each hypothesis the cost is profiled on a grid of
+    ``points`` offsets alpha in [-span, span] along u from the MAP, each grid point moved to the
+    cost's minimum across u (two Gauss-Newton steps in the plane orthogonal to u, so the grid
+    follows the curved valley). Returns u (M, 3), alpha (G,) scaled per row as (M, G), the
+    valley points (M, G, 3) and the unnormalised density exp(-(f - min f) / 2) (M, G).
+    """
+    M = len(p_hat)
+    _, _, Vt = np.linalg.svd(Hp)
+    u, E = Vt[:, 2, :], Vt[:, :2, :]                       # weak direction, the plane across it
+    alpha = np.linspace(-1.0, 1.0, points)[None, :] * span[:, None]        # (M, G)
+    q = p_hat[:, None, :] + alpha[..., None] * u[:, None, :]               # (M, G, 3)
+    pm = np.broadcast_to(p_prior[:, None, :], q.shape)
+    Wg = np.broadcast_to(W[:, None], (M, points, 3, 3))
+    Pg = np.broadcast_to(Pinv[:, None], (M, points, 3, 3))
+    cg = np.broadcast_to(c_meas[:, None, :], q.shape)
+    Eg = np.broadcast_to(E[:, None], (M, points, 2, 3))
+    for _ in range(2):
+        c, H = cosines_and_jacobian(q, k)
+        r = cg - c
+        HtW = np.swapaxes(H, -1, -2) @ Wg
+        A = HtW @ H + Pg
+        g = np.einsum("...ij,...j->...i", HtW, r) - np.einsum("...ij,...j->...i", Pg, q - pm)
+        A2 = Eg @ A @ np.swapaxes(Eg, -1, -2)
+        g2 = np.einsum("...ij,...j->...i", Eg, g)
+        beta = np.linalg.solve(A2, g2[..., None])[..., 0]
+        q = q + np.einsum("...ji,...j->...i", Eg, beta)
+    c, _ = cosines_and_jacobian(q, k)
+    f = _quad(Wg, cg - c) + _quad(Pg, q - pm)
+    f = np.where(np.isfinite(f), f, np.inf)
+    dens = np.exp(-0.5 * (f - f.min(axis=1, keepdims=True)))
+    return u, alpha, q, dens
+
+
+def modes(dens):
+    """Split points of a density on a grid (M, G): index of the dip between its two heaviest
+    local maxima where both sides hold at least :data:`SIGNIFICANT` of the mass, else -1."""
+    M, G = dens.shape
+    split = np.full(M, -1)
+    peak = np.zeros_like(dens, bool)
+    peak[:, 1:-1] = (dens[:, 1:-1] >= dens[:, :-2]) & (dens[:, 1:-1] > dens[:, 2:])
+    peak[:, 0] = dens[:, 0] > dens[:, 1]
+    peak[:, -1] = dens[:, -1] > dens[:, -2]
+    for m in np.nonzero(peak.sum(axis=1) >= 2)[0]:
+        idx = np.nonzero(peak[m])[0]
+        top = idx[np.argsort(dens[m, idx])[-2:]]
+        a, b = sorted(top)
+        dip = a + int(np.argmin(dens[m, a:b + 1]))
+        total = dens[m].sum()
+        left = dens[m, :dip].sum() + 0.5 * dens[m, dip]
+        if min(left, total - left) >= SIGNIFICANT * total and dens[m, dip] < 0.5 * min(
+                dens[m, a], dens[m, b]):
+            split[m] = dip
+    return split
+
+
+def replace_position_moments(mean, P, p_new, Ppp_new):
+    """Moments (M, 6), (M, 6, 6) whose position marginal becomes N(p_new, Ppp_new) while the
+    velocity keeps its regression on the position (the conditional of v given p)."""
+    Ppp = P[:, :3, :3]
+    G = np.linalg.solve(Ppp, P[:, :3, 3:])                  # Ppp^-1 Ppv: v's regression on p
+    Gt = np.swapaxes(G, -1, -2)
+    mean = mean.copy()
+    mean[:, 3:] += np.einsum("mij,mj->mi", Gt, p_new - mean[:, :3])
+    mean[:, :3] = p_new
+    out = np.empty_like(P)
+    out[:, :3, :3] = Ppp_new
+    out[:, 3:, :3] = Gt @ Ppp_new
+    out[:, :3, 3:] = np.swapaxes(out[:, 3:, :3], -1, -2)
+    out[:, 3:, 3:] = P[:, 3:, 3:] - Gt @ P[:, :3, 3:] + Gt @ Ppp_new @ G
+    return mean, 0.5 * (out + np.swapaxes(out, -1, -2))
+
+
+def update_moments(p_hat, f, prior_m, prior_P, c_meas, S_c, k):
+    """The Kalman update linearised at the MAP positions, then the weak direction's width.
+
+    Returns posterior means (M, 6), covariances (M, 6, 6) and log evidence (M,).
+    """
+    c, Hp = cosines_and_jacobian(p_hat, k)
+    M = len(p_hat)
+    He = np.zeros((M, 3, 6))
+    He[:, :, :3] = Hp
+    S = Hp @ prior_P[:, :3, :3] @ np.swapaxes(Hp, -1, -2) + S_c
+    Sinv = np.linalg.inv(S)
+    K = prior_P @ np.swapaxes(He, -1, -2) @ Sinv                      # (M, 6, 3)
+    innov = c_meas - c + np.einsum("mij,mj->mi", Hp, p_hat - prior_m[:, :3])
+    mean = prior_m + np.einsum("mij,mj->mi", K, innov)
+    mean[:, :3] = p_hat                                              # the MAP itself
+    IKH = np.eye(6) - K @ He
+    P = IKH @ prior_P @ np.swapaxes(IKH, -1, -2) + K @ S_c @ np.swapaxes(K, -1, -2)
+    P = 0.5 * (P + np.swapaxes(P, -1, -2))
+    _, logdet = np.linalg.slogdet(S)
+    return mean, P, -0.5 * f - 0.5 * logdet, Hp
+
+
+def manoeuvre(config, k, tr, prior_m, c_meas, S_c, W, p_hat, f, post_m, post_P, loglik, Hp,
+              prior_P, Pinv):
+    """Rows whose prior does not explain the frame (MAP cost above :data:`MANOEUVRE_TEST`)
+    are updated again under the manoeuvre's process noise; each keeps the model with the
+    larger evidence, and its weight the two models' mixture evidence."""
+    mot = config.motion
+    pi = mot.manoeuvre_probability
+    if pi == 0.0:
+        return p_hat, f, post_m, post_P, loglik, Hp, prior_P, Pinv
+    loglik = loglik + math.log1p(-pi)
+    test = np.nonzero(f > MANOEUVRE_TEST)[0]
+    if test.size == 0:
+        return p_hat, f, post_m, post_P, loglik, Hp, prior_P, Pinv
+    t = tr[test]
+    Pm = prior_P[test] + (mot.Q_manoeuvre - mot.Q)
+    # Near the cylinder one frame cannot see a velocity change along the weak direction u,
+    # so a manoeuvre there changes the velocity across u only and keeps what the past
+    # says along u.
+    d = np.abs(np.hypot(p_hat[test, 0], p_hat[test, 1]) - 1.0)
+    band = np.nonzero(d <= config.branches.band)[0]
+    if band.size:
+        _, _, Vt = np.linalg.svd(Hp[test[band]])
+        u = Vt[:, 2, :]
+        Pm[band, 3:, 3:] -= mot.manoeuvre_noise ** 2 * u[:, :, None] * u[:, None, :]
+    Pinv_m = np.linalg.inv(Pm[:, :3, :3])
+    p_m, f_m = map_position(p_hat[test], prior_m[test, :3], Pinv_m, c_meas[t], W[t], k,
+                            config.iterations)
+    m_m, P_m, ll_m, H_m = update_moments(p_m, f_m, prior_m[test], Pm, c_meas[t], S_c[t], k)
+    ll_m = ll_m + math.log(pi)
+    use = ll_m > loglik[test]
+    loglik[test] = np.logaddexp(loglik[test], ll_m)
+    rows = test[use]
+    p_hat, f, post_m, post_P, Hp, prior_P, Pinv = (a.copy() for a in (
+        p_hat, f, post_m, post_P, Hp, prior_P, Pinv))
+    p_hat[rows], f[rows], post_m[rows], post_P[rows] = p_m[use], f_m[use], m_m[use], P_m[use]
+    Hp[rows], prior_P[rows], Pinv[rows] = H_m[use], Pm[use], Pinv_m[use]
+    return p_hat, f, post_m, post_P, loglik, Hp, prior_P, Pinv
+
+
+def weak_posterior(band, k, tr, par, mean, P, logw, f, Hp, prior_m, prior_P, Pinv, c_meas, W):
+    """Near the cylinder: the moments along u from the profiled cost, and a hypothesis split
+    in two where the profile has two modes (the two exit-cylinder branches).
+
+    Returns the rows, extended by the split-off pieces, and ``src``: each row's source row.
+    """
+    d = np.abs(np.hypot(mean[:, 0], mean[:, 1]) - 1.0)
+    near = np.nonzero(d <= band)[0]
+    src = np.arange(len(mean))
+    if near.size == 0:
+        return tr, par, mean, P, logw, f, src
+    Ppp = prior_P[near, :3, :3]
+    _, _, Vt = np.linalg.svd(Hp[near])
+    u0 = Vt[:, 2, :]
+    sd_prior = np.sqrt(np.einsum("mi,mij,mj->m", u0, Ppp, u0))
+    span = np.minimum(4.0 * sd_prior, 0.3)
+    u, alpha, q, dens = profile_along_weak(mean[near, :3], Hp[near], prior_m[near, :3],
+                                           Pinv[near], c_meas[tr[near]], W[tr[near]], k,
+                                           span)
+    split = modes(dens)
+    G = dens.shape[1]
+    two = split >= 0
+    # one piece per hypothesis, or two where the profile splits: the left piece replaces
+    # the hypothesis, the right one becomes a new hypothesis with the same parent
+    left = np.arange(G)[None, :] < np.where(two, split, G)[:, None]
+    pieces = [(np.arange(len(near)), left), (np.nonzero(two)[0], ~left)]
+    extra = []
+    total = dens.sum(axis=1)
+    mean0, P0, logw0 = mean.copy(), P.copy(), logw.copy()
+    for piece, (rows, mask) in enumerate(pieces):
+        if rows.size == 0:
+            continue
+        w = np.where(mask[rows], dens[rows], 0.0)
+        mass = w.sum(axis=1)
+        w = w / mass[:, None]
+        j = near[rows]
+        # the valley's points under the profile: their mean and spread, which bends with
+        # the valley (a straight ellipsoid along u alone would miss the truth across it)
+        qbar = np.einsum("mg,mgi->mi", w, q[rows])
+        dq = q[rows] - qbar[:, None, :]
+        spread = np.einsum("mg,mgi,mgj->mij", w, dq, dq)
+        step = 2.0 * span[rows] / (G - 1)
+        ur = u[rows]
+        spread += (step ** 2 / 12.0)[:, None, None] * ur[:, :, None] * ur[:, None, :]
+        Ppp = P0[j, :3, :3]
+        Pu = np.einsum("mij,mj->mi", Ppp, ur)
+        uPu = np.einsum("mi,mi->m", ur, Pu)
+        across = Ppp - Pu[:, :, None] * Pu[:, None, :] / uPu[:, None, None]
+        m_new, P_new = replace_position_moments(mean0[j], P0[j], qbar, across + spread)
+        lw = logw0[j] + np.log(np.maximum(mass / total[rows], 1e-300))
+        if piece == 0:
+            mean[j], P[j], logw[j] = m_new, P_new, lw
+        else:
+            extra.append((tr[j], par[j], m_new, P_new, lw, f[j], j))
+    for e in extra:
+        tr, par, mean, P, logw, f, src = (np.concatenate([a, b]) for a, b in
+                                          zip((tr, par, mean, P, logw, f, src), e))
+    return tr, par, mean, P, logw, f, src
