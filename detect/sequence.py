@@ -9,7 +9,8 @@ Reads (see issue 4's formats, written by ``p3p render``):
 - ``DIR/frames.jsonl`` (optional): per frame ``index`` and ``image`` (relative path); without
   it, the images in ``DIR/images/`` (or ``DIR`` itself) in name order, indexed 0, 1, ...
 
-Writes ``DIR/detections.jsonl`` atomically, one line per frame::
+Writes ``DIR/detections.jsonl`` atomically, one line per frame
+(:class:`detect.schema.DetectionsLine`)::
 
     {"index": int, "image": str,
      "tags": {"<id>": {"center_px": [u, v], "corners_px": [[u, v] x 4],
@@ -38,6 +39,7 @@ from .errors import DetectError
 from .frame import FrameDetections, classify_frame, frame_index
 from .image import read_gray_image
 from .roi import RoiDetector
+from .schema import DetectionsLine
 
 DETECTIONS_FILE = "detections.jsonl"
 IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".tif", ".tiff", ".bmp", ".pgm")
@@ -291,7 +293,8 @@ def _write_detections(dataset, out, **kw) -> Path:
                 n += 1
                 if frame.reason is not None:
                     failed.append(frame.reason)
-                f.write(json.dumps(frame.to_json(), separators=(",", ":")) + "\n")
+                line = DetectionsLine(**frame.to_json()).record()
+                f.write(json.dumps(line, separators=(",", ":")) + "\n")
         if n and len(failed) == n:
             raise DetectError(f"no frame's image could be read: {failed[0]}")
         os.replace(tmp, out)

@@ -22,6 +22,7 @@ from .errors import RenderError
 from .files import TMP_MARK, atomic_write_json, remove_stale_temporaries
 from .job import RenderJob, run_job
 from .lock import folder_lock
+from .schema import ManifestRecord
 from .sweep import plan_scenes
 
 INJECTED_FAILURE = "injected failure (test hook)"
@@ -144,13 +145,13 @@ def _render_dataset(planned, root, ids, t_start, *, engine, jobs, address, cpus_
 
     def record(p, status, *, error=None, result=None, attempts=0, seconds=None, node=None):
         result = result or {}
-        return {"id": p.id, "out_dir": os.path.relpath(p.job.out_dir, root), "scene": p.source,
-                "scene_sha256": p.scene_sha256, "seed": p.seed, "status": status,
-                "error": error, "frames": result.get("frames"),
-                "rendered": result.get("rendered", 0),
-                "seconds": round(seconds if seconds is not None else result.get("seconds", 0.0), 3),
-                "node": result.get("node", node), "attempts": attempts,
-                "variant": result.get("variant"), "fingerprint": p.fingerprint}
+        return ManifestRecord(
+            id=p.id, out_dir=os.path.relpath(p.job.out_dir, root), scene=p.source,
+            scene_sha256=p.scene_sha256, seed=p.seed, status=status, error=error,
+            frames=result.get("frames"), rendered=result.get("rendered", 0),
+            seconds=round(seconds if seconds is not None else result.get("seconds", 0.0), 3),
+            node=result.get("node", node), attempts=attempts, variant=result.get("variant"),
+            fingerprint=p.fingerprint).record()
 
     todo, skipped, changed = [], 0, False
     for p in planned:

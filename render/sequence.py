@@ -37,6 +37,7 @@ from .files import atomic_write_bytes, atomic_write_json, atomic_write_text, rem
 from .groundtruth import camera_record, frame_record, tags_record, tum_line
 from .lock import LOCK_NAME, folder_lock
 from .mitsuba_scene import QUALITIES
+from .schema import Metadata
 from .sensor import add_noise, apply_distortion, distortion_maps, to_gray_uint8
 
 FORMAT_VERSION = 1
@@ -241,7 +242,7 @@ def _render_sequence(scene, out_dir, *, frames, quality, variant, spp, progress,
         metadata["variant_reason"] = meta.get("variant_reason")
         metadata["node"] = meta.get("node")
     # metadata first: a folder with metadata.json is a dataset this function may resume
-    atomic_write_json(out_dir / "metadata.json", metadata)
+    atomic_write_json(out_dir / "metadata.json", Metadata(**metadata).record())
     tr = scene.trajectory
     atomic_write_json(out_dir / "camera.json", camera_record(scene))
     atomic_write_json(out_dir / "tags.json", tags_record(scene))
@@ -271,7 +272,7 @@ def _render_sequence(scene, out_dir, *, frames, quality, variant, spp, progress,
         metadata["variant_reason"] = choice.reason
         metadata["node"] = socket.gethostname()  # the host that rendered (the last images)
         metadata["variants_used"] = variants_used
-        atomic_write_json(out_dir / "metadata.json", metadata)
+        atomic_write_json(out_dir / "metadata.json", Metadata(**metadata).record())
 
         renderer = MitsubaRenderer(scene, quality, spp=spp)
         maps = distortion_maps(scene.camera)
@@ -299,7 +300,7 @@ def _render_sequence(scene, out_dir, *, frames, quality, variant, spp, progress,
                           f"{image_name(missing[0])}); run again to resume")
     metadata["complete"] = True
     metadata["render_seconds"] = time.perf_counter() - t_start
-    atomic_write_json(out_dir / "metadata.json", metadata)
+    atomic_write_json(out_dir / "metadata.json", Metadata(**metadata).record())
     result.seconds = time.perf_counter() - t_start
     return result
 

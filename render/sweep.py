@@ -35,15 +35,17 @@ import tomllib
 from dataclasses import dataclass
 from pathlib import Path
 
+from pydantic import ValidationError
+
 import scenes
+from scenes.fields import error_line
 
 from .errors import RenderError
 from .job import RenderJob
 from .mitsuba_scene import QUALITIES
+from .schema import SweepFile
 from .sequence import render_fingerprint
 
-_TOP_KEYS = ("name", "description", "scenes", "seeds", "seed", "render", "scene", "trajectories")
-_RENDER_KEYS = ("frames", "quality", "spp", "variant")
 #: The most sequences one sweep may expand into.
 MAX_SEQUENCES = 10_000
 
@@ -152,8 +154,9 @@ def plan_scenes(scene_names, out_root, *, frames=None, quality="clean", variant=
     return planned
 
 
-def load_sweep(path) -> dict:
-    """Parse and check a sweep file's structure (unknown keys are errors); returns its table."""
+def load_sweep(path) -> SweepFile:
+    """Parse and check a sweep file (:class:`render.schema.SweepFile`; unknown keys are
+    errors), with ``scenes = "presets"`` expanded into the preset names."""
     path = Path(path)
     if not path.is_file():
         raise RenderError(f"sweep file {str(path)!r} does not exist")
@@ -165,43 +168,13 @@ def load_sweep(path) -> dict:
         raise RenderError(f"sweep {path} cannot be read as UTF-8 text ({exc}); a sweep is a "
                           "TOML file") from None
 
-    def unknown(table, known, where):
-        bad = [k for k in table if k not in known]
-        if bad:
-            raise RenderError(f"sweep {path}: unknown key {bad[0]!r} in {where}; known keys "
-                              f"are: {', '.join(known)}")
-
-    unknown(data, _TOP_KEYS, "the top level")
-    for key in ("render", "scene", "trajectories"):
-        if key in data and not isinstance(data[key], dict):
-            raise RenderError(f"sweep {path}: {key} must be a table ([{key}])")
-    unknown(data.get("render", {}), _RENDER_KEYS, "[render]")
-    sc = data.get("scenes")
-    if sc == "presets":
-        sc = data["scenes"] = scenes.presets()
-    if sc is None:
-        raise RenderError(f"sweep {path}: scenes is missing: list presets or scene files, "
-                          "e.g. scenes = [\"paper-crossing\"]")
-    if not isinstance(sc, list) or not all(isinstance(s, str) for s in sc):
-        raise RenderError(f"sweep {path}: scenes must be a list of preset names or files, "
-                          "or \"presets\" for every shipped preset")
-    seeds = data.get("seeds", 1)
-    if isinstance(seeds, bool) or not (
-            (isinstance(seeds, int) and seeds >= 0)
-            or (isinstance(seeds, list) and all(isinstance(s, int) and not isinstance(s, bool)
-                                                and s >= 0 for s in seeds))):
-        raise RenderError(f"sweep {path}: seeds = {seeds!r}: give a count (seeds = 3) or a list "
-                          "of seeds >= 0 (seeds = [1, 2, 3])")
-    base = data.get("seed", 0)
-    if isinstance(base, bool) or not isinstance(base, int) or base < 0:
-        raise RenderError(f"sweep {path}: seed = {base!r} must be an integer >= 0")
-    for name, segs in data.get("trajectories", {}).items():
-        segs = [segs] if isinstance(segs, dict) else segs
-        if not isinstance(segs, list) or not segs or not all(isinstance(s, dict) for s in segs):
-            raise RenderError(f"sweep {path}: trajectories.{json.dumps(name)} must be one or "
-                              "more segment "
-                              "tables, e.g. [{ kind = \"radial\", ... }]")
-    return data
+    try:
+        sweep = SweepFile.model_validate(data)
+    except ValidationError as exc:
+        raise RenderError(f"sweep {path}: {error_line(exc, SweepFile)}") from None
+    if sweep.scenes == "presets":
+        sweep.scenes = scenes.presets()
+    return sweep
 
 
 def expand_sweep(path, out_root, *, frames=None, quality=None, variant=None, spp=None,
@@ -211,33 +184,28 @@ def expand_sweep(path, out_root, *, frames=None, quality=None, variant=None, spp
     sweep's ``[render]`` table. Raises :class:`RenderError` (or :class:`scenes.SceneError` for
     a scene the sweep makes impossible) naming what is wrong."""
     path = Path(path)
-    data = load_sweep(path)
-    r = data.get("render", {})
-    settings = _settings(frames if frames is not None else r.get("frames"),
-                         quality or r.get("quality", "clean"),
-                         spp if spp is not None else r.get("spp"),
-                         variant or r.get("variant"))
-    seeds = data.get("seeds", 1)
-    seed_list = seeds if isinstance(seeds, list) else None
-    n_seeds = len(seeds) if isinstance(seeds, list) else seeds
-    trajectories = data.get("trajectories")
-    if trajectories is not None:
-        traj_items = [(str(k), [v] if isinstance(v, dict) else v)
-                      for k, v in trajectories.items()]
+    sweep = load_sweep(path)
+    r = sweep.render
+    settings = _settings(frames if frames is not None else r.frames, quality or r.quality,
+                         spp if spp is not None else r.spp, variant or r.variant)
+    seed_list = sweep.seeds if isinstance(sweep.seeds, list) else None
+    n_seeds = len(seed_list) if seed_list is not None else sweep.seeds
+    if sweep.trajectories is not None:
+        traj_items = [(str(k), v) for k, v in sweep.trajectories.items()]
     else:
         traj_items = [(None, None)]
-    counts = (f"{len(data['scenes'])} scenes x {len(traj_items)} trajectories x {n_seeds} seeds")
-    if not data["scenes"] or not traj_items or n_seeds == 0:
+    counts = f"{len(sweep.scenes)} scenes x {len(traj_items)} trajectories x {n_seeds} seeds"
+    if not sweep.scenes or not traj_items or n_seeds == 0:
         raise RenderError(f"sweep {path} expands into zero sequences ({counts}); list at least "
                           "one scene, one trajectory (or leave [trajectories] out) and one seed")
-    total = len(data["scenes"]) * len(traj_items) * n_seeds
+    total = len(sweep.scenes) * len(traj_items) * n_seeds
     if total > MAX_SEQUENCES:
         raise RenderError(f"sweep {path} expands into {total} sequences ({counts}); a sweep has "
                           f"at most {MAX_SEQUENCES}: split it into several sweeps")
     planned, ids, names = [], set(), {}
-    for source in data["scenes"]:
+    for source in sweep.scenes:
         table, where = _scene_table(source, path.parent)
-        table = _merge(table, data.get("scene", {}))
+        table = _merge(table, sweep.scene)
         scene_name = (table["name"] if isinstance(table.get("name"), str)
                       else Path(str(source)).stem)
         if scene_name in names:
@@ -247,7 +215,7 @@ def expand_sweep(path, out_root, *, frames=None, quality=None, variant=None, spp
         for traj_name, segments in traj_items:
             for k in range(n_seeds):
                 seed = (seed_list[k] if seed_list is not None
-                        else derived_seed(data.get("seed", 0), scene_name, traj_name or "", k))
+                        else derived_seed(sweep.seed, scene_name, traj_name or "", k))
                 seq_id = _safe_id("-".join(p for p in (scene_name, traj_name) if p)) + f"-{k:03d}"
                 if seq_id in ids:
                     raise RenderError(f"sweep {path}: two sequences get the id {seq_id!r}; "

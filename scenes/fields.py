@@ -32,7 +32,9 @@ def finite(x) -> bool:
 
 def check_type(want: str, ok, error: str = "wrong_type") -> BeforeValidator:
     """A type check run before pydantic's own: on failure the error says ``= value is not want``
-    (``error="impossible"``: ``= value is impossible: want``)."""
+    (``error="impossible"``: ``= value is impossible: want``; ``"must"``: ``must be want, got
+    value``; ``"unknown_value"``: ``value is unknown; use one of want``; ``"use"``:
+    ``= value: want``)."""
     def check(v):
         if not ok(v):
             raise PydanticCustomError(error, "{want}", {"want": want})
@@ -80,9 +82,11 @@ Vec2 = Annotated[list[float], Field(min_length=2, max_length=2),
                  check_type("a list of 2 finite numbers", numbers(2))]
 Mat3 = Annotated[list[Annotated[list[float], Field(min_length=3, max_length=3)]],
                  Field(min_length=3, max_length=3),
-                 check_type("a 3 x 3 list of finite numbers", lambda v: isinstance(v, list) and len(v) == 3 and all(map(numbers(3), v)))]
+                 check_type("a 3 x 3 list of finite numbers", lambda v: isinstance(v, list)
+                            and len(v) == 3 and all(map(numbers(3), v)))]
 Ints3 = Annotated[list[int], Field(min_length=3, max_length=3),
-                  check_type("a list of 3 integers", lambda v: isinstance(v, list) and len(v) == 3 and all(map(_is_int, v)))]
+                  check_type("a list of 3 integers", lambda v: isinstance(v, list)
+                             and len(v) == 3 and all(map(_is_int, v)))]
 NumOr3 = Annotated[Union[float, Annotated[list[float], Field(min_length=3, max_length=3)]],
                    check_type("a finite number or a list of 3",
                               lambda v: finite(v) or numbers(3)(v))]
@@ -185,6 +189,10 @@ def error_line(exc: ValidationError, root: type) -> str:
         problem = f"= {value!r} is not {ctx['want']}"
     elif kind in ("impossible", "use"):
         problem = f"= {value!r}{': ' if kind == 'use' else ' is impossible: '}{ctx['want']}"
+    elif kind == "must":  # read as one phrase: ``field must be want, got value``
+        return f"{_name(names)} must be {ctx['want']}, got {value!r}"
+    elif kind == "unknown_value":
+        return f"{_name(names)} {value!r} is unknown; use one of {ctx['want']}"
     elif kind == "literal_error":
         problem = f"= {value!r} is impossible: use {ctx['expected']}"
     elif kind in _BOUNDS:

@@ -23,9 +23,9 @@ from track import DangerCylinder, TrackError
 
 from . import trajectories as traj
 from .errors import SceneError
+from .fields import error_line
 from .geometry import look_at_R_world_cam, normalize, rotation_about_axis
 from .model import Background, Camera, LayoutFrame, Scene, Sensor, Tag, Trajectory
-from .fields import error_line
 from .schema import SceneFile
 
 PRESET_DIR = Path(__file__).resolve().parent / "presets"
@@ -70,6 +70,8 @@ def load(scene: str | os.PathLike | dict) -> Scene:
 
 # -- building ---------------------------------------------------------------------------------
 def _build(data: dict, source: str, default_name: str) -> Scene:
+    """Validate ``data`` (:class:`SceneFile`), then place the tags, sample the trajectory and
+    check every frame's view; errors name the field."""
     try:
         m = SceneFile.model_validate(data)
     except ValidationError as exc:

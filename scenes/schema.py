@@ -1,8 +1,9 @@
 """The scene TOML file as typed models: every key, its type, default and bounds, stated once.
 
 :func:`scenes.load` validates a table with :class:`SceneFile` and builds the
-:class:`scenes.model.Scene` from it. ``python -m scenes.schema [--out DIR]`` writes the JSON
-Schema, checked in as ``scenes/schemas/scene.json``. Units: see ``scenes/presets/README.md``.
+:class:`scenes.model.Scene` from it. ``python -m scenes.write_schemas`` writes the JSON
+Schema, checked in as ``scenes/schemas/scene.schema.json``. Units: see
+``scenes/presets/README.md``.
 """
 
 from __future__ import annotations
@@ -14,8 +15,7 @@ from pydantic import BeforeValidator, Discriminator, Field, Tag, model_validator
 from pydantic_core import PydanticCustomError
 
 from .fields import (Bool, Ints3, Mat3, NonNeg, Num, NumOr3, Positive, Str, Table, Vec2,
-                     Vec3, check_bound, check_type, fail, integer,
-                     number, numbers)
+                     Vec3, check_bound, check_type, fail, integer, number, numbers)
 from .model import TAG_FAMILIES
 
 #: The most boxes a scene's ground may hold (each is checked against every frame's view).
@@ -42,7 +42,7 @@ class CircleLayout(Table):
     def _one_of(self):
         if (self.t is None) == (self.angles_deg is None):
             fail("t", "give exactly one of layout.t (t_j = tan(phi_j / 2), Rieck section 5.3) "
-                  "or layout.angles_deg (the points' polar angles phi_j)")
+                 "or layout.angles_deg (the points' polar angles phi_j)")
         return self
 
 
@@ -66,8 +66,8 @@ Layout = Annotated[Union[Annotated[CircleLayout, Tag("circle")],
 class Tags(Table):
     family: Literal[tuple(TAG_FAMILIES)] = "tag36h11"
     ids: Ints3 = Field([0, 1, 2], description="one per control point P1, P2, P3")
-    size_m: Annotated[NumOr3, check_bound("tag sizes are > 0 (metres, black square)",
-                                     lambda v: v > 0)] = 0.2
+    size_m: NumOr3 = Field(0.2, description="edge of the black square, metres; one or one "
+                           "per tag")
     rotation_deg: NumOr3 = 0.0
 
     @model_validator(mode="after")
@@ -75,11 +75,11 @@ class Tags(Table):
         n = FAMILY_SIZE[self.family]
         if len(set(self.ids)) != 3 or not all(0 <= i <= n for i in self.ids):
             fail("ids", f"= {self.ids!r} is impossible: three distinct ids in 0..{n} for "
-                  f"{self.family}")
+                 f"{self.family}")
         sizes = self.size_m if isinstance(self.size_m, list) else [self.size_m]
         if not all(s > 0 for s in sizes):
             fail("size_m", f"= {self.size_m!r} is impossible: tag sizes are > 0 (metres, "
-                  "black square)")
+                 "black square)")
         return self
 
 
@@ -119,11 +119,11 @@ class CameraTable(Table):
             fail("K", f"= {K} is not [[fx, 0, cx], [0, fy, cy], [0, 0, 1]] with fx, fy > 0")
         if abs(fx - fy) > 1e-9 * fx:
             fail("K", f"fx = {fx} and fy = {fy} differ; the renderer has square pixels "
-                  "(set fy = fx)")
+                 "(set fy = fx)")
         W, H = self.width, self.height
         if not (-0.5 < cx < W - 0.5 and -0.5 < cy < H - 0.5):
             fail("K", f"principal point ({cx}, {cy}) lies outside the {W} x {H} image "
-                  "(OpenCV's pixel convention: the centre is (width/2 - 0.5, height/2 - 0.5))")
+                 "(OpenCV's pixel convention: the centre is (width/2 - 0.5, height/2 - 0.5))")
         return self
 
 
@@ -132,8 +132,9 @@ class BackgroundTable(Table):
 
     ground: Literal["checker", "noise", "plain"] = "checker"
     ground_size_R: Positive = 16.0
-    ground_albedo: Annotated[Vec2, check_type("albedos lie in [0, 1]", lambda v: not numbers(2)(v) or all(
-        0 <= x <= 1 for x in v), "impossible")] = [0.25, 0.55]
+    ground_albedo: Annotated[Vec2, check_type(
+        "albedos lie in [0, 1]", lambda v: not numbers(2)(v) or all(0 <= x <= 1 for x in v),
+        "impossible")] = [0.25, 0.55]
     checker_size_R: Positive = 0.25
     light_height_R: Positive = 6.0
     light_size_R: Positive = 8.0
@@ -185,7 +186,7 @@ class _Segment(Table):
             self.name = self.kind
         if getattr(self, "height_R", 1.0) <= 0:
             fail("height_R", f"= {self.height_R} is impossible: the camera must be in front "
-                  "of the tags (height_R > 0)")
+                 "of the tags (height_R > 0)")
         return self
 
 
@@ -270,7 +271,8 @@ Segment = Annotated[Union[Radial, Graze, Orbit, Helix, Random, Line], Discrimina
 def _segments(v):
     v = [v] if isinstance(v, dict) else v
     if not isinstance(v, list) or not v:
-        raise PydanticCustomError("wrong_type", "{want}", {"want": "one or more [[trajectory]] tables"})
+        raise PydanticCustomError("wrong_type", "{want}",
+                                  {"want": "one or more [[trajectory]] tables"})
     return v
 
 
@@ -295,4 +297,4 @@ def json_schemas() -> dict[str, dict]:
     """File name -> JSON Schema of each file this package reads."""
     schema = SceneFile.model_json_schema()
     schema["title"] = "p3p scene file (TOML)"
-    return {"scene.json": schema}
+    return {"scene.schema.json": schema}

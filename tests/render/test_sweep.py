@@ -103,11 +103,11 @@ def test_a_sweep_expands_into_sequences_with_deterministic_ids_and_seeds(sweep, 
 
 
 @pytest.mark.parametrize("change, words", [
-    (("seeds = 2", "seeds = 2\ncolour = 3"), "unknown key 'colour' in the top level"),
-    (("frames = 3", "frames = 3\nfps = 3"), "unknown key 'fps' in [render]"),
+    (("seeds = 2", "seeds = 2\ncolour = 3"), "colour: unknown key in the top level; known keys are: description, name, render"),
+    (("frames = 3", "frames = 3\nfps = 3"), "render.fps: unknown key in render; known keys are: frames, quality, spp, variant"),
     (("seeds = 2", "seeds = 0"), "zero sequences"),
     (('scenes = ["paper-crossing", "equilateral-crossing"]', "scenes = []"), "zero sequences"),
-    (("[trajectories]", "[unused]\nx = 1\n[trajectories]"), "unknown key 'unused'"),
+    (("[trajectories]", "[unused]\nx = 1\n[trajectories]"), "unused: unknown key in the top level"),
     (("height_R = 2.5", "height_R = -1.0"), "height_R"),
 ])
 def test_a_bad_sweep_is_one_clear_error(sweep, tmp_path, capsys, change, words):

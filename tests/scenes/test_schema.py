@@ -26,7 +26,7 @@ def test_the_checked_in_schemas_are_the_generated_ones(tmp_path):
 
 @pytest.mark.parametrize("name", scenes.presets())
 def test_every_preset_and_its_loaded_config_meet_the_json_schema(name):
-    schema = json.loads((SCHEMA_DIR / "scene.json").read_text())
+    schema = json.loads((SCHEMA_DIR / "scene.schema.json").read_text())
     jsonschema.validate(preset_dict(name), schema)
     jsonschema.validate(scenes.load(name).config, schema)
 
@@ -45,7 +45,7 @@ def test_what_the_loader_refuses_the_json_schema_refuses(path, value):
     with pytest.raises(scenes.SceneError):
         scenes.load(copy.deepcopy(d))
     with pytest.raises(jsonschema.ValidationError):
-        jsonschema.validate(d, json.loads((SCHEMA_DIR / "scene.json").read_text()))
+        jsonschema.validate(d, json.loads((SCHEMA_DIR / "scene.schema.json").read_text()))
 
 
 def test_defaults_fill_the_config_as_the_models_state_them():
