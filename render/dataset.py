@@ -22,6 +22,7 @@ from .errors import RenderError
 from .files import TMP_MARK, atomic_write_json, remove_stale_temporaries
 from .job import RenderJob, run_job
 from .lock import folder_lock
+from .mitsuba_scene import DEFAULT_QUALITY
 from .schema import ManifestRecord
 from .sweep import plan_scenes
 
@@ -38,8 +39,8 @@ def run_task(job: RenderJob, inject_failure: bool = False) -> dict:
     return out
 
 
-def plan_jobs(scene_names, out_root, *, frames=None, quality="clean", variant=None, spp=None,
-              jobs: int = 1) -> list[RenderJob]:
+def plan_jobs(scene_names, out_root, *, frames=None, quality=DEFAULT_QUALITY, variant=None,
+              spp=None, jobs: int = 1) -> list[RenderJob]:
     """One job per scene, each into ``out_root/<scene name>`` (made unique); scenes are loaded
     here first so that a bad one fails before anything renders (see
     :func:`render.sweep.plan_scenes`, which this is the jobs of)."""
@@ -256,9 +257,9 @@ def _remove_stale_lock(folder) -> None:
             pass
 
 
-def render_datasets(scene_names, out_root, *, jobs: int = 1, frames=None, quality="clean",
-                    variant=None, spp=None, progress: bool = True, engine: str = "local",
-                    address: str | None = None, cpus_per_task: int = 1,
+def render_datasets(scene_names, out_root, *, jobs: int = 1, frames=None,
+                    quality=DEFAULT_QUALITY, variant=None, spp=None, progress: bool = True,
+                    engine: str = "local", address: str | None = None, cpus_per_task: int = 1,
                     retries: int = 2) -> list[dict]:
     """Render several scenes into ``out_root/<scene name>``, ``jobs`` at a time (see
     :func:`render_dataset` for the engines, skipping, retries and the manifest).

@@ -8,6 +8,7 @@ from dataclasses import dataclass
 
 import scenes
 
+from .mitsuba_scene import DEFAULT_QUALITY
 from .sequence import render_sequence
 
 
@@ -19,7 +20,7 @@ class RenderJob:
     scene: str | dict
     out_dir: str
     frames: int | None = None
-    quality: str = "clean"
+    quality: str = DEFAULT_QUALITY
     variant: str | None = None
     spp: int | None = None
     threads: int | None = None

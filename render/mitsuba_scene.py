@@ -37,6 +37,8 @@ QUALITIES = {
     "shaded": {"integrator": {"type": "direct", "emitter_samples": 1, "bsdf_samples": 0}, "spp": 16,
                "sampler": {"type": "independent"}},
 }
+#: The quality of a render that names none.
+DEFAULT_QUALITY = "clean"
 
 SENSOR_ID = "camera"
 
@@ -55,7 +57,7 @@ def _frame_matrix(center, e_x, e_y, e_z) -> np.ndarray:
     return T
 
 
-def scene_dict(scene: Scene, quality: str = "clean", *, spp: int | None = None,
+def scene_dict(scene: Scene, quality: str = DEFAULT_QUALITY, *, spp: int | None = None,
                shape_index: bool = False) -> dict:
     """The Mitsuba scene description (a dict for ``mi.load_dict``); needs a variant set.
 
@@ -171,7 +173,7 @@ class MitsubaRenderer:
     """
 
     scene: Scene
-    quality: str = "clean"
+    quality: str = DEFAULT_QUALITY
     spp: int | None = None
     shape_index: bool = False
     freeze: bool = True

@@ -18,7 +18,7 @@ from pydantic_core import PydanticCustomError
 
 from scenes.fields import Str, Table, check_type, integer
 
-from .mitsuba_scene import QUALITIES
+from .mitsuba_scene import DEFAULT_QUALITY, QUALITIES
 
 SCHEMA_DIR = Path(__file__).resolve().parent / "schemas"
 
@@ -34,7 +34,7 @@ class RenderSettings(Table):
     """``[render]``: settings of every sequence; the command line's options override them."""
 
     frames: integer(ge=1) | None = Field(None, description="frames per sequence; all if left out")
-    quality: Annotated[Literal[tuple(QUALITIES)], BeforeValidator(_quality)] = "clean"
+    quality: Annotated[Literal[tuple(QUALITIES)], BeforeValidator(_quality)] = DEFAULT_QUALITY
     spp: integer(ge=1) | None = Field(None, description="samples per pixel; the quality's own "
                                       "if left out")
     variant: Str | None = Field(None, description="Mitsuba variant, e.g. llvm_ad_rgb; chosen "

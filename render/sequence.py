@@ -36,7 +36,7 @@ from .errors import RenderError
 from .files import atomic_write_bytes, atomic_write_json, atomic_write_text, remove_stale_temporaries
 from .groundtruth import camera_record, frame_record, tags_record, tum_line
 from .lock import LOCK_NAME, folder_lock
-from .mitsuba_scene import QUALITIES
+from .mitsuba_scene import DEFAULT_QUALITY, QUALITIES
 from .schema import Metadata
 from .sensor import add_noise, apply_distortion, distortion_maps, to_gray_uint8
 
@@ -100,8 +100,8 @@ def _plan(scene: Scene, frames, quality: str, spp: int):
     return indices, job, _fingerprint(job)
 
 
-def render_fingerprint(scene: Scene, *, frames: int | None = None, quality: str = "clean",
-                       spp: int | None = None) -> str:
+def render_fingerprint(scene: Scene, *, frames: int | None = None,
+                       quality: str = DEFAULT_QUALITY, spp: int | None = None) -> str:
     """The ``fingerprint`` that :func:`render_sequence` writes to ``metadata.json`` for these
     settings: equal fingerprints mean equal images, so a folder holding it complete is done."""
     if quality not in QUALITIES:
@@ -173,7 +173,7 @@ def _clear(out_dir: Path) -> None:
 
 
 def render_sequence(scene: Scene | str | os.PathLike, out_dir: str | os.PathLike, *,
-                    frames: int | None = None, quality: str = "clean",
+                    frames: int | None = None, quality: str = DEFAULT_QUALITY,
                     variant: str | None = None, spp: int | None = None,
                     progress: bool = True, overwrite: bool = False,
                     threads: int | None = None) -> RenderResult:

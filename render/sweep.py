@@ -42,7 +42,7 @@ from scenes.fields import error_line
 
 from .errors import RenderError
 from .job import RenderJob
-from .mitsuba_scene import QUALITIES
+from .mitsuba_scene import DEFAULT_QUALITY, QUALITIES
 from .schema import SweepFile
 from .sequence import render_fingerprint
 
@@ -135,13 +135,13 @@ def _plan_one(seq_id, scene_spec, source, out_root, frames, quality, spp, varian
                            render_fingerprint(scene, frames=frames, quality=quality, spp=spp))
 
 
-def plan_scenes(scene_names, out_root, *, frames=None, quality="clean", variant=None, spp=None,
-                threads=None) -> list[PlannedSequence]:
+def plan_scenes(scene_names, out_root, *, frames=None, quality=DEFAULT_QUALITY, variant=None,
+                spp=None, threads=None) -> list[PlannedSequence]:
     """``--scenes A B ...``: one sequence per scene, its id the scene's name (made unique as
     ``NAME-2``, ...), its seed the scene's own."""
     if not scene_names:
         raise RenderError("--scenes is empty: name one or more presets or TOML files")
-    frames, quality, spp, variant = _settings(frames, quality or "clean", spp, variant)
+    frames, quality, spp, variant = _settings(frames, quality or DEFAULT_QUALITY, spp, variant)
     planned, used = [], set()
     for name in scene_names:
         base = _safe_id(scenes.load(name).name or Path(str(name)).stem)
