@@ -4,7 +4,8 @@
 folder (see :mod:`render.sequence`); ``render.render_datasets(...)`` renders many, and
 ``render.render_dataset(render.expand_sweep("sweep.toml", root), root, engine="local"|"ray")``
 a sweep's sequences, in local processes or as Ray tasks, with a manifest, retries and resumption
-(:mod:`render.sweep`, :mod:`render.engines`, :mod:`render.manifest`). The variant
+(:mod:`render.sweep`, :mod:`render.engines`, :mod:`render.manifest`); the files' fields are
+the models of :mod:`render.schema` (JSON Schemas in ``render/schemas/``). The variant
 (cuda_ad_rgb, llvm_ad_rgb, scalar_rgb) is chosen by :mod:`render.variant`.
 """
 
