@@ -23,10 +23,16 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 
 from ..errors import TrackError
+
+
+def _read_only(a: np.ndarray) -> np.ndarray:
+    a.flags.writeable = False
+    return a
 
 
 @dataclass(frozen=True)
@@ -54,22 +60,28 @@ class ConstantVelocity:
             raise TrackError(f"ConstantVelocity.manoeuvre_probability must be a number in "
                              f"[0, 1), got {pi!r}")
 
-    @property
+    # The matrices are computed once per model and read-only (the model is frozen).
+    @cached_property
     def F(self) -> np.ndarray:
         """(6, 6) transition matrix."""
         F = np.eye(6)
         F[:3, 3:] = np.eye(3)
-        return F
+        return _read_only(F)
 
-    @property
+    @cached_property
     def Q(self) -> np.ndarray:
         """(6, 6) process noise covariance."""
-        return self._Q(self.process_noise)
+        return _read_only(self._Q(self.process_noise))
 
-    @property
+    @cached_property
     def Q_manoeuvre(self) -> np.ndarray:
         """(6, 6) process noise covariance in a frame of manoeuvre."""
-        return self.Q + self.manoeuvre_noise ** 2 * np.eye(6)
+        return _read_only(self.Q + self.manoeuvre_noise ** 2 * np.eye(6))
+
+    @cached_property
+    def Q_manoeuvre_extra(self) -> np.ndarray:
+        """(6, 6) Q_manoeuvre - Q: what a manoeuvre adds to the process noise."""
+        return _read_only(self.Q_manoeuvre - self.Q)
 
     @staticmethod
     def _Q(q):

@@ -23,22 +23,32 @@ MANOEUVRE_TEST = 11.345
 
 
 # -- the measurement: cosines of a position, their Jacobian and their covariance ---------------
+def cosines_at(p_can, k):
+    """c(p) (..., 3) at canonical positions p (..., 3), and the distances (r1, r2, r3)."""
+    x, y, z = p_can[..., 0], p_can[..., 1], p_can[..., 2]
+    r = distances(x, y, z, k)
+    c = np.empty(p_can.shape)
+    c[..., 0], c[..., 1], c[..., 2] = cosines(*r, k)
+    return c, r
+
+
 def cosines_and_jacobian(p_can, k):
     """c(p) (..., 3) and H = dc/dp (..., 3, 3) at canonical positions p (..., 3).
 
     H = J G with J = dc/dr (zero diagonal, :func:`track.cosines.jacobian`) and G's rows
     g_j = (p - P_j) / r_j.
     """
+    c, (r1, r2, r3) = cosines_at(p_can, k)
     x, y, z = p_can[..., 0], p_can[..., 1], p_can[..., 2]
-    r1, r2, r3 = distances(x, y, z, k)
-    c = np.stack(cosines(r1, r2, r3, k), axis=-1)
-    a12, a13, a21, a23, a31, a32 = jacobian(r1, r2, r3, k)
-    zero = np.zeros_like(a12)
-    J = np.stack([np.stack([zero, a12, a13], -1), np.stack([a21, zero, a23], -1),
-                  np.stack([a31, a32, zero], -1)], axis=-2)
-    G = np.stack([np.stack([(x - px) / r, (y - py) / r, z / r], -1)
-                  for px, py, r in ((k.x1, k.y1, r1), (k.x2, k.y2, r2), (k.x3, k.y3, r3))],
-                 axis=-2)
+    shape = p_can.shape + (3,)
+    J = np.zeros(shape)
+    (J[..., 0, 1], J[..., 0, 2], J[..., 1, 0], J[..., 1, 2], J[..., 2, 0],
+     J[..., 2, 1]) = jacobian(r1, r2, r3, k)
+    G = np.empty(shape)
+    for j, (px, py, r) in enumerate(((k.x1, k.y1, r1), (k.x2, k.y2, r2), (k.x3, k.y3, r3))):
+        G[..., j, 0] = (x - px) / r
+        G[..., j, 1] = (y - py) / r
+        G[..., j, 2] = z / r
     return c, J @ G
 
 
@@ -51,11 +61,14 @@ def cosine_covariance(c, sigma_rad):
     """
     c1, c2, c3 = c[..., 0], c[..., 1], c[..., 2]
     s2 = np.asarray(sigma_rad, float) ** 2
-    rows = [[2 * (1 - c1 * c1), c3 - c1 * c2, c2 - c1 * c3],
-            [c3 - c1 * c2, 2 * (1 - c2 * c2), c1 - c2 * c3],
-            [c2 - c1 * c3, c1 - c2 * c3, 2 * (1 - c3 * c3)]]
-    return s2[..., None, None] * np.stack([np.stack(r, -1) for r in rows], axis=-2) \
-        if np.ndim(s2) else s2 * np.stack([np.stack(r, -1) for r in rows], axis=-2)
+    M = np.empty(c.shape + (3,))
+    M[..., 0, 0] = 2 * (1 - c1 * c1)
+    M[..., 1, 1] = 2 * (1 - c2 * c2)
+    M[..., 2, 2] = 2 * (1 - c3 * c3)
+    M[..., 0, 1] = M[..., 1, 0] = c3 - c1 * c2
+    M[..., 0, 2] = M[..., 2, 0] = c2 - c1 * c3
+    M[..., 1, 2] = M[..., 2, 1] = c1 - c2 * c3
+    return s2[..., None, None] * M if np.ndim(s2) else s2 * M
 
 
 def _quad(A, x):
@@ -71,7 +84,7 @@ def map_position(p_start, p_prior, Pinv, c_meas, W, k, iterations):
     p = p_start.copy()
 
     def cost(q):
-        c, _ = cosines_and_jacobian(q, k)
+        c, _ = cosines_at(q, k)
         return _quad(W, c_meas - c) + _quad(Pinv, q - p_prior)
 
     f = cost(p)
@@ -131,7 +144,7 @@ def profile_along_weak(p_hat, Hp, p_prior, Pinv, c_meas, W, k, span, points=41):
         g2 = np.einsum("...ij,...j->...i", Eg, g)
         beta = np.linalg.solve(A2, g2[..., None])[..., 0]
         q = q + np.einsum("...ji,...j->...i", Eg, beta)
-    c, _ = cosines_and_jacobian(q, k)
+    c, _ = cosines_at(q, k)
     f = _quad(Wg, cg - c) + _quad(Pg, q - pm)
     f = np.where(np.isfinite(f), f, np.inf)
     dens = np.exp(-0.5 * (f - f.min(axis=1, keepdims=True)))
@@ -213,7 +226,7 @@ def manoeuvre(config, k, tr, prior_m, c_meas, S_c, W, p_hat, f, post_m, post_P, 
     if test.size == 0:
         return p_hat, f, post_m, post_P, loglik, Hp, prior_P, Pinv
     t = tr[test]
-    Pm = prior_P[test] + (mot.Q_manoeuvre - mot.Q)
+    Pm = prior_P[test] + mot.Q_manoeuvre_extra
     # Near the cylinder one frame cannot see a velocity change along the weak direction u,
     # so a manoeuvre there changes the velocity across u only and keeps what the past
     # says along u.
