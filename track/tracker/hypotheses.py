@@ -92,22 +92,48 @@ def select_hypotheses(branches, tr, par, mean, cov, logw, f, prior_m, prior_P, n
     prior_m, prior_P = prior_m[order], prior_P[order]
     bounds = np.searchsorted(tr, np.arange(n + 1))
     log_prune = math.log(cfg.prune)
-    for t in range(n):
+    count = np.diff(bounds)
+    # One row: kept as it is, weight 1 (log 0).
+    one = np.nonzero(count == 1)[0]
+    a = bounds[one]
+    out_m[one, 0], out_P[one, 0] = mean[a], cov[a]
+    out_pm[one, 0], out_pP[one, 0] = prior_m[a], prior_P[a]
+    out_w[one, 0] = logw[a]
+    out_w[one] -= np.where(np.isfinite(logw[a]), logw[a], -np.inf)[:, None]
+    out_par[one, 0] = par[a]
+    surprised[one] = f[a] > cfg.surprise
+    # More rows: the Mahalanobis distance of every pair of rows of a track that the merge test
+    # may compare (both above the pruning threshold), in one batched solve.
+    many = np.nonzero(count > 1)[0]
+    if many.size == 0:
+        return dict(mean=out_m, cov=out_P, logw=out_w, parent=out_par, surprised=surprised,
+                    prior_m=out_pm, prior_P=out_pP)
+    live = ~(logw < logw[bounds[tr]] + log_prune)
+    ii, jj = np.triu_indices(int(count.max()), 1)
+    pi, pj = bounds[many][:, None] + ii, bounds[many][:, None] + jj
+    ok = jj < count[many][:, None]
+    pi, pj = pi[ok], pj[ok]
+    ok = live[pi] & live[pj]
+    pi, pj = pi[ok], pj[ok]
+    d = mean[pj] - mean[pi]
+    try:
+        md = (d[:, None, :] @ np.linalg.solve(cov[pi] + cov[pj], d[..., None]))[:, 0, 0]
+        close = dict(zip(zip(pi.tolist(), pj.tolist()), (md < cfg.merge ** 2).tolist()))
+    except np.linalg.LinAlgError:  # a singular pair: test only the pairs the loop reaches
+        close = _LazyMergeTest(mean, cov, cfg.merge ** 2)
+    logw_l, par_l = logw.tolist(), par.tolist()
+    for t in many.tolist():
         a, b = bounds[t], bounds[t + 1]
-        if a == b:
-            continue
         kept = []
         for j in range(a, b):
-            if logw[j] < logw[a] + log_prune:
+            if logw_l[j] < logw_l[a] + log_prune:
                 break
             merged = False
             for slot, i in enumerate(kept):
                 # position and velocity: where two branches meet (a crossing and its
                 # mirror touching on the cylinder) they move apart again, and stay two
-                d = mean[j] - mean[i]
-                Psum = cov[i] + cov[j]
-                if d @ np.linalg.solve(Psum, d) < cfg.merge ** 2:
-                    if par[j] != par[i]:  # two branches met: one hypothesis, both weights
+                if close[i, j]:
+                    if par_l[j] != par_l[i]:  # two branches met: one hypothesis, both weights
                         out_w[t, slot] = np.logaddexp(out_w[t, slot], logw[j])
                     merged = True
                     break
@@ -123,3 +149,15 @@ def select_hypotheses(branches, tr, par, mean, cov, logw, f, prior_m, prior_P, n
         surprised[t] = f[a] > cfg.surprise
     return dict(mean=out_m, cov=out_P, logw=out_w, parent=out_par, surprised=surprised,
                 prior_m=out_pm, prior_P=out_pP)
+
+
+class _LazyMergeTest:
+    """close[i, j]: rows i and j closer than the merge threshold, solved when asked."""
+
+    def __init__(self, mean, cov, threshold):
+        self.mean, self.cov, self.threshold = mean, cov, threshold
+
+    def __getitem__(self, ij):
+        i, j = ij
+        d = self.mean[j] - self.mean[i]
+        return bool(d @ np.linalg.solve(self.cov[i] + self.cov[j], d) < self.threshold)
