@@ -25,7 +25,7 @@ def _cmd_run(args) -> int:
 
     res = run(args.scene, args.out, args.methods, frames=args.frames, quality=args.quality,
               init=args.init, progress=not args.no_progress, smooth=args.smooth,
-              screenshots=not args.no_screenshots, lossless=args.lossless)
+              screenshots=not args.no_screenshots, images=_images(args))
     print(summary_table(res.evaluation))
     print()
     print("time per stage: " + ", ".join(f"{k} {v:.1f} s" for k, v in res.seconds.items())
@@ -107,8 +107,7 @@ def add_pipeline_commands(sub) -> None:
                      help="leave the viewer's pictures out of the report (by default the "
                           "recording is shown in the headless rerun viewer entering, on and "
                           "leaving the cylinder's 0.05 R band)")
-    run.add_argument("--lossless", action="store_true",
-                     help="keep the recording's images as PNG (larger) instead of JPEG")
+    _image_options(run)
     run.add_argument("--no-progress", action="store_true",
                      help="no progress output (when stderr is not a terminal, progress is "
                           "one line per stage at most every 10 %%)")
@@ -336,7 +335,7 @@ def _run_detect(args) -> int:
 # -- p3p log / p3p view: thin wrappers over eval.rerun_log and eval.viewer -------------------
 def add_log_commands(sub) -> None:
     """Register ``p3p log DIR`` (write the rerun recording) and ``p3p view DIR`` (open it)."""
-    from .rerun_log import JPEG_QUALITY
+    from .rerun_images import JPEG_QUALITY, VIDEO_CRF
 
     p = sub.add_parser(
         "log", help="write the rerun recording DIR/run.rrd",
@@ -352,10 +351,12 @@ def add_log_commands(sub) -> None:
                    "(default DIR/run.rrd)")
     p.add_argument("--methods", nargs="+", default=None, metavar="METHOD",
                    help="methods to show (default: every method in DIR/estimates)")
-    p.add_argument("--lossless", action="store_true",
-                   help="keep the images as the PNG files on disk (larger) instead of JPEG")
+    _image_options(p)
     p.add_argument("--jpeg-quality", type=int, default=JPEG_QUALITY, metavar="Q",
-                   help=f"JPEG quality of the images, 1-100 (default {JPEG_QUALITY})")
+                   help=f"--images jpeg: the JPEG quality, 1-100 (default {JPEG_QUALITY})")
+    p.add_argument("--video-crf", type=int, default=VIDEO_CRF, metavar="CRF",
+                   help=f"--images video: AV1's constant rate factor, 0-63, lower is better "
+                        f"and larger (default {VIDEO_CRF})")
     p.add_argument("--no-progress", action="store_true", help="no progress output")
     p.set_defaults(func=_cmd_log)
 
@@ -386,11 +387,26 @@ def add_log_commands(sub) -> None:
     p.set_defaults(func=_cmd_view)
 
 
+def _image_options(p) -> None:
+    from .rerun_images import ENCODINGS
+
+    p.add_argument("--images", choices=ENCODINGS, default="video",
+                   help="how the recording stores the rendered frames: video (AV1, the "
+                        "smallest; JPEG where AV1 cannot encode them), jpeg, or png (the files "
+                        "on disk, lossless; default video)")
+    p.add_argument("--lossless", action="store_true", help="the same as --images png")
+
+
+def _images(args) -> str:
+    return "png" if args.lossless else args.images
+
+
 def _cmd_log(args) -> int:
     from .rerun_log import log_sequence
 
     out = log_sequence(args.dir, args.out, args.methods, progress=not args.no_progress,
-                       lossless=args.lossless, jpeg_quality=args.jpeg_quality)
+                       images=_images(args), jpeg_quality=args.jpeg_quality,
+                       video_crf=args.video_crf)
     print(f"wrote {out}")
     return 0
 

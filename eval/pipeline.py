@@ -46,13 +46,14 @@ def evaluate_and_report(dataset_dir, methods=None, screenshots: bool = True):
 
 def run(scene=DEFAULT_SCENE, out_dir=None, methods=None, *, frames=None, quality="clean",
         init="tag", progress=True, record=True, smooth=True, screenshots=True,
-        lossless=False) -> RunResult:
+        images="video") -> RunResult:
     """Render, detect, track, (with ``record``) log and evaluate ``scene`` into ``out_dir``.
 
     With ``smooth`` (the default), methods whose tracker has ``smooth()`` are also evaluated
     and shown as ``<method>+smooth`` (see :func:`eval.tracking.track_sequence`). With
     ``screenshots`` (and ``record``) the report shows the recording in the headless viewer;
-    ``lossless`` keeps the recording's images as PNG.
+    ``images`` is how the recording stores the frames (``video``, ``jpeg`` or ``png``; see
+    :mod:`eval.rerun_images`).
     """
     import render
     from detect import DetectError, detect_sequence
@@ -87,7 +88,7 @@ def run(scene=DEFAULT_SCENE, out_dir=None, methods=None, *, frames=None, quality
         from .rerun_log import log_sequence
 
         t = time.perf_counter()
-        res.recording = log_sequence(out, methods=methods, progress=progress, lossless=lossless)
+        res.recording = log_sequence(out, methods=methods, progress=progress, images=images)
         res.seconds["log"] = time.perf_counter() - t
 
     t = time.perf_counter()

@@ -15,7 +15,8 @@ Entity paths mirror the scene::
     /world/cylinder                           the danger cylinder: circles and vertical lines
     /world/legend                             a legend: the ground truth and each method, labelled
     /world/camera/gt                          ground-truth pose (camera to world) per frame
-    /world/camera/gt/image                    its pinhole (RDF) and the rendered image (JPEG)
+    /world/camera/gt/image                    its pinhole (RDF) and the rendered images (AV1
+                                              video; or JPEG or PNG, :mod:`eval.rerun_images`)
     /world/camera/gt/image/detections/centres detected tag centres (labelled by id)
     /world/camera/gt/image/detections/corners detected tag outlines
     /world/camera/gt/image/groundtruth/centres projected ground truth of the visible tags
@@ -37,7 +38,8 @@ Entity paths mirror the scene::
     /plots/thresholds                         the 0.01 R and 0.1 R lines of the error plot
     /plots/cylinder_distance                  the camera's signed distance to the cylinder / R
     /plots/band                               the +-0.05 R lines drawn around it
-    /plots/lock                               the lock state, one lane per method (see LANE)
+    /plots/lock                               the lock state, one lane per method (see
+                                              eval.rerun_values.LANE)
     /events                                   each method's tracker event when it changes
 
 Every per-frame quantity is sent as columns (``rr.send_columns``: one chunk per entity), and a
@@ -56,54 +58,34 @@ from __future__ import annotations
 
 import json
 import os
-from concurrent.futures import ThreadPoolExecutor
-from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 import rerun as rr
-import rerun.blueprint as rrb
 
 from . import palette
 from .errors import EvalError
-from .metrics import CHI2_3DOF_95
+from .rerun_images import ENCODINGS, JPEG_QUALITY, VIDEO_CRF, ImageSender
+from .rerun_layout import (ERROR_FLOOR_R, NEAR_R, ROTATION_FLOOR_DEG, blueprint,
+                           cylinder_wireframe, legend_positions, method_path, scene_eye)
+from .rerun_values import (OPENCV_TO_RERUN_PX, _rows, _to_rerun_px, ellipsoid_95, lock_lane,
+                           lock_states, log10_floored, path_segments, position_errors,
+                           positions, rotation_errors_deg, weak_directions_world)
 from .sequence import read_control_tags, read_groundtruth, read_jsonl
 from .tracking import ESTIMATES, read_estimates
 
 RRD_NAME = "run.rrd"
 APPLICATION_ID = "p3p danger cylinder"
-OPENCV_TO_RERUN_PX = 0.5     # rerun's pixel (0, 0) spans [0, 1]; OpenCV's is centred on 0
 
-#: JPEG quality of the recording's images (``--lossless`` keeps the PNG files instead).
-JPEG_QUALITY = 30
-#: Frames per image chunk: the viewer streams the images in pieces of about this many.
-IMAGE_CHUNK_FRAMES = 64
 
-#: The error plots draw log10 of the error, floored here (in R, and in degrees).
-ERROR_FLOOR_R = 1e-5
-ROTATION_FLOOR_DEG = 1e-4
 #: The error plot's threshold lines, in R.
 THRESHOLDS_R = (0.01, 0.1)
-#: The distance plot's band and the frames the weak direction is drawn on, in R.
-NEAR_R = 0.05
-#: The lock-state plot: method k of n sits on lane n - 1 - k, raised by LANE["locked"] while
-#: locked and lowered by LANE["lost"] where it has no pose.
-LANE = {"unlocked": 0.0, "locked": 0.6, "lost": -0.3}
-
-CYLINDER_CIRCLES = 5
-CYLINDER_LINES = 12
-CIRCLE_SEGMENTS = 96
 
 GT_LINE_PT = 3.0             # line widths (radii) in UI points, whatever the scene's scale
 METHOD_LINE_PT = 1.5
 WEAK_LENGTH_R = 0.3          # the weak direction's arrows, each way
 HYPOTHESIS_ALPHA = 110
 ELLIPSOID_ALPHA = 200
-
-
-def method_path(method: str, *rest: str) -> str:
-    """``/world/methods/<method>/...`` with the method's name escaped as one path part."""
-    return "/".join(["/world/methods", rr.escape_entity_path_part(method), *rest])
 
 
 # -- reading what the earlier stages wrote ------------------------------------------------------
@@ -160,247 +142,6 @@ def _estimates_on_frames(root: Path, method: str, index: np.ndarray) -> list[dic
         raise EvalError(f"estimates of {method} name frames {sorted(unknown)[:5]} that "
                         f"frames.jsonl does not have; rerun p3p track {root} --methods {method}")
     return [by_index.get(int(i)) for i in index]
-
-
-# -- per-frame quantities ---------------------------------------------------------------------
-def _rows(records: list[dict | None], key: str, shape: tuple) -> np.ndarray:
-    """(F, *shape) of each record's ``key``; NaN where a record, or its value, is missing, of
-    the wrong shape or not finite."""
-    out = np.full((len(records), *shape), np.nan)
-    for k, r in enumerate(records):
-        v = None if r is None else r.get(key)
-        if v is not None:
-            try:
-                a = np.asarray(v, float)
-            except (TypeError, ValueError):
-                continue
-            if a.shape == shape:
-                out[k] = a
-    out[~np.isfinite(out).reshape(len(records), -1).all(axis=1)] = np.nan
-    return out
-
-
-def positions(records: list[dict | None]) -> np.ndarray:
-    """(F, 3) estimated optical centres; NaN rows where there is no (finite) position."""
-    return _rows(records, "C_world", (3,))
-
-
-def position_errors(records: list[dict | None], C_world_true: np.ndarray) -> np.ndarray:
-    """(F,) distance between estimated and true optical centres; NaN where there is no pose."""
-    return np.linalg.norm(positions(records) - np.asarray(C_world_true, float), axis=1)
-
-
-def rotation_errors_deg(records: list[dict | None], R_world_cam_true: np.ndarray) -> np.ndarray:
-    """(F,) angle of R_est^T R_true in degrees; NaN where there is no pose."""
-    R = _rows(records, "R_world_cam", (3, 3))
-    trace = np.einsum("kji,kji->k", R, np.asarray(R_world_cam_true, float))  # tr(R^T R_true)
-    return np.degrees(np.arccos(np.clip((trace - 1.0) / 2.0, -1.0, 1.0)))
-
-
-def log10_floored(values, floor: float) -> np.ndarray:
-    """log10 of ``values``, at least log10(``floor``) (an exact answer stays on the plot)."""
-    return np.log10(np.maximum(np.asarray(values, float), floor))
-
-
-def lock_states(records: list[dict | None]) -> list[str]:
-    """Per frame: ``"locked"``, ``"unlocked"`` or ``"lost"`` (no record or no position)."""
-    lost = np.isnan(positions(records)[:, 0])
-    return ["lost" if lost[k] else "locked" if r.get("state") == "locked" else "unlocked"
-            for k, r in enumerate(records)]
-
-
-def lock_lane(states: list[str], lane: int) -> np.ndarray:
-    """(F,) the lock-state plot's values on ``lane``: lane + LANE[state]."""
-    return np.array([lane + LANE[s] for s in states])
-
-
-def quaternion_xyzw(R) -> np.ndarray:
-    """(4,) unit quaternion (x, y, z, w) of a (3, 3) rotation matrix (Bar-Itzhack: the
-    eigenvector of the largest eigenvalue of a symmetric 4 x 4 matrix built from R)."""
-    R = np.asarray(R, float)
-    K = np.array([
-        [R[0, 0] - R[1, 1] - R[2, 2], R[1, 0] + R[0, 1], R[2, 0] + R[0, 2], R[2, 1] - R[1, 2]],
-        [R[1, 0] + R[0, 1], R[1, 1] - R[0, 0] - R[2, 2], R[2, 1] + R[1, 2], R[0, 2] - R[2, 0]],
-        [R[2, 0] + R[0, 2], R[2, 1] + R[1, 2], R[2, 2] - R[0, 0] - R[1, 1], R[1, 0] - R[0, 1]],
-        [R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1], R[0, 0] + R[1, 1] + R[2, 2]],
-    ]) / 3.0
-    q = np.linalg.eigh(K)[1][:, -1]
-    return q if q[3] >= 0 else -q
-
-
-def ellipsoid_95(cov_world) -> tuple[np.ndarray, np.ndarray]:
-    """The 95 % ellipsoid of a (3, 3) world-frame position covariance (or a batch (N, 3, 3)):
-    (3,) half sizes sqrt(CHI2_3DOF_95 * eigenvalues) along the eigenvectors, and the (4,)
-    quaternion (x, y, z, w) that turns the world axes onto those eigenvectors (a right-handed
-    frame); (N, 3) and (N, 4) for a batch."""
-    cov_world = np.asarray(cov_world, float)
-    w, V_world_ell = np.linalg.eigh(0.5 * (cov_world + np.swapaxes(cov_world, -1, -2)))
-    flip = np.linalg.det(V_world_ell) < 0
-    V_world_ell[..., :, 2] *= np.where(flip, -1.0, 1.0)[..., None]
-    half = np.sqrt(CHI2_3DOF_95 * np.maximum(w, 0.0))
-    if V_world_ell.ndim == 2:
-        return half, quaternion_xyzw(V_world_ell)
-    return half, np.array([quaternion_xyzw(V) for V in V_world_ell]).reshape(-1, 4)
-
-
-def weak_directions_world(C_world: np.ndarray, points_world) -> np.ndarray:
-    """(F, 3) unit weak direction u (:func:`track.cosines.weak_direction`) at each camera centre,
-    in world coordinates (its sign is arbitrary)."""
-    from track import DangerCylinder
-    from track.cosines import weak_direction
-
-    cyl = DangerCylinder(points_world)
-    X = cyl.to_canonical(np.asarray(C_world, float))
-    u_can = np.stack(weak_direction(X[:, 0], X[:, 1], X[:, 2], cyl.canonical)[:3], axis=1)
-    return u_can @ cyl.R_can_world      # rows: R_can_world^T u_can
-
-
-def cylinder_wireframe(center_world, axis_world, radius: float, s_from: float, s_to: float,
-                       circles: int = CYLINDER_CIRCLES, lines: int = CYLINDER_LINES) -> list:
-    """Line strips of the cylinder between heights ``s_from`` and ``s_to`` along its axis:
-    ``circles`` circles and ``lines`` vertical lines, each an (N, 3) array in world units."""
-    a = np.asarray(axis_world, float)
-    a = a / np.linalg.norm(a)
-    c = np.asarray(center_world, float)
-    u = np.cross(a, [1.0, 0.0, 0.0] if abs(a[0]) < 0.9 else [0.0, 1.0, 0.0])
-    u /= np.linalg.norm(u)
-    v = np.cross(a, u)
-    phi = np.linspace(0.0, 2.0 * np.pi, CIRCLE_SEGMENTS + 1)
-    ring = radius * (np.cos(phi)[:, None] * u + np.sin(phi)[:, None] * v)
-    strips = [c + s * a + ring for s in np.linspace(s_from, s_to, circles)]
-    for p in np.linspace(0.0, 2.0 * np.pi, lines, endpoint=False):
-        foot = c + radius * (np.cos(p) * u + np.sin(p) * v)
-        strips.append(np.stack([foot + s_from * a, foot + s_to * a]))
-    return strips
-
-
-def path_segments(C_world: np.ndarray) -> list[np.ndarray | None]:
-    """Per frame k, the (2, 3) segment from frame k-1's position to frame k's, or None where
-    either is missing (NaN): drawn up to the cursor, they are the path so far, broken where
-    the method lost the frame."""
-    C = np.asarray(C_world, float)
-    ok = ~np.isnan(C[:, 0])
-    return [None] + [np.stack([C[k - 1], C[k]]) if ok[k - 1] and ok[k] else None
-                     for k in range(1, len(C))]
-
-
-def _to_rerun_px(points_px) -> np.ndarray:
-    return np.asarray(points_px, float) + OPENCV_TO_RERUN_PX
-
-
-# -- where the 3D view's eye goes --------------------------------------------------------------
-@dataclass(frozen=True)
-class Eye:
-    """The 3D view's initial eye: ``position`` looking at ``look_target``, ``up`` up (world)."""
-
-    position: tuple[float, float, float]
-    look_target: tuple[float, float, float]
-    up: tuple[float, float, float]
-
-
-def scene_eye(points_world, up_world, elevation_deg: float = 30.0,
-              fov_y_deg: float = 55.0) -> Eye:
-    """An eye that frames ``points_world`` (N, 3; the tags and the camera path).
-
-    It looks at the centre of their bounding box, from the side across the points' longest
-    horizontal extent (so the path runs across the picture), ``elevation_deg`` above the plane
-    normal to ``up_world``, from as far as a view of ``fov_y_deg`` needs to hold the points,
-    with a margin.
-    """
-    P = np.asarray(points_world, float)
-    up = np.asarray(up_world, float)
-    up = up / np.linalg.norm(up)
-    lo, hi = P.min(axis=0), P.max(axis=0)
-    centre = 0.5 * (lo + hi)
-    flat = (P - centre) - np.outer((P - centre) @ up, up)
-    # look along the horizontal direction of least spread
-    _, _, Vt = np.linalg.svd(flat - flat.mean(axis=0), full_matrices=True)
-    across = Vt[0] - (Vt[0] @ up) * up
-    across /= max(np.linalg.norm(across), 1e-12)
-    along = np.cross(up, across)
-    if along @ (P.mean(axis=0) - centre) < 0:   # a fixed side: the one the points lean to
-        along = -along
-    el = np.radians(elevation_deg)
-    direction = np.cos(el) * along + np.sin(el) * up
-    # the distance at which every point lies within the view's half angle (with 15 % margin)
-    right = np.cross(direction, up)
-    right /= np.linalg.norm(right)
-    screen_up = np.cross(right, direction)
-    d = P - centre
-    depth = d @ direction
-    half = np.tan(np.radians(fov_y_deg) / 2.0) / 1.15
-    need = np.maximum(np.abs(d @ screen_up), np.abs(d @ right) / 1.4) / half + depth
-    distance = max(float(need.max()), 1e-9)
-    position = centre + distance * direction
-    return Eye(tuple(map(float, position)), tuple(map(float, centre)), tuple(map(float, up)))
-
-
-def legend_positions(eye: Eye, points_world, count: int) -> np.ndarray:
-    """(count, 3) points for the 3D legend: a column on the scene's left as the eye sees it,
-    from its top down."""
-    P = np.asarray(points_world, float)
-    target, up = np.asarray(eye.look_target), np.asarray(eye.up)
-    forward = target - np.asarray(eye.position)
-    forward /= np.linalg.norm(forward)
-    right = np.cross(forward, up)
-    right /= np.linalg.norm(right)
-    d = P - target
-    left = float((d @ right).min())
-    top, bottom = float((d @ up).max()), float((d @ up).min())
-    step = (top - bottom) / max(count + 2, 8)
-    start = target + (left - 0.25 * (top - bottom)) * right + top * up
-    return start - np.arange(count)[:, None] * step * up
-
-
-# -- the blueprint ----------------------------------------------------------------------------
-def _so_far():
-    """From the first frame up to the time cursor: for paths drawn one segment per frame."""
-    return rr.VisibleTimeRange("frame", start=rr.TimeRangeBoundary.infinite(),
-                               end=rr.TimeRangeBoundary.cursor_relative())
-
-
-def blueprint(methods=(), eye: Eye | None = None):
-    """The layout: the scene in 3D beside the image, the error plots (log10), the distance to
-    the cylinder, the lock state and the trackers' events."""
-    paths = ["/world/trajectory/gt"] + [method_path(m, "trajectory") for m in methods]
-    eye_controls = None if eye is None else rrb.EyeControls3D(
-        kind=rrb.Eye3DKind.Orbital, position=eye.position, look_target=eye.look_target,
-        eye_up=eye.up)
-    scene = rrb.Spatial3DView(name="scene (magenta: ground truth)", origin="/world",
-                              eye_controls=eye_controls,
-                              overrides={p: _so_far() for p in paths})
-    error = rrb.TimeSeriesView(
-        name="position error: log10(e / R); lines at 0.01 R and 0.1 R", origin="/plots/error",
-        contents=["$origin/**", "/plots/thresholds/**"],
-        axis_y=rrb.ScalarAxis(range=(np.log10(ERROR_FLOOR_R), 0.6)),
-        plot_legend=rrb.PlotLegend(corner="RightBottom"))
-    rotation = rrb.TimeSeriesView(name="rotation error: log10(deg)",
-                                  origin="/plots/rotation_error",
-                                  axis_y=rrb.ScalarAxis(range=(np.log10(ROTATION_FLOOR_DEG), 2.5)),
-                                  plot_legend=rrb.PlotLegend(visible=False))
-    distance = rrb.TimeSeriesView(
-        name=f"signed distance to the cylinder / R (lines at +-{NEAR_R:g} R)",
-        origin="/plots/cylinder_distance", contents=["$origin", "/plots/band/**"],
-        plot_legend=rrb.PlotLegend(visible=False))
-    lock = rrb.TimeSeriesView(
-        name="lock state: a lane per method, top to bottom as in the scene's legend (up: locked, "
-             "down: lost)", origin="/plots/lock", plot_legend=rrb.PlotLegend(visible=False))
-    events = rrb.TextLogView(name="tracker events", origin="/events", columns=rrb.TextLogColumns(
-        timeline_columns=[rrb.components.TimelineColumn("frame")],
-        text_log_columns=[rrb.components.TextLogColumn("Body")]))
-    return rrb.Blueprint(
-        rrb.Horizontal(
-            rrb.Vertical(scene, rrb.Horizontal(lock, events, column_shares=[3, 2]),
-                         row_shares=[3, 1]),
-            rrb.Vertical(rrb.Spatial2DView(name="image (orange: detected, green: true)",
-                                           origin="/world/camera/gt/image"),
-                         error, rotation, distance, row_shares=[4, 5, 2, 2]),
-            column_shares=[5, 4],
-        ),
-        rrb.BlueprintPanel(state="collapsed"),
-        rrb.SelectionPanel(state="collapsed"),
-        rrb.TimePanel(state="collapsed"),
-    )
 
 
 # -- logging ------------------------------------------------------------------------------------
@@ -463,37 +204,6 @@ def _K_rerun(camera: dict) -> np.ndarray:
     K[0, 2] += OPENCV_TO_RERUN_PX
     K[1, 2] += OPENCV_TO_RERUN_PX
     return K
-
-
-def _image_bytes(path: Path, lossless: bool, quality: int) -> tuple[bytes, str]:
-    """The frame's image as sent: the PNG file itself (lossless), or JPEG-encoded."""
-    import cv2
-
-    data = path.read_bytes()
-    if lossless:
-        return data, "image/png"
-    img = cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_UNCHANGED)
-    if img is None:
-        raise EvalError(f"{path} is not a readable image; rerun p3p render into "
-                        f"{path.parent.parent}")
-    if img.dtype != np.uint8:
-        img = (img.astype(np.float64) * (255.0 / np.iinfo(img.dtype).max)).round().astype(np.uint8)
-    if img.ndim == 3 and img.shape[2] == 4:
-        img = img[:, :, :3]
-    ok, buf = cv2.imencode(".jpg", img, [cv2.IMWRITE_JPEG_QUALITY, int(quality)])
-    return buf.tobytes(), "image/jpeg"
-
-
-def _log_images(rec, frames: _Frames, encoding: list, bar) -> None:
-    """Send the images, in pieces of IMAGE_CHUNK_FRAMES, as their encodings (futures of
-    :func:`_image_bytes`) finish."""
-    for a in range(0, len(encoding), IMAGE_CHUNK_FRAMES):
-        encoded = [f.result() for f in encoding[a:a + IMAGE_CHUNK_FRAMES]]
-        frames.send(rec, "/world/camera/gt/image",
-                    rr.EncodedImage.columns(blob=[b for b, _ in encoded],
-                                            media_type=[m for _, m in encoded]),
-                    where=np.arange(a, a + len(encoded)))
-        bar.update(len(encoded))
 
 
 def _log_overlays(rec, frames: _Frames, base: str, per_frame: list[dict], colour,
@@ -642,7 +352,8 @@ def _log_weak_direction(rec, frames: _Frames, C_world, distance_R, points_world,
 
 
 def log_sequence(dataset_dir, rrd_path=None, methods=None, *, progress: bool = True,
-                 lossless: bool = False, jpeg_quality: int = JPEG_QUALITY) -> Path:
+                 images: str = "video", lossless: bool = False,
+                 jpeg_quality: int = JPEG_QUALITY, video_crf: int = VIDEO_CRF) -> Path:
     """Write the recording of the sequence in ``dataset_dir`` and return its path.
 
     Parameters
@@ -652,8 +363,11 @@ def log_sequence(dataset_dir, rrd_path=None, methods=None, *, progress: bool = T
     rrd_path : where to write (default ``dataset_dir/run.rrd``); replaced atomically.
     methods : the methods to show; default every method with estimates on disk.
     progress : report progress over the images (:mod:`eval.progress`).
-    lossless : keep the images as the PNG files on disk instead of JPEG-encoding them.
+    images : how the frames are sent: ``video`` (AV1; JPEG where AV1 cannot encode them),
+        ``jpeg`` or ``png`` (the files on disk, lossless).
+    lossless : the same as ``images="png"``.
     jpeg_quality : the JPEG quality, 1-100.
+    video_crf : AV1's constant rate factor, 0-63 (lower: better and larger).
 
     Raises :class:`EvalError` for a missing or damaged input, naming the file and the fix.
     """
@@ -661,6 +375,8 @@ def log_sequence(dataset_dir, rrd_path=None, methods=None, *, progress: bool = T
 
     if not 1 <= int(jpeg_quality) <= 100:
         raise EvalError(f"the JPEG quality must be 1 to 100, got {jpeg_quality}")
+    if images not in ENCODINGS:
+        raise EvalError(f"images are sent as one of {', '.join(ENCODINGS)}, not {images!r}")
     root = Path(dataset_dir)
     if not root.is_dir():
         raise EvalError(f"dataset folder {root} does not exist; write one with p3p render")
@@ -699,8 +415,7 @@ def log_sequence(dataset_dir, rrd_path=None, methods=None, *, progress: bool = T
     rec = rr.RecordingStream(APPLICATION_ID)
     frames = _Frames(gt.index, gt.timestamp)
     # the images are decoded and encoded on other threads while the rest is logged
-    pool = ThreadPoolExecutor(max_workers=max(1, min(4, os.cpu_count() or 1)))
-    encoding = [pool.submit(_image_bytes, p, lossless, int(jpeg_quality)) for p in image_paths]
+    sender = ImageSender(image_paths, "png" if lossless else images, jpeg_quality, video_crf)
     try:
         rec.save(tmp, default_blueprint=blueprint(methods, eye))
         rec.send_recording_name(root.resolve().name)
@@ -742,14 +457,12 @@ def log_sequence(dataset_dir, rrd_path=None, methods=None, *, progress: bool = T
                  for j, m in enumerate(methods)], axis=1), cols, methods, step=True)
             _log_events(rec, frames, estimates, colours)
         with progress_bar(len(image_paths), "log", "frame", enabled=progress) as bar:
-            _log_images(rec, frames, encoding, bar)
+            sender.send(rec, frames, "/world/camera/gt/image", bar)
         rec.flush()
         rec.disconnect()
         os.replace(tmp, out)
     finally:
-        for f in encoding:
-            f.cancel()
-        pool.shutdown(wait=True)
+        sender.close()
         if tmp.exists():
             rec.disconnect()
             tmp.unlink()

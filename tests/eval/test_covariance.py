@@ -6,7 +6,7 @@ import json
 import numpy as np
 import pytest
 
-from eval import rerun_log
+from eval import rerun_log, rerun_values
 from eval.cli import main
 from eval.metrics import (CHI2_3DOF_95, covariance_coverage, evaluate, mahalanobis_sq,
                           method_errors, summarise)
@@ -203,7 +203,7 @@ def test_the_ellipsoid_of_a_rotated_covariance_is_rotated_with_it():
     R_world_ell = np.linalg.qr(np.random.default_rng(1).normal(size=(3, 3)))[0]
     R_world_ell *= np.sign(np.linalg.det(R_world_ell))
     cov_world = R_world_ell @ np.diag([0.04, 0.01, 0.09]) @ R_world_ell.T
-    half, q_xyzw = rerun_log.ellipsoid_95(cov_world)
+    half, q_xyzw = rerun_values.ellipsoid_95(cov_world)
     R = rotation_matrix(q_xyzw)
     np.testing.assert_allclose(half, np.sqrt(CHI2_3DOF_95 * np.array([0.01, 0.04, 0.09])))
     np.testing.assert_allclose(R @ np.diag(half ** 2) @ R.T, CHI2_3DOF_95 * cov_world,

@@ -9,11 +9,12 @@ import tomllib
 import numpy as np
 import pyarrow as pa
 import pytest
+import rerun as rr
 
 import render
 import scenes
 from detect import detect_sequence
-from eval import rerun_log, viewer
+from eval import rerun_images, rerun_layout, rerun_log, rerun_values, viewer
 from eval.cli import main
 from eval.errors import EvalError
 from eval.tracking import track_sequence
@@ -115,7 +116,8 @@ def test_every_entity_is_sent_in_one_or_two_chunks_and_the_images_in_pieces(rrd,
         counts[chunk.entity_path] = counts.get(chunk.entity_path, 0) + 1
     frames = len(lines(dataset / "frames.jsonl"))
     images = counts.pop("/world/camera/gt/image")
-    assert images <= 1 + -(-frames // rerun_log.IMAGE_CHUNK_FRAMES)   # + the static pinhole
+    # + the static pinhole and the static video codec
+    assert images <= 2 + -(-frames // rerun_images.IMAGE_CHUNK_FRAMES)
     assert max(counts.values()) <= 2, {p: n for p, n in counts.items() if n > 2}
 
 
@@ -174,7 +176,7 @@ def test_the_lock_plot_puts_each_method_on_its_lane_raised_while_locked(rrd, dat
         lane = len(METHODS) - 1 - j
         for r in lines(dataset / "estimates" / f"{m}.jsonl"):
             state = "lost" if r["C_world"] is None else r["state"]
-            assert series[r["index"]][j] == pytest.approx(lane + rerun_log.LANE[state])
+            assert series[r["index"]][j] == pytest.approx(lane + rerun_values.LANE[state])
 
 
 def read_rows(rrd_path, entity: str, component: str) -> list[tuple[int, object]]:
@@ -267,7 +269,7 @@ def test_the_trajectories_grow_a_segment_a_frame_and_break_where_lost(rrd, datas
 
 
 def test_the_3d_view_shows_the_paths_up_to_the_cursor():
-    bp = rerun_log.blueprint(["rieck"])
+    bp = rerun_layout.blueprint(["rieck"])
     scene = bp.root_container.contents[0].contents[0]
     assert set(scene.visualizer_overrides) == {"/world/trajectory/gt",
                                               "/world/methods/rieck/trajectory"}
@@ -320,8 +322,8 @@ def test_the_recording_carries_a_blueprint_with_the_views(rrd):
 
 def test_the_cylinder_wireframe_lies_on_the_cylinder():
     c, a, radius = np.array([0.5, -0.2, 0.1]), np.array([0.0, 0.6, 0.8]), 1.3
-    strips = rerun_log.cylinder_wireframe(c, a, radius, -1.0, 2.0)
-    assert len(strips) == rerun_log.CYLINDER_CIRCLES + rerun_log.CYLINDER_LINES
+    strips = rerun_layout.cylinder_wireframe(c, a, radius, -1.0, 2.0)
+    assert len(strips) == rerun_layout.CYLINDER_CIRCLES + rerun_layout.CYLINDER_LINES
     p = np.concatenate(strips) - c
     along = p @ a
     assert np.allclose(np.linalg.norm(p - along[:, None] * a, axis=1), radius)
@@ -406,21 +408,96 @@ def media_types(rrd_path) -> set[str]:
                                    "EncodedImage:media_type").values() for t in v}
 
 
-def test_the_images_are_jpeg_unless_lossless_which_keeps_the_png_files(rrd, dataset, tmp_path):
+def decode_av1(samples: list[bytes]) -> list[np.ndarray]:
+    """The grey frames of AV1 samples, decoded with PyAV's dav1d (not the viewer's decoder)."""
+    import av
+
+    dec = av.CodecContext.create("libdav1d" if "libdav1d" in av.codecs_available else "av1", "r")
+    out = []
+    for s in samples:
+        out += [f.to_ndarray(format="gray") for f in dec.decode(av.Packet(s))]
+    out += [f.to_ndarray(format="gray") for f in dec.decode(None)]
+    return out
+
+
+def test_the_images_are_one_av1_sample_per_frame_that_decodes_to_the_rendered_frames(rrd,
+                                                                                        dataset):
     import cv2
 
-    assert media_types(rrd) == {"image/jpeg"}
-    blobs = read_entity(rrd, "/world/camera/gt/image", "EncodedImage:blob")
+    assert read_entity(rrd, "/world/camera/gt/image", "VideoStream:codec")[None] == [
+        int(rr.VideoCodec.AV1.value)]
+    samples = read_entity(rrd, "/world/camera/gt/image", "VideoStream:sample")
+    keyframes = read_entity(rrd, "/world/camera/gt/image", "VideoStream:is_keyframe")
+    truth = lines(dataset / "frames.jsonl")
+    index = [f["index"] for f in truth]
+    assert sorted(samples) == index                     # one sample at every frame
+    assert keyframes[index[0]] == [True]                # decoding can start at the first frame
+    every = rerun_images.VIDEO_KEYFRAME_EVERY
+    assert [k for k in index if keyframes[k] == [True]] == index[::every]
+    decoded = decode_av1([bytes(samples[k][0]) for k in index])
+    assert len(decoded) == len(index)
+    for f, img in zip(truth, decoded):
+        png = cv2.imread(str(dataset / f["image"]), cv2.IMREAD_UNCHANGED)
+        assert img.shape == png.shape
+        assert np.mean(np.abs(img.astype(int) - png)) < 4, f["index"]   # the same picture
+
+
+def test_images_jpeg_are_jpeg_and_png_or_lossless_keep_the_png_files(dataset, tmp_path):
+    import cv2
+
+    jpeg_rrd = rerun_log.log_sequence(dataset, tmp_path / "jpeg.rrd", progress=False,
+                                      images="jpeg")
+    assert media_types(jpeg_rrd) == {"image/jpeg"}
+    assert read_entity(jpeg_rrd, "/world/camera/gt/image", "VideoStream:sample") == {}
+    blobs = read_entity(jpeg_rrd, "/world/camera/gt/image", "EncodedImage:blob")
     first = lines(dataset / "frames.jsonl")[0]
     png = cv2.imread(str(dataset / first["image"]), cv2.IMREAD_UNCHANGED)
     jpeg = cv2.imdecode(np.asarray(blobs[first["index"]][0], np.uint8), cv2.IMREAD_UNCHANGED)
     assert jpeg.shape == png.shape
     assert np.mean(np.abs(jpeg.astype(int) - png)) < 8      # the same picture, lossy
-    lossless = rerun_log.log_sequence(dataset, tmp_path / "png.rrd", progress=False,
-                                      lossless=True)
-    assert media_types(lossless) == {"image/png"}
-    blobs = read_entity(lossless, "/world/camera/gt/image", "EncodedImage:blob")
-    assert bytes(blobs[first["index"]][0]) == (dataset / first["image"]).read_bytes()
+    for kwargs in ({"images": "png"}, {"lossless": True}):
+        lossless = rerun_log.log_sequence(dataset, tmp_path / "png.rrd", progress=False,
+                                          **kwargs)
+        assert media_types(lossless) == {"image/png"}
+        blobs = read_entity(lossless, "/world/camera/gt/image", "EncodedImage:blob")
+        assert bytes(blobs[first["index"]][0]) == (dataset / first["image"]).read_bytes()
+
+
+def test_video_falls_back_to_jpeg_with_a_note_on_frames_of_odd_size(tmp_path, capsys):
+    import cv2
+
+    paths = []
+    for k in range(3):
+        paths.append(tmp_path / f"{k:06d}.png")
+        cv2.imwrite(str(paths[-1]), np.full((41, 60), 40 * k, np.uint8))
+    sender = rerun_images.ImageSender(paths, "video")
+    try:
+        assert sender.encoding == "jpeg" and "41" in sender.note and "even" in sender.note
+    finally:
+        sender.close()
+    even = rerun_images.ImageSender(paths[:0], "video")
+    assert even.encoding == "video" and even.note is None
+    even.close()
+    assert rerun_images.video_unavailable(60, 40) is None
+
+
+def test_video_refuses_frames_of_changing_size(tmp_path):
+    import cv2
+
+    paths = [tmp_path / "a.png", tmp_path / "b.png"]
+    cv2.imwrite(str(paths[0]), np.zeros((40, 60), np.uint8))
+    cv2.imwrite(str(paths[1]), np.zeros((40, 64), np.uint8))
+    with pytest.raises(EvalError, match=r"frame 1 is 64x40, the first was 60x40"):
+        rerun_images.encode_av1(paths, 60, 40)
+
+
+@pytest.mark.parametrize("kwargs, message", [
+    ({"images": "gif"}, r"one of video, jpeg, png, not 'gif'"),
+    ({"video_crf": 64}, r"rate factor must be 0 to 63, got 64"),
+])
+def test_a_bad_image_option_names_what_is_allowed(dataset, tmp_path, kwargs, message):
+    with pytest.raises(EvalError, match=message):
+        rerun_log.log_sequence(dataset, tmp_path / "x.rrd", progress=False, **kwargs)
 
 
 def test_a_jpeg_quality_outside_1_to_100_is_one_line_and_exit_2(dataset, tmp_path, capsys):
@@ -435,7 +512,7 @@ def test_the_eye_sees_every_point_of_the_scene_from_above_it():
     up = np.array([0.0, 0.0, 1.0])
     for _ in range(20):
         pts = rng.normal(size=(50, 3)) * rng.uniform(0.2, 3.0, size=3) + rng.normal(size=3)
-        eye = rerun_log.scene_eye(pts, up, fov_y_deg=55.0)
+        eye = rerun_layout.scene_eye(pts, up, fov_y_deg=55.0)
         position, target = np.array(eye.position), np.array(eye.look_target)
         forward = (target - position) / np.linalg.norm(target - position)
         assert forward @ up < 0                                  # looking down onto it
@@ -452,8 +529,8 @@ def test_the_eye_sees_every_point_of_the_scene_from_above_it():
 
 def test_the_legend_stands_left_of_the_scene_as_the_eye_sees_it():
     pts = np.array([[-1.0, -1.0, 0.0], [1.0, 1.0, 0.0], [0.0, 1.3, 2.5]])
-    eye = rerun_log.scene_eye(pts, [0.0, 0.0, 1.0])
-    legend = rerun_log.legend_positions(eye, pts, 5)
+    eye = rerun_layout.scene_eye(pts, [0.0, 0.0, 1.0])
+    legend = rerun_layout.legend_positions(eye, pts, 5)
     forward = np.subtract(eye.look_target, eye.position)
     right = np.cross(forward, eye.up)
     assert np.all(legend @ right < (pts @ right).min())
