@@ -9,11 +9,12 @@ state is s = (p, v), (M, 6), with covariance (M, 6, 6); cosines c (M, 3) as in
 
 from __future__ import annotations
 
+import functools
 import math
 
 import numpy as np
 
-from ..cosines import cosines, distances, jacobian
+from . import _kernels
 
 #: Hypotheses with at least this weight make up the reported covariance.
 SIGNIFICANT = 0.05
@@ -24,12 +25,11 @@ MANOEUVRE_TEST = 11.345
 
 # -- the measurement: cosines of a position, their Jacobian and their covariance ---------------
 def cosines_at(p_can, k):
-    """c(p) (..., 3) at canonical positions p (..., 3), and the distances (r1, r2, r3)."""
-    x, y, z = p_can[..., 0], p_can[..., 1], p_can[..., 2]
-    r = distances(x, y, z, k)
-    c = np.empty(p_can.shape)
-    c[..., 0], c[..., 1], c[..., 2] = cosines(*r, k)
-    return c, r
+    """c(p) (..., 3) at canonical positions p (..., 3)."""
+    p = _kernels.as_rows(p_can)
+    c = np.empty(p.shape)
+    _kernels.cosines_rows(p, _constants(k), c)
+    return c.reshape(np.shape(p_can))
 
 
 def cosines_and_jacobian(p_can, k):
@@ -38,18 +38,16 @@ def cosines_and_jacobian(p_can, k):
     H = J G with J = dc/dr (zero diagonal, :func:`track.cosines.jacobian`) and G's rows
     g_j = (p - P_j) / r_j.
     """
-    c, (r1, r2, r3) = cosines_at(p_can, k)
-    x, y, z = p_can[..., 0], p_can[..., 1], p_can[..., 2]
-    shape = p_can.shape + (3,)
-    J = np.zeros(shape)
-    (J[..., 0, 1], J[..., 0, 2], J[..., 1, 0], J[..., 1, 2], J[..., 2, 0],
-     J[..., 2, 1]) = jacobian(r1, r2, r3, k)
-    G = np.empty(shape)
-    for j, (px, py, r) in enumerate(((k.x1, k.y1, r1), (k.x2, k.y2, r2), (k.x3, k.y3, r3))):
-        G[..., j, 0] = (x - px) / r
-        G[..., j, 1] = (y - py) / r
-        G[..., j, 2] = z / r
-    return c, J @ G
+    p = _kernels.as_rows(p_can)
+    c, J, G = np.empty(p.shape), np.zeros(p.shape + (3,)), np.empty(p.shape + (3,))
+    _kernels.cosines_jacobian_rows(p, _constants(k), c, J, G)
+    shape = np.shape(p_can)
+    return c.reshape(shape), (J @ G).reshape(shape + (3,))
+
+
+@functools.lru_cache(maxsize=64)
+def _constants(k):
+    return _kernels.constants(k)
 
 
 def cosine_covariance(c, sigma_rad):
@@ -82,10 +80,15 @@ def map_position(p_start, p_prior, Pinv, c_meas, W, k, iterations):
     Returns the MAP positions (M, 3) and their cost f (M,).
     """
     p = p_start.copy()
+    kc = _constants(k)
+    c_meas, W, Pinv = (np.ascontiguousarray(a, dtype=float) for a in (c_meas, W, Pinv))
+    p_prior = np.ascontiguousarray(p_prior, dtype=float)
 
     def cost(q):
-        c, _ = cosines_at(q, k)
-        return _quad(W, c_meas - c) + _quad(Pinv, q - p_prior)
+        f = np.empty(len(q))
+        _kernels.map_cost_rows(np.ascontiguousarray(q, dtype=float), kc, c_meas, W, p_prior,
+                               Pinv, f)
+        return f
 
     f = cost(p)
     for _ in range(iterations):
@@ -144,7 +147,7 @@ def profile_along_weak(p_hat, Hp, p_prior, Pinv, c_meas, W, k, span, points=41):
         g2 = np.einsum("...ij,...j->...i", Eg, g)
         beta = np.linalg.solve(A2, g2[..., None])[..., 0]
         q = q + np.einsum("...ji,...j->...i", Eg, beta)
-    c, _ = cosines_at(q, k)
+    c = cosines_at(q, k)
     f = _quad(Wg, cg - c) + _quad(Pg, q - pm)
     f = np.where(np.isfinite(f), f, np.inf)
     dens = np.exp(-0.5 * (f - f.min(axis=1, keepdims=True)))
