@@ -22,7 +22,9 @@ from pathlib import Path
 
 import numba
 import numpy as np
-from numba.extending import overload
+from llvmlite import ir
+from numba.core import cgutils, types
+from numba.extending import intrinsic, overload
 
 from .. import _ops
 from .. import cosines as _cos
@@ -70,6 +72,19 @@ def _sqrt(v):
     return lambda v: math.sqrt(v)
 
 
+@intrinsic
+def _fma(typingctx, a, b, c):
+    """a * b + c rounded once (llvm.fma.f64)."""
+    sig = types.float64(types.float64, types.float64, types.float64)
+
+    def codegen(context, builder, signature, args):
+        f64 = ir.DoubleType()
+        fn = cgutils.get_or_insert_function(builder.module, ir.FunctionType(f64, [f64] * 3),
+                                            "llvm.fma.f64")
+        return builder.call(fn, args)
+    return sig, codegen
+
+
 _distances = numba.njit(inline="always", error_model="numpy")(_cos.distances)
 _cosines = numba.njit(inline="always", error_model="numpy")(_cos.cosines)
 _jacobian = numba.njit(inline="always", error_model="numpy")(_cos.jacobian)
@@ -83,43 +98,136 @@ def cosines_rows(p, k, c):
         c[m, 0], c[m, 1], c[m, 2] = _cosines(r1, r2, r3, k)
 
 
-@numba.njit(**_OPTS)
-def cosines_jacobian_rows(p, k, c, J, G):
-    """c(p) into c (M, 3), J = dc/dr into J (M, 3, 3) (its zero diagonal left as given) and G,
-    the rows g_j = (p - P_j) / r_j, into G (M, 3, 3), for canonical positions p (M, 3)."""
-    for m in range(p.shape[0]):
-        x, y, z = p[m, 0], p[m, 1], p[m, 2]
-        r1, r2, r3 = _distances(x, y, z, k)
-        c[m, 0], c[m, 1], c[m, 2] = _cosines(r1, r2, r3, k)
-        a12, a13, a21, a23, a31, a32 = _jacobian(r1, r2, r3, k)
-        J[m, 0, 1], J[m, 0, 2], J[m, 1, 0] = a12, a13, a21
-        J[m, 1, 2], J[m, 2, 0], J[m, 2, 1] = a23, a31, a32
-        G[m, 0, 0], G[m, 0, 1], G[m, 0, 2] = (x - k.x1) / r1, (y - k.y1) / r1, z / r1
-        G[m, 1, 0], G[m, 1, 1], G[m, 1, 2] = (x - k.x2) / r2, (y - k.y2) / r2, z / r2
-        G[m, 2, 0], G[m, 2, 1], G[m, 2, 2] = (x - k.x3) / r3, (y - k.y3) / r3, z / r3
-
-
 def as_rows(p):
     """p (..., 3) as a C-contiguous float (M, 3) array."""
     return np.ascontiguousarray(p, dtype=float).reshape(-1, 3)
 
 
+@numba.njit(inline="always", error_model="numpy")
+def _cost_row(q0, q1, q2, k, c_meas, W, p_prior, Pinv, m):
+    """Row m's MAP cost at (q0, q1, q2): each quadratic form summed over (i, j) in row-major
+    order, as numpy's einsum does."""
+    r1, r2, r3 = _distances(q0, q1, q2, k)
+    c1, c2, c3 = _cosines(r1, r2, r3, k)
+    e = (c_meas[m, 0] - c1, c_meas[m, 1] - c2, c_meas[m, 2] - c3)
+    d = (q0 - p_prior[m, 0], q1 - p_prior[m, 1], q2 - p_prior[m, 2])
+    a = 0.0
+    b = 0.0
+    for i in range(3):
+        for j in range(3):
+            a += e[i] * W[m, i, j] * e[j]
+    for i in range(3):
+        for j in range(3):
+            b += d[i] * Pinv[m, i, j] * d[j]
+    return a + b
+
+
 @numba.njit(**_OPTS)
 def map_cost_rows(q, k, c_meas, W, p_prior, Pinv, f):
     """The MAP cost |c^ - c(q)|^2_W + |q - p^-|^2_Pinv into f (M,), for canonical positions q,
-    measured cosines c^ and prior positions p^- (M, 3), weights W and Pinv (M, 3, 3); each
-    quadratic form summed over (i, j) in row-major order, as numpy's einsum does."""
+    measured cosines c^ and prior positions p^- (M, 3), weights W and Pinv (M, 3, 3)."""
     for m in range(q.shape[0]):
-        r1, r2, r3 = _distances(q[m, 0], q[m, 1], q[m, 2], k)
-        c1, c2, c3 = _cosines(r1, r2, r3, k)
-        e = (c_meas[m, 0] - c1, c_meas[m, 1] - c2, c_meas[m, 2] - c3)
-        d = (q[m, 0] - p_prior[m, 0], q[m, 1] - p_prior[m, 1], q[m, 2] - p_prior[m, 2])
-        a = 0.0
-        b = 0.0
-        for i in range(3):
-            for j in range(3):
-                a += e[i] * W[m, i, j] * e[j]
-        for i in range(3):
-            for j in range(3):
-                b += d[i] * Pinv[m, i, j] * d[j]
-        f[m] = a + b
+        f[m] = _cost_row(q[m, 0], q[m, 1], q[m, 2], k, c_meas, W, p_prior, Pinv, m)
+
+
+@numba.njit(inline="always", error_model="numpy")
+def _matmul3(A, B, out):
+    """out = A B for 3 x 3 arrays, each entry fma(a2, b2, fma(a1, b1, a0 b0)): the order of
+    OpenBLAS's small dgemm, which numpy's matmul calls."""
+    for i in range(3):
+        for j in range(3):
+            out[i, j] = _fma(A[i, 2], B[2, j], _fma(A[i, 1], B[1, j], A[i, 0] * B[0, j]))
+
+
+@numba.njit(inline="always", error_model="numpy")
+def _matmul3_at(A, B, out):
+    """out = A^T B for 3 x 3 arrays, in :func:`_matmul3`'s order."""
+    for i in range(3):
+        for j in range(3):
+            out[i, j] = _fma(A[2, i], B[2, j], _fma(A[1, i], B[1, j], A[0, i] * B[0, j]))
+
+
+@numba.njit(inline="always", error_model="numpy")
+def _matvec3(A, x0, x1, x2, i):
+    """(A x)_i summed as numpy's einsum does for three terms: (a0 x0 + a2 x2) + a1 x1."""
+    return (A[i, 0] * x0 + A[i, 2] * x2) + A[i, 1] * x1
+
+
+@numba.njit(inline="always", error_model="numpy")
+def _np_maximum(a, b):
+    return a if (a >= b or a != a) else b
+
+
+@numba.njit(inline="always", error_model="numpy")
+def _np_minimum(a, b):
+    return a if (a <= b or a != a) else b
+
+
+@numba.njit(inline="always", error_model="numpy")
+def _measurement_row(x, y, z, k, c, J, G, H):
+    """c(p) into c (3,), J = dc/dr into J (3, 3; zero diagonal), the rows g_j = (p - P_j) / r_j
+    into G (3, 3) and H = J G into H (3, 3), at the canonical position (x, y, z)."""
+    r1, r2, r3 = _distances(x, y, z, k)
+    c[0], c[1], c[2] = _cosines(r1, r2, r3, k)
+    a12, a13, a21, a23, a31, a32 = _jacobian(r1, r2, r3, k)
+    J[0, 0], J[0, 1], J[0, 2] = 0.0, a12, a13
+    J[1, 0], J[1, 1], J[1, 2] = a21, 0.0, a23
+    J[2, 0], J[2, 1], J[2, 2] = a31, a32, 0.0
+    G[0, 0], G[0, 1], G[0, 2] = (x - k.x1) / r1, (y - k.y1) / r1, z / r1
+    G[1, 0], G[1, 1], G[1, 2] = (x - k.x2) / r2, (y - k.y2) / r2, z / r2
+    G[2, 0], G[2, 1], G[2, 2] = (x - k.x3) / r3, (y - k.y3) / r3, z / r3
+    _matmul3(J, G, H)
+
+
+@numba.njit(**_OPTS)
+def cosines_jacobian_rows(p, k, c, H):
+    """c(p) into c (M, 3) and H = dc/dp into H (M, 3, 3) at canonical positions p (M, 3)."""
+    J, G = np.empty((3, 3)), np.empty((3, 3))
+    for m in range(p.shape[0]):
+        _measurement_row(p[m, 0], p[m, 1], p[m, 2], k, c[m], J, G, H[m])
+
+
+@numba.njit(**_OPTS)
+def map_position_rows(p, p_prior, Pinv, c_meas, W, k, iterations, f):
+    """Gauss-Newton with step halving for min_p |c^ - c(p)|^2_W + |p - p^-|^2_Pinv
+    (:func:`track.tracker.update.map_position`), in place: p (M, 3) from the start positions to
+    the MAP positions, f (M,) their cost. Each step is at most 0.25 R and halved up to four
+    times until the cost does not rise; the iterations stop when every row's step is below
+    1e-12."""
+    M = p.shape[0]
+    for m in range(M):
+        f[m] = _cost_row(p[m, 0], p[m, 1], p[m, 2], k, c_meas, W, p_prior, Pinv, m)
+    c, J, G, H = np.empty(3), np.empty((3, 3)), np.empty((3, 3)), np.empty((3, 3))
+    HtW, A, HtWH, g = np.empty((3, 3)), np.empty((3, 3)), np.empty((3, 3)), np.empty(3)
+    for _ in range(iterations):
+        converged = True
+        for m in range(M):
+            x, y, z = p[m, 0], p[m, 1], p[m, 2]
+            _measurement_row(x, y, z, k, c, J, G, H)
+            r0, r1, r2 = c_meas[m, 0] - c[0], c_meas[m, 1] - c[1], c_meas[m, 2] - c[2]
+            _matmul3_at(H, W[m], HtW)
+            _matmul3(HtW, H, HtWH)
+            for i in range(3):
+                for j in range(3):
+                    A[i, j] = HtWH[i, j] + Pinv[m, i, j]
+            d0, d1, d2 = x - p_prior[m, 0], y - p_prior[m, 1], z - p_prior[m, 2]
+            for i in range(3):
+                g[i] = _matvec3(HtW, r0, r1, r2, i) - _matvec3(Pinv[m], d0, d1, d2, i)
+            step = np.linalg.solve(A, g)
+            n = math.sqrt((step[0] * step[0] + step[1] * step[1]) + step[2] * step[2])
+            scale = _np_minimum(1.0, 0.25 / _np_maximum(n, 1e-300))   # at most 0.25 R
+            s0, s1, s2 = step[0] * scale, step[1] * scale, step[2] * scale
+            t = 1.0
+            for _halve in range(4):
+                q0, q1, q2 = x + t * s0, y + t * s1, z + t * s2
+                fq = _cost_row(q0, q1, q2, k, c_meas, W, p_prior, Pinv, m)
+                if fq <= f[m]:
+                    break
+                t = 0.5 * t
+            if fq <= f[m]:
+                p[m, 0], p[m, 1], p[m, 2] = q0, q1, q2
+                f[m] = fq
+            if not n < 1e-12:
+                converged = False
+        if converged:
+            break

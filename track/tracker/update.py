@@ -39,10 +39,10 @@ def cosines_and_jacobian(p_can, k):
     g_j = (p - P_j) / r_j.
     """
     p = _kernels.as_rows(p_can)
-    c, J, G = np.empty(p.shape), np.zeros(p.shape + (3,)), np.empty(p.shape + (3,))
-    _kernels.cosines_jacobian_rows(p, _constants(k), c, J, G)
+    c, H = np.empty(p.shape), np.empty(p.shape + (3,))
+    _kernels.cosines_jacobian_rows(p, _constants(k), c, H)
     shape = np.shape(p_can)
-    return c.reshape(shape), (J @ G).reshape(shape + (3,))
+    return c.reshape(shape), H.reshape(shape + (3,))
 
 
 @functools.lru_cache(maxsize=64)
@@ -79,41 +79,11 @@ def map_position(p_start, p_prior, Pinv, c_meas, W, k, iterations):
 
     Returns the MAP positions (M, 3) and their cost f (M,).
     """
-    p = p_start.copy()
-    kc = _constants(k)
-    c_meas, W, Pinv = (np.ascontiguousarray(a, dtype=float) for a in (c_meas, W, Pinv))
-    p_prior = np.ascontiguousarray(p_prior, dtype=float)
-
-    def cost(q):
-        f = np.empty(len(q))
-        _kernels.map_cost_rows(np.ascontiguousarray(q, dtype=float), kc, c_meas, W, p_prior,
-                               Pinv, f)
-        return f
-
-    f = cost(p)
-    for _ in range(iterations):
-        c, H = cosines_and_jacobian(p, k)
-        r = c_meas - c
-        HtW = np.swapaxes(H, -1, -2) @ W
-        A = HtW @ H + Pinv
-        g = np.einsum("...ij,...j->...i", HtW, r) - np.einsum("...ij,...j->...i", Pinv,
-                                                              p - p_prior)
-        step = np.linalg.solve(A, g[..., None])[..., 0]
-        n = np.linalg.norm(step, axis=-1)
-        step *= np.minimum(1.0, 0.25 / np.maximum(n, 1e-300))[:, None]  # at most 0.25 R
-        t = np.ones(len(p))
-        for _halve in range(4):
-            q = p + t[:, None] * step
-            fq = cost(q)
-            worse = ~(fq <= f)
-            if not np.any(worse):
-                break
-            t = np.where(worse, 0.5 * t, t)
-        better = fq <= f
-        p = np.where(better[:, None], q, p)
-        f = np.where(better, fq, f)
-        if np.all(n < 1e-12):
-            break
+    p = np.array(p_start, dtype=float, order="C")
+    f = np.empty(len(p))
+    c_meas, W, Pinv, p_prior = (np.ascontiguousarray(a, dtype=float)
+                                for a in (c_meas, W, Pinv, p_prior))
+    _kernels.map_position_rows(p, p_prior, Pinv, c_meas, W, _constants(k), int(iterations), f)
     return p, f
 
 
