@@ -72,7 +72,7 @@ from .rerun_values import (OPENCV_TO_RERUN_PX, _rows, _to_rerun_px, ellipsoid_95
                            lock_states, log10_floored, path_segments, position_errors,
                            positions, rotation_errors_deg, weak_directions_world)
 from .sequence import read_control_tags, read_groundtruth, read_jsonl
-from .tracking import ESTIMATES, read_estimates
+from .tracking import ESTIMATES, read_estimates, run_order
 
 RRD_NAME = "run.rrd"
 APPLICATION_ID = "p3p danger cylinder"
@@ -124,7 +124,7 @@ def _methods_on_disk(root: Path) -> list[str]:
     d = root / ESTIMATES
     if not d.is_dir():
         return []
-    return sorted(p.stem.replace("__", ":") for p in d.glob("*.jsonl"))
+    return run_order(p.stem.replace("__", ":") for p in d.glob("*.jsonl"))
 
 
 def _detections_by_index(root: Path) -> dict[int, dict]:

@@ -283,6 +283,18 @@ def smoothed_name(name: str) -> str:
     return name + SMOOTH_SUFFIX
 
 
+def run_order(names) -> list[str]:
+    """``names`` in the order ``p3p run`` writes them: the default methods first, in their
+    order, each ``<method>+smooth`` after its method, then the others by name."""
+    from .methods import DEFAULT_METHODS
+
+    names = set(names)
+    known = [n for m in DEFAULT_METHODS for n in (m, smoothed_name(m)) if n in names]
+    rest = sorted(names - set(known),
+                  key=lambda n: (n.removesuffix(SMOOTH_SUFFIX), n.endswith(SMOOTH_SUFFIX)))
+    return known + rest
+
+
 def track_sequence(dataset_dir, methods, init: str = "tag", progress: bool = True,
                    smooth: bool = False) -> list[str]:
     """Run ``methods`` on the sequence in ``dataset_dir``; returns the methods written.

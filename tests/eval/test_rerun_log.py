@@ -535,3 +535,20 @@ def test_the_legend_stands_left_of_the_scene_as_the_eye_sees_it():
     right = np.cross(forward, eye.up)
     assert np.all(legend @ right < (pts @ right).min())
     assert np.all(np.diff(legend[:, 2]) < 0)                      # top to bottom
+
+
+def test_p3p_log_orders_the_methods_as_p3p_run_writes_them():
+    from eval.tracking import run_order
+
+    on_disk = ["poselib", "rieck+smooth", "zeta", "rieck", "alpha+smooth", "alpha", "grunert",
+               "rieck-rules"]
+    assert run_order(on_disk) == ["rieck", "rieck+smooth", "rieck-rules", "grunert", "poselib",
+                                  "alpha", "alpha+smooth", "zeta"]
+
+
+def test_the_recording_shows_the_methods_on_disk_in_run_order(tmp_path):
+    (tmp_path / "estimates").mkdir()
+    for name in ["poselib", "rieck+smooth", "rieck", "grunert"]:
+        (tmp_path / "estimates" / f"{name}.jsonl").write_text("")
+    assert rerun_log._methods_on_disk(tmp_path) == ["rieck", "rieck+smooth", "grunert",
+                                                     "poselib"]
