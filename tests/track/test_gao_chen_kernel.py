@@ -191,26 +191,26 @@ def test_large_batches_report_bad_rows_as_before(bad, match):
         solve_p3p(B, P)
 
 
-def test_the_kernel_reads_each_tolerance_where_it_expects_it():
-    import track.solvers.finish as fin
-    import track.solvers.gao_chen as gc
-    import track.solvers.gao_chen_kernel as k
-    import track.solvers.refine as rf
-    import track.solvers.roots as rt
-    t = k._tolerances()
-    expected = {
-        k._ACCEPT: fin.ACCEPT_TOL, k._DEDUP: fin.DEDUP_TOL, k._SLOW_LO: fin.SLOW_RESIDUAL[0],
-        k._SLOW_HI: fin.SLOW_RESIDUAL[1], k._PREFILTER: fin.PREFILTER,
-        k._FERRARI: rt.FERRARI_CHECK, k._ROUNDOFF: rf.ROUNDOFF, k._QUAD: rt.QUAD_TOL,
-        k._COMPANION_REAL: rt.COMPANION_REAL, k._TINY: rt.TINY,
-        k._DEGENERATE: gc.DEGENERATE_TOL, k._ILL: gc.ILL_CONDITIONED,
-        k._NEAR_REAL: gc.NEAR_REAL, k._NEAR_REAL_SMALL: gc.NEAR_REAL_SMALL_I1,
-        k._SMALL_I1: gc.SMALL_I1, k._CLUSTER: gc.CLUSTER, k._CONDITION: gc.CONDITION_TOL,
-        k._SLACK: gc.NEGATIVE_SLACK, k._NEAR_SINGULAR: rf.NEAR_SINGULAR,
-        k._POLISH_TOL: rf.POLISH_TOL, k._PRECISE_DEDUP: fin.PRECISE_DEDUP_TOL,
-    }
-    assert len(t) == len(expected)
-    assert all(t[i] == v for i, v in expected.items())
+def test_the_kernel_takes_its_tolerances_from_the_one_structure():
+    # the acceptance test and the degenerate components read TOLERANCES' fields by name:
+    # another value changes what the kernel returns, without a second compiled kernel
+    from track.solvers.tolerances import TOLERANCES
+
+    prob = degenerate_problems("orthogonal", 50, seed=17)
+    B, P, _ = check_problem(prob.bearings, prob.points_world)
+    base, _ = solve_batch(B, P)
+    assert ground_truth_found(base, prob).all()
+    none, _ = solve_batch(B, P, tol=TOLERANCES._replace(accept=1e-300))
+    assert not none.valid.any()
+    # distances of one problem's solutions differ by less than 10 (the longest side is 1): with
+    # dedup = 10 every problem keeps one solution, flagged as a repeated root where there were more
+    prob = poselib_problems(200, seed=17)
+    B, P, _ = check_problem(prob.bearings, prob.points_world)
+    base, _ = solve_batch(B, P)
+    one, _ = solve_batch(B, P, tol=TOLERANCES._replace(dedup=10.0))
+    assert (base.count > 1).mean() > 0.3 and np.all(one.count == 1)
+    assert np.all(one.double_root[base.count > 1, 0])
+    assert len(solve_batch.__globals__["_kernel"].signatures) == 1
 
 
 def test_flagged_rows_take_the_numpy_path(monkeypatch):

@@ -55,7 +55,7 @@ def test_cosines_squared_distances_and_residuals_to_about_32_digits():
 
 
 def test_the_kernel_computes_the_same_bits():
-    import track.solvers.gao_chen_kernel as k
+    import track.solvers._kernel_finish as k
 
     rng = np.random.default_rng(2)
     B = rng.normal(size=(20, 3, 3))

@@ -9,11 +9,11 @@ import track.solvers.solutions as sol
 from track import Pose, TrackError, solve_p3p
 from track.conventions import cosines_from_bearings
 from track.solvers.checks import check_problem
-from track.solvers.finish import DEDUP_TOL
 from track.solvers.front import _solve
 from track.solvers.grunert import grunert_quartic
 from track.solvers.problem import Problem, sides_of
 from track.solvers.roots import real_quartic_roots
+from track.solvers.tolerances import TOLERANCES
 from track.testing import danger_cylinder_problems, ground_truth_found, poselib_problems
 
 from ..stats import fewest_events, most_events
@@ -103,7 +103,7 @@ def test_on_the_danger_cylinder_the_double_root_is_returned_once_with_a_flag():
     flagged = sol.double_root[np.arange(n), nearest]
     assert flagged[found].sum() >= fewest_events(int(found.sum()), 0.98)
     # and once: copies merge into one solution, and so do the two roots into which round-off
-    # in the inputs splits the repeated root when they are within DEDUP_TOL (normalised units,
+    # in the inputs splits the repeated root when they are within TOLERANCES.dedup (normalised units,
     # as the solver compares them). Split further apart (1e-7 to 5e-7), both are kept: two
     # solutions near the truth, on about 6 % of these problems (seeds 101-103: 35 of 600),
     # never three.
@@ -111,7 +111,7 @@ def test_on_the_danger_cylinder_the_double_root_is_returned_once_with_a_flag():
     for i in range(n):
         D = sol.distances[i][sol.valid[i]] / scale[i]
         gaps = np.abs(D[:, None] - D[None]).max(-1) + np.eye(len(D))
-        assert np.all(gaps > DEDUP_TOL), i
+        assert np.all(gaps > TOLERANCES.dedup), i
     near_truth = (d / scale[:, None] < 1e-4).sum(axis=1)
     assert np.all(near_truth[found] <= 2)
     assert (near_truth[found] == 2).sum() <= most_events(int(found.sum()), 35 / 600)

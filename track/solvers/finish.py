@@ -7,44 +7,26 @@ from __future__ import annotations
 import numpy as np
 
 from .problem import Problem, law_of_cosines_residual
-from .refine import SLOW_STEPS, near_singular, polish_distances, precise_parameters, \
-    refine_distances
+from .refine import near_singular, polish_distances, precise_parameters, refine_distances
 from .solutions import _FIELDS, MAX_SOLUTIONS, BatchSolutions, bearing_errors, \
     poses_from_distances
-
-#: Two solutions whose distances agree to this (relative to the triangle's size) are one
-#: (a repeated root: the camera is on the danger cylinder); the survivor is flagged.
-DEDUP_TOL = 1e-7
-#: Two polished roots of the inputs as given (:func:`polish_distances`) are one within this
-#: fraction of their distances. Rounding the inputs splits a repeated root into two real roots
-#: (or a complex pair) some 1e-8 apart in distances, which can be 1e-6 apart in pose; they are
-#: still one double root of the problem and are returned once, flagged. A value below DEDUP_TOL
-#: would return such a pair as two flagged solutions.
-PRECISE_DEDUP_TOL = DEDUP_TOL
-#: Candidates whose largest bearing error (radians) exceeds this after refinement are dropped.
-ACCEPT_TOL = 1e-9
-#: Candidates whose residual of system (1) (normalised) lies in this range after the first
-#: Newton steps get more steps (slow, linear convergence next to a repeated root).
-SLOW_RESIDUAL = (1e-14, 1e-2)
-#: Before refinement, candidates with a residual of system (1) above this fraction of
-#: x^2 + y^2 + z^2 are dropped (only where there are more than four candidates).
-PREFILTER = 1e-2
+from .tolerances import TOLERANCES as TOL
 
 
 def _copies(di, dj, pi, pj):
     """Candidates (M, 3) di (the better one) and dj with ``precise`` flags pi, pj (M,): (same,
-    near), both (M,) bool. ``same``: dj repeats di, their distances agree within DEDUP_TOL, or
-    within PRECISE_DEDUP_TOL of the distances where both are polished roots
-    (:func:`polish_distances`). ``near``: within DEDUP_TOL but not the same, two distinct
+    near), both (M,) bool. ``same``: dj repeats di, their distances agree within TOL.dedup, or
+    within TOL.precise_dedup of the distances where both are polished roots
+    (:func:`polish_distances`). ``near``: within TOL.dedup but not the same, two distinct
     roots of a nearly repeated root (the pose moves much more than the distances there: 1e-8
     apart in distances can be 1e-6 apart in pose)."""
     diff = np.abs(di - dj).max(-1)
-    close = diff <= DEDUP_TOL
+    close = diff <= TOL.dedup
     polished = close & pi & pj
     if not polished.any():  # the common case: no polished pair to look at more closely
         return close, polished
     size = np.maximum(np.abs(di).max(-1), np.abs(dj).max(-1))
-    same = close & (~polished | (diff <= PRECISE_DEDUP_TOL * size))
+    same = close & (~polished | (diff <= TOL.precise_dedup * size))
     return same, close & ~same
 
 
@@ -94,7 +76,7 @@ def finish(dist, ok, prob: Problem, bearings, points, refine: bool = True,
         # keep only as many columns as the fullest row needs
         with np.errstate(invalid="ignore"):
             F = np.abs(law_of_cosines_residual(dist, prob)).max(-1)
-            ok = ok & (F < PREFILTER * np.einsum("nki,nki->nk", dist, dist))
+            ok = ok & (F < TOL.prefilter * np.einsum("nki,nki->nk", dist, dist))
         order = np.argsort(~ok, axis=1, kind="stable")[:, :max(int(ok.sum(1).max()), 1)]
         dist = np.take_along_axis(dist, order[..., None], 1)
         ok = np.take_along_axis(ok, order, 1)
@@ -105,17 +87,17 @@ def finish(dist, ok, prob: Problem, bearings, points, refine: bool = True,
             # Near a repeated root Newton converges only linearly: give the candidates that are
             # close but not yet there (a few per hundred problems) many more steps.
             F = np.abs(law_of_cosines_residual(dist, prob)).max(-1)
-            slow = ok & (F > SLOW_RESIDUAL[0]) & (F < SLOW_RESIDUAL[1])
+            slow = ok & (F > TOL.slow_lo) & (F < TOL.slow_hi)
             if np.any(slow):
                 n_, k_ = np.nonzero(slow)
                 sub = Problem(*(getattr(prob, f)[n_] for f in
                                 ("p", "q", "r", "a2", "b2", "c2", "scale")))
-                dist[n_, k_] = refine_distances(dist[n_, k_][:, None], sub, SLOW_STEPS)[:, 0]
+                dist[n_, k_] = refine_distances(dist[n_, k_][:, None], sub, TOL.slow_steps)[:, 0]
                 F[n_, k_] = np.abs(law_of_cosines_residual(dist[n_, k_][:, None],
                                                            sub)).max(-1)[:, 0]
             # Next to a repeated root the rounded parameters decide where Newton ends: polish
             # against the inputs themselves (about one random problem in 250).
-            near = ok & (F < SLOW_RESIDUAL[1])
+            near = ok & (F < TOL.slow_hi)
             near = near & near_singular(dist, prob) if polish else near & False
             if np.any(near):
                 n_, k_ = np.nonzero(near)
@@ -126,7 +108,7 @@ def finish(dist, ok, prob: Problem, bearings, points, refine: bool = True,
     world = dist * prob.scale[:, None, None]
     R, C = poses_from_distances(world, bearings, points)
     err = bearing_errors(R, C, bearings, points)
-    ok = ok & np.isfinite(err) & (err <= ACCEPT_TOL)
+    ok = ok & np.isfinite(err) & (err <= TOL.accept)
     err = np.where(ok, err, np.inf)
     # deduplicate: sort candidates by error, drop one that repeats a better one
     order = np.argsort(err, axis=1, kind="stable")
@@ -151,7 +133,7 @@ def finish(dist, ok, prob: Problem, bearings, points, refine: bool = True,
         rows = np.nonzero(ok[:, j])[0]  # compare only the rows with a candidate in column j
         for i in range(j):
             rr = rows[ok[rows, i] & ~dup[rows, i]]
-            rr = rr[np.abs(dist[rr, i] - dist[rr, j]).max(-1) <= DEDUP_TOL]
+            rr = rr[np.abs(dist[rr, i] - dist[rr, j]).max(-1) <= TOL.dedup]
             if not len(rr):
                 continue
             same, near = _copies(dist[rr, i], dist[rr, j], precise[rr, i], precise[rr, j])

@@ -11,7 +11,7 @@ import numpy as np
 
 from ..conventions import cosines_from_bearings
 from ..errors import TrackError
-from .checks import _SCREEN_FROM, check_problem
+from .checks import check_problem
 from .finish import finish
 from .gao_chen import gao_chen_distances
 from .grunert import grunert_distances
@@ -79,9 +79,9 @@ def _solve(method, B, P, refine, *, compiled=True):
 
 
 def warm_up() -> None:
-    """Compile (or load from the disk cache) the Gao & Chen kernel and the input screen: set-up
+    """Compile (or load from the disk cache) the Gao & Chen kernel and the input checks: set-up
     calls this once, so that the first run does not pay the compilation."""
     P = np.array([[1.0, 0.0, 0.0], [-0.5, 0.8, 0.0], [-0.5, -0.8, 0.0]])
     v = P - np.array([0.3, -0.2, 2.0])
     B = v / np.linalg.norm(v, axis=1, keepdims=True)
-    solve_p3p(np.broadcast_to(B, (_SCREEN_FROM, 3, 3)), P)
+    solve_p3p(B[None], P)

@@ -16,7 +16,7 @@ r = cos(gamma) = c3; A = (b^2 + c^2 - a^2)/2, B = (c^2 + a^2 - b^2)/2, C = (a^2 
   the I2 component solves them on permuted parameters.
 
 When |I_i| (the parameters are normalised so that the longest side is 1) is below
-``DEGENERATE_TOL`` the I_i component runs as well as TS1; every candidate is then refined on
+``TOL.degenerate`` the I_i component runs as well as TS1; every candidate is then refined on
 system (1), checked and deduplicated by :func:`track.solvers.finish.finish`, so a component that
 does not apply contributes nothing and none that does is lost.
 
@@ -24,7 +24,7 @@ Numerical safeguards (not in the paper), for the few problems per hundred that n
 a root of f1 whose linear initial is nearly zero, that lies in a cluster of roots, or that
 round-off turned into a nearly real complex pair (the danger cylinder makes repeated roots; far
 cameras make I1 -> 0 and f1 ill-conditioned) also gets y and z from the quadratics of system
-(1); where roots cluster or |I1| < SMALL_I1 (then every root's real part counts), TS1 is
+(1); where roots cluster or |I1| < TOL.small_i1 (then every root's real part counts), TS1 is
 also solved with P2 and P3 in the role of A (the quartics in y^2 and z^2 are conditioned
 differently) and Grunert's quartic adds its candidates. All candidates meet the same
 refinement and acceptance test, so the safeguards can add solutions but no false ones.
@@ -38,25 +38,7 @@ from ._gao_chen_generated import ts1_f1, ts1_y_linear, ts1_z_linear
 from .grunert import grunert_distances
 from .problem import Problem
 from .roots import real_quartic_roots
-
-#: |I_i| below this (normalised units) runs the I_i = 0 component beside TS1.
-DEGENERATE_TOL = 1e-3
-#: TS1 roots whose linear initial m(x^2) is below this fraction of its terms also get y and z
-#: from system (1)'s quadratics (the linear equations lose precision there).
-ILL_CONDITIONED = 1e-3
-#: A complex root pair whose imaginary part is below this fraction of its real part counts as
-#: a cluster of real roots that round-off split.
-NEAR_REAL = 1e-2
-#: ... or of this fraction where |I1| < SMALL_I1.
-NEAR_REAL_SMALL_I1 = 0.1
-SMALL_I1 = 1e-4
-#: Roots of f1 closer than this (relative) are a cluster (near-repeated roots).
-CLUSTER = 1e-3
-#: A special case's defining conditions (r p - q = 0, B = 0, ...) hold when below this.
-CONDITION_TOL = 1e-7
-#: A radicand this little below zero is round-off and counts as 0: absolute in the square
-#: roots of the components, relative to the discriminant's terms in their quadratics in x^2.
-NEGATIVE_SLACK = 1e-12
+from .tolerances import TOLERANCES as TOL
 
 
 def invariants(p, q, r, A, B, C):
@@ -76,14 +58,14 @@ def _div(num, den):
 
 def _sqrt(v):
     """sqrt of v, NaN for clearly negative v (tiny negatives from round-off count as 0)."""
-    return np.where(v >= -NEGATIVE_SLACK, np.sqrt(np.maximum(v, 0.0)), np.nan)
+    return np.where(v >= -TOL.negative_slack, np.sqrt(np.maximum(v, 0.0)), np.nan)
 
 
 def _quadratic_in_X(a2, a1, a0):
     """Both roots X of a2 X^2 + a1 X + a0 = 0 (NaN when complex), stacked on a last axis."""
     disc = a1 * a1 - 4 * a2 * a0
     scale = a1 * a1 + 4 * np.abs(a2 * a0)
-    sq = np.where(disc >= -NEGATIVE_SLACK * scale, np.sqrt(np.maximum(disc, 0.0)), np.nan)
+    sq = np.where(disc >= -TOL.negative_slack * scale, np.sqrt(np.maximum(disc, 0.0)), np.nan)
     return np.stack([_div(-a1 + sq, 2 * a2), _div(-a1 - sq, 2 * a2)], axis=-1)
 
 
@@ -98,7 +80,7 @@ def ts1(p, q, r, A, B, C):
     # with I1 -> 0 (a far camera: the leading coefficient I1^2 vanishes) f1's coefficients lose
     # precision and round-off moves clustered roots much further
     I1 = invariants(p, q, r, A, B, C)[0]
-    tol = np.where(np.abs(I1) < SMALL_I1, NEAR_REAL_SMALL_I1, NEAR_REAL)[:, None]
+    tol = np.where(np.abs(I1) < TOL.small_i1, TOL.near_real_small_i1, TOL.near_real)[:, None]
     x_near = np.sqrt(np.where(~real & (imag < tol * np.abs(w)) & (w > 0), w, np.nan))
     pq = [v[:, None] for v in (p, q, r, A, B, C)]
     m1y, m0y, n2, n1, n0 = ts1_y_linear(*pq)  # f2: 2 x m_y(w) y + n_y(w) = 0
@@ -117,13 +99,13 @@ def ts1(p, q, r, A, B, C):
     # the square root of the working precision: treat such roots like ill-conditioned ones.
     gap = np.abs(w[..., :, None] - w[..., None, :]) + np.where(np.eye(4, dtype=bool), np.inf, 0)
     gap = np.where(real[..., :, None] & real[..., None, :], gap, np.inf)  # between real roots
-    cluster = (gap.min(axis=-1) < CLUSTER * np.abs(w)) | np.isfinite(x_near) | \
-        (np.abs(I1) < SMALL_I1)[:, None]
+    cluster = (gap.min(axis=-1) < TOL.cluster * np.abs(w)) | np.isfinite(x_near) | \
+        (np.abs(I1) < TOL.small_i1)[:, None]
     x_any = np.where(np.isfinite(x), x, x_near)
-    if np.any(np.abs(I1) < SMALL_I1):  # every real part of a root there, complex or not
-        x_any = np.where(np.isfinite(x_any) | ~(np.abs(I1) < SMALL_I1)[:, None], x_any,
+    if np.any(np.abs(I1) < TOL.small_i1):  # every real part of a root there, complex or not
+        x_any = np.where(np.isfinite(x_any) | ~(np.abs(I1) < TOL.small_i1)[:, None], x_any,
                          np.sqrt(np.where(w > 0, w, np.nan)))
-    weak = (~(cond > ILL_CONDITIONED) | cluster) & np.isfinite(x_any)
+    weak = (~(cond > TOL.ill_conditioned) | cluster) & np.isfinite(x_any)
     rows = np.nonzero(weak.any(axis=1))[0]
     xs, rr, qq = x_any[rows], r[rows, None], q[rows, None]
     sy = _sqrt((A + B)[rows, None] - xs * xs * (1 - rr * rr))  # p3: y = r x +- sqrt(..)
@@ -137,13 +119,13 @@ def ts1(p, q, r, A, B, C):
 
 
 def _near(*vals):
-    return np.logical_and.reduce([np.abs(v) < CONDITION_TOL for v in vals])
+    return np.logical_and.reduce([np.abs(v) < TOL.condition for v in vals])
 
 
 def i2_component(p, q, r, A, B, C):
     """The degenerate component I2 = 0 (section 2.2): TS2 .. TS12.
 
-    Each triangular set runs where its defining conditions hold (within ``CONDITION_TOL``) and
+    Each triangular set runs where its defining conditions hold (within ``TOL.condition``) and
     its initials are nonzero; returns (k, M, 3) candidate distances and a (k, M) mask.
     """
     I1 = p * p + q * q + r * r - 2 * p * q * r - 1
@@ -267,7 +249,7 @@ def gao_chen_distances(prob: Problem):
         dg, og, _ = grunert_distances(sub)
         blocks.append((rows_c, dg, og))
     for name, Ii in (("I2", I2), ("I3", I3), ("I4", I4)):
-        rows = np.nonzero(np.abs(Ii) < DEGENERATE_TOL)[0]
+        rows = np.nonzero(np.abs(Ii) < TOL.degenerate)[0]
         if not len(rows):
             continue
         if name == "I2":
@@ -298,6 +280,6 @@ def gao_chen_component_of(p, q, r, A, B, C) -> str:
     """Which component section 2 assigns to the parameters: "TS1" or "I2" / "I3" / "I4"."""
     _, I2, I3, I4 = invariants(p, q, r, A, B, C)
     for name, Ii in (("I2", I2), ("I3", I3), ("I4", I4)):
-        if abs(Ii) < DEGENERATE_TOL:
+        if abs(Ii) < TOL.degenerate:
             return name
     return "TS1"

@@ -11,31 +11,14 @@ import numpy as np
 from .precise import (dd_cosine, dd_residual, dd_squared_distance, half_jacobian,
                       newton_correction, singularity)
 from .problem import Problem
-
-#: Newton stops for a candidate whose residual is below this times x^2 + y^2 + z^2.
-ROUNDOFF = 1e-15
-#: Newton steps of the refinement, and the further steps of candidates in SLOW_RESIDUAL.
-REFINE_STEPS = 3
-SLOW_STEPS = 40
-#: Candidates whose Jacobian of system (1) is this close to singular after refinement (its
-#: smallest singular value relative to the distances, :func:`track.solvers.precise.singularity`) are
-#: polished by :func:`polish_distances`: there the rounding of the parameters (1e-16) moves a
-#: solution by 1e-12 of the distances or more, and more where the solutions merge (about the
-#: square root of it); about one random problem in 250, most danger-cylinder ones.
-NEAR_SINGULAR = 1e-4
-#: Newton steps of the polish at most, and its stop: a correction below this fraction of the
-#: largest distance.
-POLISH_STEPS = 40
-POLISH_TOL = 1e-15
-#: Step lengths each Newton step tries in turn (a full step can overshoot a repeated root).
-BACKTRACK = (1.0, 0.5, 0.25)
+from .tolerances import TOLERANCES as TOL
 
 
 def _absmax3(u, v, w):
     return np.maximum(np.maximum(np.abs(u), np.abs(v)), np.abs(w))
 
 
-def refine_distances(dist, prob: Problem, iterations: int = REFINE_STEPS):
+def refine_distances(dist, prob: Problem, iterations: int = TOL.refine_steps):
     """Newton steps on system (1) for candidate distances (N, k, 3).
 
     The Jacobian has a zero diagonal (each law of cosines misses one distance), so the step is
@@ -60,7 +43,7 @@ def refine_distances(dist, prob: Problem, iterations: int = REFINE_STEPS):
         F = residual(idx, x, y, z)
         for _ in range(iterations):
             F0 = _absmax3(*F)
-            act = np.nonzero(F0 > ROUNDOFF * (x[idx] ** 2 + y[idx] ** 2 + z[idx] ** 2))[0]
+            act = np.nonzero(F0 > TOL.roundoff * (x[idx] ** 2 + y[idx] ** 2 + z[idx] ** 2))[0]
             if not len(act):
                 break
             idx, F = idx[act], tuple(f[act] for f in F)
@@ -76,7 +59,7 @@ def refine_distances(dist, prob: Problem, iterations: int = REFINE_STEPS):
             dx = (-f0 * j12 * j21 + j01 * j12 * f2 + j02 * f1 * j21) / det
             dy = (f0 * j12 * j20 + j02 * (j10 * f2 - f1 * j20)) / det
             dz = (-j01 * (j10 * f2 - f1 * j20) + f0 * j10 * j21) / det
-            for alpha in BACKTRACK:  # backtracking: a full step can overshoot there
+            for alpha in TOL.backtrack:  # backtracking: a full step can overshoot there
                 nx, ny, nz = xi - alpha * dx, yi - alpha * dy, zi - alpha * dz
                 Fn = residual(idx, nx, ny, nz)
                 better = _absmax3(*Fn) < F0
@@ -107,13 +90,13 @@ def precise_parameters(bearings, points, scale):
 
 def near_singular(dist, prob: Problem):
     """(N, k) bool: candidates (N, k, 3) where system (1)'s Jacobian is nearly singular (next
-    to a repeated root): sigma_min(J) / |(x, y, z)| <= NEAR_SINGULAR, with sigma_min(J)
+    to a repeated root): sigma_min(J) / |(x, y, z)| <= TOL.near_singular, with sigma_min(J)
     estimated as |det J| / ||adj J||_F (within a factor sqrt(3))."""
     p, q, r = (v[:, None] for v in (prob.p, prob.q, prob.r))
-    return singularity(dist[..., 0], dist[..., 1], dist[..., 2], p, q, r) <= NEAR_SINGULAR
+    return singularity(dist[..., 0], dist[..., 1], dist[..., 2], p, q, r) <= TOL.near_singular
 
 
-def polish_distances(dist, prm, steps: int = POLISH_STEPS):
+def polish_distances(dist, prm, steps: int = TOL.polish_steps):
     """Newton steps on system (1) for candidates (M, 3) next to a repeated root, against the
     precise parameters ``prm`` of :func:`precise_parameters` (one problem per candidate).
 
@@ -126,9 +109,9 @@ def polish_distances(dist, prm, steps: int = POLISH_STEPS):
     weak direction and lands with a residual (quadratic in the step) that can be far larger
     than the one it started from, though the point is much closer to the root; the residual
     test then rejects every step length and Newton stops 1e-4 away. Steps stop when the
-    correction is below POLISH_TOL of the distances, when no step length passes, or after
+    correction is below TOL.polish_tol of the distances, when no step length passes, or after
     ``steps``. Returns the distances (M, 3) and (M,) bool, which candidates stopped on the
-    correction (a root to about POLISH_TOL; the others stalled, e.g. on a complex pair that
+    correction (a root to about TOL.polish_tol; the others stalled, e.g. on a complex pair that
     round-off made of a repeated root, or ran out of steps).
     """
     x, y, z = (dist[:, i].copy() for i in range(3))
@@ -141,7 +124,7 @@ def polish_distances(dist, prm, steps: int = POLISH_STEPS):
             J = half_jacobian(xi, yi, zi, prm[0][idx], prm[2][idx], prm[4][idx])
             s = newton_correction(*J, *F)
             ns = _absmax3(*s)
-            small = ns <= POLISH_TOL * _absmax3(xi, yi, zi)
+            small = ns <= TOL.polish_tol * _absmax3(xi, yi, zi)
             converged[idx[small]] = True
             act = np.nonzero(~small)[0]
             if not len(act):
@@ -153,7 +136,7 @@ def polish_distances(dist, prm, steps: int = POLISH_STEPS):
             sub = tuple(v[idx] for v in prm)
             moved = np.zeros(len(idx), bool)
             Fk = tuple(f[act] for f in F)
-            for alpha in BACKTRACK:
+            for alpha in TOL.backtrack:
                 nx, ny, nz = xi - alpha * s[0], yi - alpha * s[1], zi - alpha * s[2]
                 Fn = dd_residual(nx, ny, nz, *sub)
                 ok = ~moved & (_absmax3(*newton_correction(*J, *Fn)) <= (1 - alpha / 4) * ns)

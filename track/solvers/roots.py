@@ -8,16 +8,7 @@ from __future__ import annotations
 
 import numpy as np
 
-#: A real root from Ferrari whose residual exceeds this fraction of the polynomial's size
-#: sends its row to the companion-matrix solver.
-FERRARI_CHECK = 1e-10
-#: A quadratic factor whose discriminant is above -QUAD_TOL * scale counts as a (double) real root.
-QUAD_TOL = 1e-9
-#: An eigenvalue of the companion matrix whose imaginary part is at most this fraction of its
-#: modulus is a real root.
-COMPANION_REAL = 1e-7
-#: Stands in for a zero leading coefficient or modulus (a divisor).
-TINY = 1e-300
+from .tolerances import TOLERANCES as TOL
 
 
 def _cubic_largest_real_root(a, b, c):
@@ -52,7 +43,7 @@ def _quadratic_roots(beta, gamma):
     and ``imag`` its imaginary part."""
     disc = beta * beta - 4.0 * gamma
     scale = beta * beta + 4.0 * np.abs(gamma)
-    real = disc >= -QUAD_TOL * scale
+    real = disc >= -TOL.quad_tol * scale
     imag = 0.5 * np.sqrt(np.maximum(-disc, 0.0))
     sq = np.sqrt(np.maximum(disc, 0.0))
     qq = -0.5 * (beta + np.where(beta >= 0, sq, -sq))  # no cancellation
@@ -139,7 +130,7 @@ def real_quartic_roots(coeffs):
         size = (((np.abs(k[..., 0]) * np.abs(w) + np.abs(k[..., 1])) * np.abs(w)
                  + np.abs(k[..., 2])) * np.abs(w) + np.abs(k[..., 3])) * np.abs(w) \
             + np.abs(k[..., 4])
-        bad = np.any((real & ~(np.abs(f) <= FERRARI_CHECK * size)) | (~real & (imag == 0)),
+        bad = np.any((real & ~(np.abs(f) <= TOL.ferrari_check * size)) | (~real & (imag == 0)),
                      axis=-1) | ~np.all(np.isfinite(roots) | ~real, axis=-1)
     if np.any(bad):
         idx = np.nonzero(bad)
@@ -152,13 +143,13 @@ def _companion_roots(a):
     """Roots of quartics (M, 5) by the eigenvalues of the companion matrix, as
     :func:`real_quartic_roots` returns them (real parts, real mask, |imaginary parts|)."""
     M = len(a)
-    lead = np.where(a[:, 0] != 0, a[:, 0], TINY)
+    lead = np.where(a[:, 0] != 0, a[:, 0], TOL.tiny)
     Cm = np.zeros((M, 4, 4))
     Cm[:, 0, :] = -a[:, 1:] / lead[:, None]
     Cm[:, 1, 0] = Cm[:, 2, 1] = Cm[:, 3, 2] = 1.0
     ev = np.linalg.eigvals(Cm)
     ev = ev[np.arange(M)[:, None], np.argsort(np.abs(ev.imag), axis=1, kind="stable")]
-    real = np.abs(ev.imag) <= COMPANION_REAL * np.maximum(np.abs(ev), TINY)
+    real = np.abs(ev.imag) <= TOL.companion_real * np.maximum(np.abs(ev), TOL.tiny)
     w = np.where(real, ev.real, ev.real)
     k = a[:, None, :]
     for _ in range(2):

@@ -1,0 +1,220 @@
+"""The compiled kernel's candidate distances of one problem (:mod:`track.solvers.gao_chen_kernel`):
+TS1 with its safeguards (:func:`_ts1`), the degenerate component I2 = 0 (:func:`_i2_component`,
+TS2 .. TS12 of Gao & Chen's section 2.2) and Grunert's quartic (:func:`_grunert`), in normalised
+units; ``tol`` is :data:`track.solvers.tolerances.TOLERANCES`.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numba
+
+from ._gao_chen_generated import ts1_f1, ts1_y_linear, ts1_z_linear
+from ._kernel_roots import _OPTS, _finite3, _nanmax, _nanmin
+from .grunert import grunert_quartic
+
+_f1 = numba.njit(**_OPTS)(ts1_f1)
+_y_linear = numba.njit(**_OPTS)(ts1_y_linear)
+_z_linear = numba.njit(**_OPTS)(ts1_z_linear)
+_grunert_quartic = numba.njit(**_OPTS)(grunert_quartic)
+
+# Status bits of _ts1.
+_WEAK, _CLUSTERED = 1, 2
+
+
+@numba.njit(**_OPTS)
+def _div(num, den):
+    """:func:`track.solvers.gao_chen._div`: NaN where den is zero."""
+    return num / den if den != 0 else math.nan
+
+
+@numba.njit(**_OPTS)
+def _gsqrt(v, slack):
+    """:func:`track.solvers.gao_chen._sqrt`: NaN for clearly negative v, tiny negatives count
+    as 0."""
+    return math.sqrt(_nanmax(v, 0.0)) if v >= -slack else math.nan
+
+
+@numba.njit(**_OPTS)
+def _quadratic_in_X(a2, a1, a0, slack):
+    """:func:`track.solvers.gao_chen._quadratic_in_X`: both roots (NaN when complex)."""
+    disc = a1 * a1 - 4 * a2 * a0
+    scale = a1 * a1 + 4 * abs(a2 * a0)
+    sq = math.sqrt(_nanmax(disc, 0.0)) if disc >= -slack * scale else math.nan
+    return _div(-a1 + sq, 2 * a2), _div(-a1 - sq, 2 * a2)
+
+
+# ---------------------------------------------------------------------------------------------
+# Candidates of one problem
+# ---------------------------------------------------------------------------------------------
+@numba.njit(**_OPTS)
+def _ts1(p, q, r, A, B, C, tol, w, real, imag, d, ok, e, eok):
+    """TS1 (:func:`track.solvers.gao_chen.ts1`) from the roots w, real, imag (4,) of its f1:
+    candidates d (4, 3) with mask ok (4,), and where a root is weak the quadratics' candidates
+    e (16, 3) with mask eok (16,) (column 4 * combination + root, as numpy concatenates them).
+    Returns status bits: _WEAK (e is used), _CLUSTERED (the row's roots cluster: the permuted
+    TS1 and Grunert join)."""
+    I1 = p * p + q * q + r * r - 2 * p * q * r - 1
+    small = abs(I1) < tol.small_i1
+    near_tol = tol.near_real_small_i1 if small else tol.near_real
+    m1y, m0y, n2y, n1y, n0y = _y_linear(p, q, r, A, B, C)
+    m1z, m0z, n2z, n1z, n0z = _z_linear(p, q, r, A, B, C)
+    status = 0
+    for j in range(4):
+        wj = w[j]
+        x = math.sqrt(wj) if (real[j] and wj > 0) else math.nan
+        x_near = math.sqrt(wj) if ((not real[j]) and imag[j] < near_tol * abs(wj) and wj > 0) \
+            else math.nan
+        y = _div(-((n2y * wj + n1y) * wj + n0y), 2 * x * (m1y * wj + m0y))
+        z = _div(-((n2z * wj + n1z) * wj + n0z), 2 * x * (m1z * wj + m0z))
+        d[j, 0], d[j, 1], d[j, 2] = x, y, z
+        ok[j] = _finite3(x, y, z)
+        cond = _nanmin(abs(m1y * wj + m0y) / (abs(m1y * wj) + abs(m0y)),
+                       abs(m1z * wj + m0z) / (abs(m1z * wj) + abs(m0z)))
+        gap = False
+        if real[j]:
+            for i in range(4):
+                if i != j and real[i] and abs(wj - w[i]) < tol.cluster * abs(wj):
+                    gap = True
+        cluster = gap or math.isfinite(x_near) or small
+        if cluster and math.isfinite(wj):
+            status |= _CLUSTERED
+        xs = x if math.isfinite(x) else x_near
+        if small and not math.isfinite(xs):  # every real part of a root there
+            xs = math.sqrt(wj) if wj > 0 else math.nan
+        weak = ((not (cond > tol.ill_conditioned)) or cluster) and math.isfinite(xs)
+        if weak:
+            status |= _WEAK
+        # y and z from the quadratics p3 and p2 of system (1)
+        sy = _gsqrt((A + B) - xs * xs * (1 - r * r), tol.negative_slack)
+        sz = _gsqrt((A + C) - xs * xs * (1 - q * q), tol.negative_slack)
+        for k in range(4):
+            ys = r * xs + sy if k < 2 else r * xs - sy
+            zs = q * xs + sz if k % 2 == 0 else q * xs - sz
+            col = 4 * k + j
+            e[col, 0], e[col, 1], e[col, 2] = xs, ys, zs
+            eok[col] = weak and _finite3(xs, ys, zs)
+    if not status & _WEAK:
+        status = 0  # `clustered` counts only among the rows with weak roots
+    return status
+
+
+@numba.njit(**_OPTS)
+def _push(cand, n, x, y, z, back):
+    """Append (x, y, z) permuted back (new[i] = old[back[i]]) if finite; returns the count."""
+    if not _finite3(x, y, z):
+        return n
+    for i in range(3):
+        k = back[i]
+        cand[n, i] = x if k == 0 else (y if k == 1 else z)
+    return n + 1
+
+
+@numba.njit(**_OPTS)
+def _near(tol, *vals):
+    for v in vals:
+        if not abs(v) < tol:
+            return False
+    return True
+
+
+@numba.njit(**_OPTS)
+def _i2_component(p, q, r, A, B, C, tol, back, cand, n):
+    """:func:`track.solvers.gao_chen.i2_component` (TS2 .. TS12): appends its finite candidates
+    where their conditions hold, permuted back, to cand; returns the count."""
+    s_ = tol.negative_slack
+    ct = tol.condition
+    I1 = p * p + q * q + r * r - 2 * p * q * r - 1
+    # TS2
+    T0 = A * (p * r - q) + B * p * r
+    Xs = _quadratic_in_X((r * p - q) ** 2 * 1.0, -2 * (r * p - q) * (T0 - 2 * q * B * r * r),
+                         T0 ** 2, s_)
+    for X in Xs:
+        x = _gsqrt(X, s_)
+        y = _div((p * r - q) * X - T0, 2 * r * x * (r * p - q))
+        n = _push(cand, n, x, y, _div(r * y, q), back)
+    # TS3: r p - q = 0, B = 0
+    if _near(ct, r * p - q, B):
+        T1 = A * (p * p - 1) + C * p * p
+        Xs = _quadratic_in_X((p * p - 1) ** 2, -2 * (p * p - 1) * (T1 - 2 * C * q * q), T1 ** 2,
+                             s_)
+        for X in Xs:
+            x = _gsqrt(X, s_)
+            y = _div((p * p - 1) * X - T1, 2 * r * x * (p * p - 1))
+            n = _push(cand, n, x, y, _div(y, p), back)
+    # TS4: p q - r = 0, C = 0
+    if _near(ct, p * q - r, C):
+        T2 = A * (p * p - 1) + B * p * p
+        Xs = _quadratic_in_X((p * p - 1) ** 2, -2 * (p * p - 1) * (T2 - 2 * p * p * q * q * B),
+                             T2 ** 2, s_)
+        for X in Xs:
+            x = _gsqrt(X, s_)
+            y = _div((p * p - 1) * X - T2, 2 * (q * p * (p * p - 1)) * x)
+            n = _push(cand, n, x, y, p * y, back)
+    # TS5: q = 0, r = 0
+    if _near(ct, q, r):
+        T3 = p * p * (2 * A + B + C) - 2 * A
+        T4 = p * p * (A + C) * (A + B) - A * A
+        for X in _quadratic_in_X(p * p - 1, -T3, T4, s_):
+            x = _gsqrt(X, s_)
+            y = _gsqrt((A + B) - X, s_)
+            n = _push(cand, n, x, y, _div(A - X, p * y), back)
+    # TS6: p = 0, C q^2 - B r^2 = 0
+    if _near(ct, p, C * q * q - B * r * r):
+        for X in _quadratic_in_X(1.0, -2 * (2 * B * r * r + A), A * A, s_):
+            x = _gsqrt(X, s_)
+            y = _div(X - A, 2 * r * x)
+            n = _push(cand, n, x, y, _div(r * y, q), back)
+    # TS7: p = q = r = 0
+    if _near(ct, p, q, r):
+        n = _push(cand, n, _gsqrt(A, s_), _gsqrt(B, s_), _gsqrt(C, s_), back)
+    # TS8 = GS22
+    C0 = C * (p * r - q) * (q ** 3 - 2 * p * q * q * r + q * r * r - q + r * p) + \
+        A * r * (p * q - r) * (r * r + q * q - 2 * p * q * r)
+    X = _div(-(C * p * (q - r * p) + A * r * (1 - p * p)), r * I1)
+    x = _gsqrt(X, s_)
+    K = _div(C0, r * I1 * (p * q - r))
+    s = _gsqrt(r * r * X + K, s_)
+    for y in (r * x + s, r * x - s):
+        z = _div(-((p * q - r) * y + (r * r + q * q - 2 * p * q * r) * x), r * p - q)
+        n = _push(cand, n, x, y, z, back)
+    # TS9: r = 0, C = 0
+    if _near(ct, r, C):
+        den = p * p - 1 + q * q
+        x = _gsqrt(_div(p * p * (B + A) - A, den), s_)
+        y = _gsqrt(_div(q * q * (A + B) - B, den), s_)
+        n = _push(cand, n, x, y, q * x + p * y, back)
+    # TS10: r - p q = 0, C = 0
+    if _near(ct, r - p * q, C):
+        x = _gsqrt(_div(-A, q * q - 1), s_)
+        s = _gsqrt(p * p * q * q * x * x + B + _div(q * q * A, q * q - 1), s_)
+        for y in (p * q * x + s, p * q * x - s):
+            n = _push(cand, n, x, y, q * x, back)
+    # TS11: q - p r = 0, B = 0
+    if _near(ct, q - p * r, B):
+        x = _gsqrt(_div(p * p * A, p * p - q * q), s_)
+        s = _gsqrt(q * q * x * x + C - _div(q * q * A, p * p - q * q), s_)
+        for z in (q * x + s, q * x - s):
+            n = _push(cand, n, x, _div(q * x, p), z, back)
+    # TS12: p = q = 0, B = 0
+    if _near(ct, p, q, B):
+        x = _gsqrt(_div(-A, r * r - 1), s_)
+        z = _gsqrt(_div(r * r * (A + C) - C, r * r - 1), s_)
+        n = _push(cand, n, x, r * x, z, back)
+    return n
+
+
+@numba.njit(**_OPTS)
+def _grunert(p, q, r, a2, b2, c2, w, real, cand, n, back):
+    """:func:`track.solvers.grunert.grunert_distances` for one problem from the roots w, real (4,)
+    of Grunert's quartic: appends its candidates; returns the count."""
+    k1 = (a2 - c2) / b2
+    for j in range(4):
+        v = w[j]
+        if not (real[j] and v > 0):
+            continue
+        u = ((-1 + k1) * v * v - 2 * k1 * q * v + 1 + k1) / (2 * (r - v * p))
+        s1 = math.sqrt(b2 / (1 + v * v - 2 * v * q))
+        n = _push(cand, n, s1, u * s1, v * s1, back)
+    return n
