@@ -231,3 +231,47 @@ def map_position_rows(p, p_prior, Pinv, c_meas, W, k, iterations, f):
                 converged = False
         if converged:
             break
+
+
+@numba.njit(**_OPTS)
+def profile_rows(p_hat, u, E, alpha, p_prior, Pinv, c_meas, W, k, sweeps, q, f):
+    """The cost along the weak direction (:func:`track.tracker.update.profile_along_weak`):
+    for each row m and offset alpha (M, G) the point q = p_hat + alpha u (M, G, 3) moved by
+    ``sweeps`` Gauss-Newton steps within the plane of E's rows (M, 2, 3), then its MAP cost
+    into f (M, G). p_hat, u, p_prior, c_meas (M, 3); Pinv, W (M, 3, 3)."""
+    c, J, G, H = np.empty(3), np.empty((3, 3)), np.empty((3, 3)), np.empty((3, 3))
+    HtW, HtWH, A = np.empty((3, 3)), np.empty((3, 3)), np.empty((3, 3))
+    EA, A2, g, g2 = np.empty((2, 3)), np.empty((2, 2)), np.empty(3), np.empty(2)
+    for m in range(p_hat.shape[0]):
+        Wm, Pm, Em = W[m], Pinv[m], E[m]
+        for gi in range(alpha.shape[1]):
+            a = alpha[m, gi]
+            x = p_hat[m, 0] + a * u[m, 0]
+            y = p_hat[m, 1] + a * u[m, 1]
+            z = p_hat[m, 2] + a * u[m, 2]
+            for _ in range(sweeps):
+                _measurement_row(x, y, z, k, c, J, G, H)
+                r0, r1, r2 = c_meas[m, 0] - c[0], c_meas[m, 1] - c[1], c_meas[m, 2] - c[2]
+                _matmul3_at(H, Wm, HtW)
+                _matmul3(HtW, H, HtWH)
+                for i in range(3):
+                    for j in range(3):
+                        A[i, j] = HtWH[i, j] + Pm[i, j]
+                d0, d1, d2 = x - p_prior[m, 0], y - p_prior[m, 1], z - p_prior[m, 2]
+                for i in range(3):
+                    g[i] = _matvec3(HtW, r0, r1, r2, i) - _matvec3(Pm, d0, d1, d2, i)
+                for i in range(2):  # E A E^T and E g
+                    for j in range(3):
+                        EA[i, j] = _fma(Em[i, 2], A[2, j], _fma(Em[i, 1], A[1, j],
+                                                                Em[i, 0] * A[0, j]))
+                for i in range(2):
+                    for j in range(2):
+                        A2[i, j] = _fma(EA[i, 2], Em[j, 2], _fma(EA[i, 1], Em[j, 1],
+                                                                 EA[i, 0] * Em[j, 0]))
+                    g2[i] = _matvec3(Em, g[0], g[1], g[2], i)
+                beta = np.linalg.solve(A2, g2)
+                x = x + (Em[0, 0] * beta[0] + Em[1, 0] * beta[1])
+                y = y + (Em[0, 1] * beta[0] + Em[1, 1] * beta[1])
+                z = z + (Em[0, 2] * beta[0] + Em[1, 2] * beta[1])
+            q[m, gi, 0], q[m, gi, 1], q[m, gi, 2] = x, y, z
+            f[m, gi] = _cost_row(x, y, z, k, c_meas, W, p_prior, Pinv, m)

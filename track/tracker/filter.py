@@ -350,10 +350,18 @@ class FilterTracker:
         r = self.cylinder.radius
         P_world = r * r * np.einsum("ki,nkl,lj->nij", Rc, P_can, Rc)
         C = self.cylinder.to_world(p_can)
-        bc = [tuple(np.ascontiguousarray(B[:, j, i]) for i in range(3)) for j in range(3)]
-        R = rotation_components(bc, tuple(np.ascontiguousarray(C[:, i]) for i in range(3)),
-                                self._points_list)
-        R = np.stack([np.stack(row, axis=-1) for row in R], axis=-2)
+        R = None
+        if len(C) == 1:  # one frame on floats: the same operations, without numpy's overhead
+            try:
+                R = np.array([rotation_components(B[0].tolist(), C[0].tolist(),
+                                                  self._points_list)])
+            except ZeroDivisionError:  # a centre on a control point: numpy's inf and NaN
+                pass
+        if R is None:
+            bc = [tuple(np.ascontiguousarray(B[:, j, i]) for i in range(3)) for j in range(3)]
+            R = rotation_components(bc, tuple(np.ascontiguousarray(C[:, i]) for i in range(3)),
+                                    self._points_list)
+            R = np.stack([np.stack(row, axis=-1) for row in R], axis=-2)
         R[bad] = np.nan
         return C, R, P_world
 

@@ -101,24 +101,10 @@ def profile_along_weak(p_hat, Hp, p_prior, Pinv, c_meas, W, k, span, points=41):
     _, _, Vt = np.linalg.svd(Hp)
     u, E = Vt[:, 2, :], Vt[:, :2, :]                       # weak direction, the plane across it
     alpha = np.linspace(-1.0, 1.0, points)[None, :] * span[:, None]        # (M, G)
-    q = p_hat[:, None, :] + alpha[..., None] * u[:, None, :]               # (M, G, 3)
-    pm = np.broadcast_to(p_prior[:, None, :], q.shape)
-    Wg = np.broadcast_to(W[:, None], (M, points, 3, 3))
-    Pg = np.broadcast_to(Pinv[:, None], (M, points, 3, 3))
-    cg = np.broadcast_to(c_meas[:, None, :], q.shape)
-    Eg = np.broadcast_to(E[:, None], (M, points, 2, 3))
-    for _ in range(2):
-        c, H = cosines_and_jacobian(q, k)
-        r = cg - c
-        HtW = np.swapaxes(H, -1, -2) @ Wg
-        A = HtW @ H + Pg
-        g = np.einsum("...ij,...j->...i", HtW, r) - np.einsum("...ij,...j->...i", Pg, q - pm)
-        A2 = Eg @ A @ np.swapaxes(Eg, -1, -2)
-        g2 = np.einsum("...ij,...j->...i", Eg, g)
-        beta = np.linalg.solve(A2, g2[..., None])[..., 0]
-        q = q + np.einsum("...ji,...j->...i", Eg, beta)
-    c = cosines_at(q, k)
-    f = _quad(Wg, cg - c) + _quad(Pg, q - pm)
+    q, f = np.empty((M, points, 3)), np.empty((M, points))
+    rows = (np.ascontiguousarray(a, dtype=float)
+            for a in (p_hat, u, E, alpha, p_prior, Pinv, c_meas, W))
+    _kernels.profile_rows(*rows, _constants(k), 2, q, f)
     f = np.where(np.isfinite(f), f, np.inf)
     dens = np.exp(-0.5 * (f - f.min(axis=1, keepdims=True)))
     return u, alpha, q, dens
