@@ -163,6 +163,71 @@ def _np_minimum(a, b):
     return a if (a <= b or a != a) else b
 
 
+#: LAPACK's safe minimum (dlamch('S')): a pivot below it is divided by, not inverted.
+_SFMIN = np.finfo(np.float64).tiny
+
+
+@numba.njit(inline="always", error_model="numpy")
+def _solve2(A, b0, b1):
+    """A x = b for a 2 x 2 A: LU with partial pivoting in the operations and order of
+    OpenBLAS's dgesv, which numpy's solve calls (scaled by the pivot's reciprocal, the update
+    and substitutions unfused). Returns (x0, x1); a pivot that is zero or below LAPACK's safe
+    minimum goes to LAPACK itself."""
+    a00, a01, a10, a11, c0, c1 = A[0, 0], A[0, 1], A[1, 0], A[1, 1], b0, b1
+    if abs(a10) > abs(a00):
+        a00, a01, a10, a11, c0, c1 = a10, a11, a00, a01, b1, b0
+    l10 = a10 * (1.0 / a00)
+    u11 = a11 - l10 * a01
+    if not (abs(a00) >= _SFMIN and abs(u11) >= _SFMIN):
+        x = np.linalg.solve(A, np.array([b0, b1]))
+        return x[0], x[1]
+    x1 = (c1 - l10 * c0) / u11
+    return (c0 - a01 * x1) / a00, x1
+
+
+@numba.njit(inline="always", error_model="numpy")
+def _solve3(A, b, x):
+    """A x = b for a 3 x 3 A into x (3,): LU with partial pivoting in the operations and
+    order of OpenBLAS's dgesv (left-looking, each column scaled by its pivot's reciprocal,
+    nothing fused); a pivot that is zero or below LAPACK's safe minimum goes to LAPACK."""
+    a00, a01, a02 = A[0, 0], A[0, 1], A[0, 2]
+    a10, a11, a12 = A[1, 0], A[1, 1], A[1, 2]
+    a20, a21, a22 = A[2, 0], A[2, 1], A[2, 2]
+    b0, b1, b2 = b[0], b[1], b[2]
+    # column 0: the pivot row first
+    if abs(a10) > abs(a00) and abs(a10) >= abs(a20):
+        a00, a01, a02, a10, a11, a12 = a10, a11, a12, a00, a01, a02
+        b0, b1 = b1, b0
+    elif abs(a20) > abs(a00) and abs(a20) > abs(a10):
+        a00, a01, a02, a20, a21, a22 = a20, a21, a22, a00, a01, a02
+        b0, b2 = b2, b0
+    if not abs(a00) >= _SFMIN:
+        x[:] = np.linalg.solve(A, b)
+        return
+    r = 1.0 / a00
+    l10, l20 = a10 * r, a20 * r
+    a11 = a11 - l10 * a01
+    a21 = a21 - l20 * a01
+    # column 1
+    if abs(a21) > abs(a11):
+        l10, a11, a12, l20, a21, a22 = l20, a21, a22, l10, a11, a12
+        b1, b2 = b2, b1
+    if not abs(a11) >= _SFMIN:
+        x[:] = np.linalg.solve(A, b)
+        return
+    u12 = a12 - l10 * a02
+    l21 = a21 * (1.0 / a11)
+    u22 = a22 - (l20 * a02 + l21 * u12)
+    if not abs(u22) >= _SFMIN:
+        x[:] = np.linalg.solve(A, b)
+        return
+    y1 = b1 - l10 * b0
+    y2 = (b2 - l20 * b0) - l21 * y1
+    x2 = y2 / u22
+    x1 = (y1 - u12 * x2) / a11
+    x[0], x[1], x[2] = ((b0 - a02 * x2) - a01 * x1) / a00, x1, x2
+
+
 @numba.njit(inline="always", error_model="numpy")
 def _measurement_row(x, y, z, k, c, J, G, H):
     """c(p) into c (3,), J = dc/dr into J (3, 3; zero diagonal), the rows g_j = (p - P_j) / r_j
@@ -199,6 +264,7 @@ def map_position_rows(p, p_prior, Pinv, c_meas, W, k, iterations, f):
         f[m] = _cost_row(p[m, 0], p[m, 1], p[m, 2], k, c_meas, W, p_prior, Pinv, m)
     c, J, G, H = np.empty(3), np.empty((3, 3)), np.empty((3, 3)), np.empty((3, 3))
     HtW, A, HtWH, g = np.empty((3, 3)), np.empty((3, 3)), np.empty((3, 3)), np.empty(3)
+    step = np.empty(3)
     for _ in range(iterations):
         converged = True
         for m in range(M):
@@ -213,7 +279,7 @@ def map_position_rows(p, p_prior, Pinv, c_meas, W, k, iterations, f):
             d0, d1, d2 = x - p_prior[m, 0], y - p_prior[m, 1], z - p_prior[m, 2]
             for i in range(3):
                 g[i] = _matvec3(HtW, r0, r1, r2, i) - _matvec3(Pinv[m], d0, d1, d2, i)
-            step = np.linalg.solve(A, g)
+            _solve3(A, g, step)
             n = math.sqrt((step[0] * step[0] + step[1] * step[1]) + step[2] * step[2])
             scale = _np_minimum(1.0, 0.25 / _np_maximum(n, 1e-300))   # at most 0.25 R
             s0, s1, s2 = step[0] * scale, step[1] * scale, step[2] * scale
@@ -269,9 +335,9 @@ def profile_rows(p_hat, u, E, alpha, p_prior, Pinv, c_meas, W, k, sweeps, q, f):
                         A2[i, j] = _fma(EA[i, 2], Em[j, 2], _fma(EA[i, 1], Em[j, 1],
                                                                  EA[i, 0] * Em[j, 0]))
                     g2[i] = _matvec3(Em, g[0], g[1], g[2], i)
-                beta = np.linalg.solve(A2, g2)
-                x = x + (Em[0, 0] * beta[0] + Em[1, 0] * beta[1])
-                y = y + (Em[0, 1] * beta[0] + Em[1, 1] * beta[1])
-                z = z + (Em[0, 2] * beta[0] + Em[1, 2] * beta[1])
+                beta0, beta1 = _solve2(A2, g2[0], g2[1])
+                x = x + (Em[0, 0] * beta0 + Em[1, 0] * beta1)
+                y = y + (Em[0, 1] * beta0 + Em[1, 1] * beta1)
+                z = z + (Em[0, 2] * beta0 + Em[1, 2] * beta1)
             q[m, gi, 0], q[m, gi, 1], q[m, gi, 2] = x, y, z
             f[m, gi] = _cost_row(x, y, z, k, c_meas, W, p_prior, Pinv, m)
