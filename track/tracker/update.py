@@ -87,7 +87,7 @@ def map_position(p_start, p_prior, Pinv, c_meas, W, k, iterations):
     return p, f
 
 
-def profile_along_weak(p_hat, Hp, p_prior, Pinv, c_meas, W, k, span, points=41):
+def profile_along_weak(p_hat, Hp, p_prior, Pinv, c_meas, W, k, span, points=41, Vt=None):
     """The posterior along the weak direction, evaluated instead of linearised.
 
     Along u the cost is a quartic well (or two wells, one per nearby P3P solution), which a
@@ -96,9 +96,11 @@ def profile_along_weak(p_hat, Hp, p_prior, Pinv, c_meas, W, k, span, points=41):
     cost's minimum across u (two Gauss-Newton steps in the plane orthogonal to u, so the grid
     follows the curved valley). Returns u (M, 3), alpha (G,) scaled per row as (M, G), the
     valley points (M, G, 3) and the unnormalised density exp(-(f - min f) / 2) (M, G).
+    ``Vt`` (M, 3, 3): Hp's right singular vectors, where the caller has them already.
     """
     M = len(p_hat)
-    _, _, Vt = np.linalg.svd(Hp)
+    if Vt is None:
+        _, _, Vt = np.linalg.svd(Hp)
     u, E = Vt[:, 2, :], Vt[:, :2, :]                       # weak direction, the plane across it
     alpha = np.linspace(-1.0, 1.0, points)[None, :] * span[:, None]        # (M, G)
     q, f = np.empty((M, points, 3)), np.empty((M, points))
@@ -228,7 +230,7 @@ def weak_posterior(band, k, tr, par, mean, P, logw, f, Hp, prior_m, prior_P, Pin
     span = np.minimum(4.0 * sd_prior, 0.3)
     u, alpha, q, dens = profile_along_weak(mean[near, :3], Hp[near], prior_m[near, :3],
                                            Pinv[near], c_meas[tr[near]], W[tr[near]], k,
-                                           span)
+                                           span, Vt=Vt)
     split = modes(dens)
     G = dens.shape[1]
     two = split >= 0
