@@ -380,18 +380,22 @@ class FilterTracker:
         P_can = np.einsum("nh,nhij->nij", ws, cov[:, :, :3, :3] + d[..., :, None] * d[..., None, :])
         C, R, P_world = self._world_pose(p, P_can, B, self._bad)
         dist = np.abs(np.hypot(p[:, 0], p[:, 1]) - 1.0)
-        state = np.where(dist <= self.config.close, LOCKED, UNLOCKED)
-        event = np.where(in_plane, "coast", np.where(dist <= self.config.branches.band, "lock",
-                                                     "basic"))
+        close, band = self.config.close, self.config.branches.band
+        if not self._state["batch"]:  # one track: the same decisions on Python scalars
+            d0, plane, bad = float(dist[0]), bool(in_plane[0]), bool(self._bad[0])
+            others = np.argsort(-logw[0])[1:]
+            ow = w[0, others]
+            m = ow > 0
+            hyp = Hypotheses(self.cylinder.to_world(mean[0, others[m], :3]), ow[m])
+            return Estimate(C[0], R[0], LOCKED if d0 <= close else UNLOCKED, None,
+                            "coast" if plane else ("lock" if d0 <= band else "basic"),
+                            BAD_BEARINGS if bad else (IN_PLANE if plane else 0), P_world[0], hyp)
+        state = np.where(dist <= close, LOCKED, UNLOCKED)
+        event = np.where(in_plane, "coast", np.where(dist <= band, "lock", "basic"))
         flags = np.where(self._bad, BAD_BEARINGS, np.where(in_plane, IN_PLANE, 0)).astype(np.int64)
         # the other hypotheses, most likely first
         others = np.argsort(-logw, axis=1)[:, 1:]
         ow = np.take_along_axis(w, others, axis=1)
         oC = self.cylinder.to_world(np.take_along_axis(mean[:, :, :3], others[..., None], axis=1))
         oC = np.where((ow > 0)[..., None], oC, np.nan)
-        if self._state["batch"]:
-            return Estimate(C, R, state, None, event, flags, P_world, Hypotheses(oC, ow))
-        m = ow[0] > 0
-        hyp = Hypotheses(oC[0][m], ow[0][m])
-        return Estimate(C[0], R[0], str(state[0]), None, str(event[0]), int(flags[0]),
-                        P_world[0], hyp)
+        return Estimate(C, R, state, None, event, flags, P_world, Hypotheses(oC, ow))
