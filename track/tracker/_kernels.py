@@ -186,46 +186,48 @@ def _solve2(A, b0, b1):
 
 
 @numba.njit(inline="always", error_model="numpy")
-def _solve3(A, b, x):
-    """A x = b for a 3 x 3 A into x (3,): LU with partial pivoting in the operations and
-    order of OpenBLAS's dgesv (left-looking, each column scaled by its pivot's reciprocal,
-    nothing fused); a pivot that is zero or below LAPACK's safe minimum goes to LAPACK."""
+def _lu3(A):
+    """LU with partial pivoting of a 3 x 3 A in the order of OpenBLAS's dgetrf (see
+    :func:`_solve3`): ((u00, u01, u02, u11, u12, u22, l10, l20, l21), (p0, p1, p2), swaps),
+    row p_i of A being row i of P A, and swaps the number of row exchanges."""
     a00, a01, a02 = A[0, 0], A[0, 1], A[0, 2]
     a10, a11, a12 = A[1, 0], A[1, 1], A[1, 2]
     a20, a21, a22 = A[2, 0], A[2, 1], A[2, 2]
-    b0, b1, b2 = b[0], b[1], b[2]
-    # column 0: the pivot row first
+    p0, p1, p2, swaps = 0, 1, 2, 0
     if abs(a10) > abs(a00) and abs(a10) >= abs(a20):
         a00, a01, a02, a10, a11, a12 = a10, a11, a12, a00, a01, a02
-        b0, b1 = b1, b0
+        p0, p1, swaps = 1, 0, 1
     elif abs(a20) > abs(a00) and abs(a20) > abs(a10):
         a00, a01, a02, a20, a21, a22 = a20, a21, a22, a00, a01, a02
-        b0, b2 = b2, b0
-    if not abs(a00) >= _SFMIN:
-        x[:] = np.linalg.solve(A, b)
-        return
+        p0, p2, swaps = 2, 0, 1
     r = 1.0 / a00
     l10, l20 = a10 * r, a20 * r
     a11 = a11 - l10 * a01
     a21 = a21 - l20 * a01
-    # column 1
     if abs(a21) > abs(a11):
         l10, a11, a12, l20, a21, a22 = l20, a21, a22, l10, a11, a12
-        b1, b2 = b2, b1
-    if not abs(a11) >= _SFMIN:
-        x[:] = np.linalg.solve(A, b)
-        return
+        p1, p2, swaps = p2, p1, swaps + 1
     u12 = a12 - l10 * a02
     l21 = a21 * (1.0 / a11)
     u22 = a22 - (l20 * a02 + l21 * u12)
-    if not abs(u22) >= _SFMIN:
+    return (a00, a01, a02, a11, u12, u22, l10, l20, l21), (p0, p1, p2), swaps
+
+
+@numba.njit(inline="always", error_model="numpy")
+def _solve3(A, b, x):
+    """A x = b for a 3 x 3 A into x (3,), as numpy's solve computes it (OpenBLAS's dgesv with
+    one right-hand side: :func:`_lu3`, then the substitutions unfused, dividing by the
+    pivots); a pivot that is zero or below LAPACK's safe minimum goes to LAPACK."""
+    (u00, u01, u02, u11, u12, u22, l10, l20, l21), (p0, p1, p2), _ = _lu3(A)
+    if not (abs(u00) >= _SFMIN and abs(u11) >= _SFMIN and abs(u22) >= _SFMIN):
         x[:] = np.linalg.solve(A, b)
         return
+    b0, b1, b2 = b[p0], b[p1], b[p2]
     y1 = b1 - l10 * b0
     y2 = (b2 - l20 * b0) - l21 * y1
     x2 = y2 / u22
-    x1 = (y1 - u12 * x2) / a11
-    x[0], x[1], x[2] = ((b0 - a02 * x2) - a01 * x1) / a00, x1, x2
+    x1 = (y1 - u12 * x2) / u11
+    x[0], x[1], x[2] = ((b0 - u02 * x2) - u01 * x1) / u00, x1, x2
 
 
 @numba.njit(inline="always", error_model="numpy")
@@ -341,3 +343,101 @@ def profile_rows(p_hat, u, E, alpha, p_prior, Pinv, c_meas, W, k, sweeps, q, f):
                 z = z + (Em[0, 2] * beta0 + Em[1, 2] * beta1)
             q[m, gi, 0], q[m, gi, 1], q[m, gi, 2] = x, y, z
             f[m, gi] = _cost_row(x, y, z, k, c_meas, W, p_prior, Pinv, m)
+
+
+@numba.njit(error_model="numpy")
+def _inv3_slogdet(A, out):
+    """out = A^-1 for a 3 x 3 A as numpy's inv computes it (dgesv with the identity: the
+    forward substitution fused, the back substitution by the pivots' reciprocals), and
+    returns log |det A| as numpy's slogdet sums it. A pivot that is zero or below LAPACK's safe
+    minimum goes to LAPACK itself."""
+    (u00, u01, u02, u11, u12, u22, l10, l20, l21), (p0, p1, p2), _ = _lu3(A)
+    if not (abs(u00) >= _SFMIN and abs(u11) >= _SFMIN and abs(u22) >= _SFMIN):
+        out[:, :] = np.linalg.inv(A)
+        return np.linalg.slogdet(A)[1]
+    i00, i11, i22 = 1.0 / u00, 1.0 / u11, 1.0 / u22
+    for j in range(3):
+        b0 = 1.0 if p0 == j else 0.0
+        b1 = 1.0 if p1 == j else 0.0
+        b2 = 1.0 if p2 == j else 0.0
+        y1 = _fma(-l10, b0, b1)
+        y2 = _fma(-l21, y1, _fma(-l20, b0, b2))
+        x2 = y2 * i22
+        x1 = (y1 - u12 * x2) * i11
+        out[0, j], out[1, j], out[2, j] = ((b0 - u02 * x2) - u01 * x1) * i00, x1, x2
+    logdet = 0.0
+    logdet += math.log(abs(u00))
+    logdet += math.log(abs(u11))
+    logdet += math.log(abs(u22))
+    return logdet
+
+
+@numba.njit(inline="always", error_model="numpy")
+def _matmul(A, B, out):
+    """out = A B, each entry the fma chain over k in order (OpenBLAS's small dgemm)."""
+    for i in range(A.shape[0]):
+        for j in range(B.shape[1]):
+            s = A[i, 0] * B[0, j]
+            for k in range(1, A.shape[1]):
+                s = _fma(A[i, k], B[k, j], s)
+            out[i, j] = s
+
+
+@numba.njit(**_OPTS)
+def update_rows(p_hat, f, prior_m, prior_P, c_meas, S_c, k, mean, P, loglik, Hp):
+    """The Kalman update linearised at the MAP positions
+    (:func:`track.tracker.update.update_moments`): for each row the posterior mean (M, 6)
+    with the MAP p_hat (M, 3) as its position, the covariance (M, 6, 6) in Joseph form, the
+    log evidence -f/2 - log det S / 2 (M,) and H = dc/dp (M, 3, 3) at p_hat."""
+    c, J, G = np.empty(3), np.empty((3, 3)), np.empty((3, 3))
+    He, HeT, HpT = np.zeros((3, 6)), np.zeros((6, 3)), np.empty((3, 3))
+    T1, S, Sinv = np.empty((3, 3)), np.empty((3, 3)), np.empty((3, 3))
+    T2, K, KT, T5 = np.empty((6, 3)), np.empty((6, 3)), np.empty((3, 6)), np.empty((6, 3))
+    IKH, IKHT, T3 = np.empty((6, 6)), np.empty((6, 6)), np.empty((6, 6))
+    T4, T6, Q = np.empty((6, 6)), np.empty((6, 6)), np.empty((6, 6))
+    for m in range(p_hat.shape[0]):
+        H = Hp[m]
+        _measurement_row(p_hat[m, 0], p_hat[m, 1], p_hat[m, 2], k, c, J, G, H)
+        Pm = prior_P[m]
+        for i in range(3):
+            for j in range(3):
+                He[i, j] = H[i, j]
+                HeT[j, i] = H[i, j]
+                HpT[j, i] = H[i, j]
+        _matmul(H, Pm[:3, :3], T1)
+        _matmul(T1, HpT, S)
+        for i in range(3):
+            for j in range(3):
+                S[i, j] = S[i, j] + S_c[m, i, j]
+        logdet = _inv3_slogdet(S, Sinv)
+        _matmul(Pm, HeT, T2)
+        _matmul(T2, Sinv, K)
+        d0, d1, d2 = (p_hat[m, 0] - prior_m[m, 0], p_hat[m, 1] - prior_m[m, 1],
+                      p_hat[m, 2] - prior_m[m, 2])
+        e0 = (c_meas[m, 0] - c[0]) + _matvec3(H, d0, d1, d2, 0)
+        e1 = (c_meas[m, 1] - c[1]) + _matvec3(H, d0, d1, d2, 1)
+        e2 = (c_meas[m, 2] - c[2]) + _matvec3(H, d0, d1, d2, 2)
+        for i in range(6):
+            mean[m, i] = prior_m[m, i] + _matvec3(K, e0, e1, e2, i)
+        mean[m, 0], mean[m, 1], mean[m, 2] = p_hat[m, 0], p_hat[m, 1], p_hat[m, 2]
+        _matmul(K, He, T3)
+        for i in range(6):
+            for j in range(6):
+                IKH[i, j] = (1.0 if i == j else 0.0) - T3[i, j]
+        for i in range(6):
+            for j in range(6):
+                IKHT[j, i] = IKH[i, j]
+        for i in range(6):
+            for j in range(3):
+                KT[j, i] = K[i, j]
+        _matmul(IKH, Pm, T3)
+        _matmul(T3, IKHT, T4)
+        _matmul(K, S_c[m], T5)
+        _matmul(T5, KT, T6)
+        for i in range(6):
+            for j in range(6):
+                Q[i, j] = T4[i, j] + T6[i, j]
+        for i in range(6):
+            for j in range(6):
+                P[m, i, j] = 0.5 * (Q[i, j] + Q[j, i])
+        loglik[m] = -0.5 * f[m] - 0.5 * logdet

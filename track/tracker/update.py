@@ -156,21 +156,12 @@ def update_moments(p_hat, f, prior_m, prior_P, c_meas, S_c, k):
 
     Returns posterior means (M, 6), covariances (M, 6, 6) and log evidence (M,).
     """
-    c, Hp = cosines_and_jacobian(p_hat, k)
     M = len(p_hat)
-    He = np.zeros((M, 3, 6))
-    He[:, :, :3] = Hp
-    S = Hp @ prior_P[:, :3, :3] @ np.swapaxes(Hp, -1, -2) + S_c
-    Sinv = np.linalg.inv(S)
-    K = prior_P @ np.swapaxes(He, -1, -2) @ Sinv                      # (M, 6, 3)
-    innov = c_meas - c + np.einsum("mij,mj->mi", Hp, p_hat - prior_m[:, :3])
-    mean = prior_m + np.einsum("mij,mj->mi", K, innov)
-    mean[:, :3] = p_hat                                              # the MAP itself
-    IKH = np.eye(6) - K @ He
-    P = IKH @ prior_P @ np.swapaxes(IKH, -1, -2) + K @ S_c @ np.swapaxes(K, -1, -2)
-    P = 0.5 * (P + np.swapaxes(P, -1, -2))
-    _, logdet = np.linalg.slogdet(S)
-    return mean, P, -0.5 * f - 0.5 * logdet, Hp
+    mean, P, loglik, Hp = np.empty((M, 6)), np.empty((M, 6, 6)), np.empty(M), np.empty((M, 3, 3))
+    rows = (np.ascontiguousarray(a, dtype=float)
+            for a in (p_hat, f, prior_m, prior_P, c_meas, S_c))
+    _kernels.update_rows(*rows, _constants(k), mean, P, loglik, Hp)
+    return mean, P, loglik, Hp
 
 
 def manoeuvre(config, k, tr, prior_m, c_meas, S_c, W, p_hat, f, post_m, post_P, loglik, Hp,
