@@ -346,15 +346,15 @@ def profile_rows(p_hat, u, E, alpha, p_prior, Pinv, c_meas, W, k, sweeps, q, f):
 
 
 @numba.njit(error_model="numpy")
-def _inv3_slogdet(A, out):
+def _inv3(A, out):
     """out = A^-1 for a 3 x 3 A as numpy's inv computes it (dgesv with the identity: the
-    forward substitution fused, the back substitution by the pivots' reciprocals), and
-    returns log |det A| as numpy's slogdet sums it. A pivot that is zero or below LAPACK's safe
-    minimum goes to LAPACK itself."""
+    forward substitution fused, the back substitution by the pivots' reciprocals); returns
+    U's diagonal. A pivot that is zero or below LAPACK's safe minimum goes to LAPACK itself
+    (the diagonal then comes back as NaN)."""
     (u00, u01, u02, u11, u12, u22, l10, l20, l21), (p0, p1, p2), _ = _lu3(A)
     if not (abs(u00) >= _SFMIN and abs(u11) >= _SFMIN and abs(u22) >= _SFMIN):
         out[:, :] = np.linalg.inv(A)
-        return np.linalg.slogdet(A)[1]
+        return math.nan, math.nan, math.nan
     i00, i11, i22 = 1.0 / u00, 1.0 / u11, 1.0 / u22
     for j in range(3):
         b0 = 1.0 if p0 == j else 0.0
@@ -365,11 +365,27 @@ def _inv3_slogdet(A, out):
         x2 = y2 * i22
         x1 = (y1 - u12 * x2) * i11
         out[0, j], out[1, j], out[2, j] = ((b0 - u02 * x2) - u01 * x1) * i00, x1, x2
+    return u00, u11, u22
+
+
+@numba.njit(error_model="numpy")
+def _inv3_slogdet(A, out):
+    """out = A^-1 (:func:`_inv3`), and log |det A| summed as numpy's slogdet sums it."""
+    u00, u11, u22 = _inv3(A, out)
+    if u00 != u00:
+        return np.linalg.slogdet(A)[1]
     logdet = 0.0
     logdet += math.log(abs(u00))
     logdet += math.log(abs(u11))
     logdet += math.log(abs(u22))
     return logdet
+
+
+@numba.njit(**_OPTS)
+def inv_rows(A, out):
+    """out = A^-1 for each of the (M, 3, 3) matrices A, as numpy's inv computes it."""
+    for m in range(A.shape[0]):
+        _inv3(A[m], out[m])
 
 
 @numba.njit(inline="always", error_model="numpy")

@@ -58,7 +58,7 @@ from .motion import ConstantVelocity
 from .orientation import rotation_components
 from .paper import CLOSE
 from .smoother import rts_smooth
-from .update import (SIGNIFICANT, cosine_covariance, manoeuvre, map_position,
+from .update import (SIGNIFICANT, cosine_covariance, inv3, manoeuvre, map_position,
                      update_moments, weak_posterior)
 
 #: The detector's centre error, 2-D RMS in pixels (detect/README.md: 0.016-0.03 px on renders).
@@ -254,7 +254,7 @@ class FilterTracker:
         in_plane = (eta_squared(c_meas[:, 0], c_meas[:, 1], c_meas[:, 2]) < ETA2_MIN) | bad
         self._bad = bad
         S_c = cosine_covariance(c_meas, self.sigma_rad)
-        W = np.linalg.inv(S_c)
+        W = inv3(S_c)
 
         active = np.isfinite(st["logw"])
         mean_p, cov_p = cfg.motion.predict(st["mean"], st["cov"])
@@ -276,7 +276,7 @@ class FilterTracker:
 
         prior_m, prior_P = mean_p[tr, par], cov_p[tr, par]
         Ppp = prior_P[:, :3, :3]
-        Pinv = np.linalg.inv(Ppp)
+        Pinv = inv3(Ppp)
         p_hat, f = map_position(p0, prior_m[:, :3], Pinv, c_meas[tr], W[tr], k, cfg.iterations)
         post_m, post_P, loglik, Hp = update_moments(p_hat, f, prior_m, prior_P, c_meas[tr],
                                                     S_c[tr], k)

@@ -14,6 +14,7 @@ import numpy as np
 from ..solvers import solve_p3p
 from .exit import exit_points, polish
 from .lock import lock_onto_cylinder
+from .update import inv3
 
 
 def candidates(branches, k, cylinder, points_world, bearings, logw, surprised, mean_p, active,
@@ -67,7 +68,7 @@ def nearest_parent(tr, p, mean_p, cov_p, active):
     if tr.size == 0:
         return np.zeros(0, np.int64)
     m = mean_p[tr, :, :3]                                   # (K, H, 3)
-    Pinv = np.linalg.inv(cov_p[tr][:, :, :3, :3])
+    Pinv = inv3(cov_p[tr][:, :, :3, :3])
     d = p[:, None, :] - m
     md = np.einsum("khi,khij,khj->kh", d, Pinv, d)
     md = np.where(active[tr], md, np.inf)

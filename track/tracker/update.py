@@ -45,6 +45,15 @@ def cosines_and_jacobian(p_can, k):
     return c.reshape(shape), H.reshape(shape + (3,))
 
 
+def inv3(A):
+    """The inverses (..., 3, 3) of 3 x 3 matrices A (..., 3, 3), the bits numpy's inv gives."""
+    A = np.asarray(A, dtype=float)
+    rows = np.ascontiguousarray(A).reshape(-1, 3, 3)
+    out = np.empty(rows.shape)
+    _kernels.inv_rows(rows, out)
+    return out.reshape(A.shape)
+
+
 @functools.lru_cache(maxsize=64)
 def _constants(k):
     return _kernels.constants(k)
@@ -188,7 +197,7 @@ def manoeuvre(config, k, tr, prior_m, c_meas, S_c, W, p_hat, f, post_m, post_P, 
         _, _, Vt = np.linalg.svd(Hp[test[band]])
         u = Vt[:, 2, :]
         Pm[band, 3:, 3:] -= mot.manoeuvre_noise ** 2 * u[:, :, None] * u[:, None, :]
-    Pinv_m = np.linalg.inv(Pm[:, :3, :3])
+    Pinv_m = inv3(Pm[:, :3, :3])
     p_m, f_m = map_position(p_hat[test], prior_m[test, :3], Pinv_m, c_meas[t], W[t], k,
                             config.iterations)
     m_m, P_m, ll_m, H_m = update_moments(p_m, f_m, prior_m[test], Pm, c_meas[t], S_c[t], k)
