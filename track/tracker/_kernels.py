@@ -353,7 +353,7 @@ def _inv3(A, out):
     (the diagonal then comes back as NaN)."""
     (u00, u01, u02, u11, u12, u22, l10, l20, l21), (p0, p1, p2), _ = _lu3(A)
     if not (abs(u00) >= _SFMIN and abs(u11) >= _SFMIN and abs(u22) >= _SFMIN):
-        out[:, :] = np.linalg.inv(A)
+        out[:, :] = np.linalg.solve(A, np.eye(3))   # numpy's inv is dgesv with the identity
         return math.nan, math.nan, math.nan
     i00, i11, i22 = 1.0 / u00, 1.0 / u11, 1.0 / u22
     for j in range(3):
