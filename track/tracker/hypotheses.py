@@ -87,6 +87,14 @@ def select_hypotheses(branches, tr, par, mean, cov, logw, f, prior_m, prior_P, n
     out_w = np.full((n, H), -np.inf)
     out_par = np.full((n, H), -1)
     surprised = np.zeros(n, bool)
+    if len(tr) == 1:  # one row in all (one track far from the cylinder): kept, weight 1
+        t = tr[0]
+        out_m[t, 0], out_P[t, 0], out_pm[t, 0], out_pP[t, 0] = mean[0], cov[0], prior_m[0], \
+            prior_P[0]
+        out_w[t, 0], out_par[t, 0], surprised[t] = logw[0], par[0], f[0] > cfg.surprise
+        out_w[t] -= logw[0] if np.isfinite(logw[0]) else -np.inf
+        return dict(mean=out_m, cov=out_P, logw=out_w, parent=out_par, surprised=surprised,
+                    prior_m=out_pm, prior_P=out_pP)
     order = np.lexsort((-logw, tr))  # by track, most likely first
     tr, par, mean, cov, logw, f = tr[order], par[order], mean[order], cov[order], \
         logw[order], f[order]
