@@ -8,7 +8,7 @@ from track import DangerCylinder
 from track.cosines import cosines, distances, jacobian
 from track.testing import points_on_circle
 from track.tracker import _kernels
-from track.tracker.update import _quad, cosines_and_jacobian, cosines_at, inv3, map_position
+from track.tracker.update import cosines_and_jacobian, cosines_at, inv3, map_position
 
 
 @pytest.fixture
@@ -53,7 +53,8 @@ def test_compiled_map_cost_is_the_two_quadratic_forms(k):
     W, Pinv = rng.normal(size=(300, 3, 3)), rng.normal(size=(300, 3, 3))
     f = np.empty(300)
     _kernels.map_cost_rows(q, _kernels.constants(k), c_meas, W, prior, Pinv, f)
-    want = _quad(W, c_meas - cosines_at(q, k)) + _quad(Pinv, q - prior)
+    e, d = c_meas - cosines_at(q, k), q - prior
+    want = np.einsum("mi,mij,mj->m", e, W, e) + np.einsum("mi,mij,mj->m", d, Pinv, d)
     np.testing.assert_allclose(f, want, rtol=1e-13, atol=1e-13)
 
 

@@ -4,7 +4,9 @@ posterior along the weak direction u profiled instead of linearised.
 
 Positions are canonical (units of R, :class:`track.cylinder.DangerCylinder`); a hypothesis's
 state is s = (p, v), (M, 6), with covariance (M, 6, 6); cosines c (M, 3) as in
-:mod:`track.cosines`.
+:mod:`track.cosines`. The loops over hypotheses (the Gauss-Newton, the Kalman update, the
+profile, the 3 x 3 inverses) run compiled in :mod:`track.tracker._kernels`, one row at a time,
+for one track and for a batch alike.
 """
 
 from __future__ import annotations
@@ -76,11 +78,6 @@ def cosine_covariance(c, sigma_rad):
     M[..., 0, 2] = M[..., 2, 0] = c2 - c1 * c3
     M[..., 1, 2] = M[..., 2, 1] = c1 - c2 * c3
     return s2[..., None, None] * M if np.ndim(s2) else s2 * M
-
-
-def _quad(A, x):
-    """x^T A x over leading axes."""
-    return np.einsum("...i,...ij,...j->...", x, A, x)
 
 
 def map_position(p_start, p_prior, Pinv, c_meas, W, k, iterations):
