@@ -1,83 +1,38 @@
-"""Rieck's iterative P3P tracker: the state machine of Appendix A over basic-iteration
-(Appendix B), lock-onto-cylinder (Appendix C) and exit-cylinder (section 5.2).
+"""Rieck's iterative P3P tracker (method ``rieck-rules``): the state machine of Appendix A over
+basic-iteration (Appendix B), lock-onto-cylinder (Appendix C) and exit-cylinder (section 5.2).
 
-One step per frame, from the measured cosines c^_j of the new bearings:
+Per frame, from the measured cosines c^_j of the new bearings:
 
-1. Unlocked and the estimate farther than CLOSE from the cylinder: basic-iteration.
-2. Otherwise lock-onto-cylinder. If the point's cosines match (sum of squared differences
-   <= COSTOL) the track locks (or stays locked) onto that point.
-3. If they do not match: a locked track leaves the cylinder by exit-cylinder (two candidates,
-   one chosen by ``exit_selection``); an unlocked one uses basic-iteration. Either way it is
-   unlocked afterwards.
+1. Unlocked and farther than CLOSE from the cylinder: basic-iteration.
+2. Otherwise lock-onto-cylinder; if the point's cosines match (sum of squared differences
+   <= COSTOL) the track locks (or stays locked) onto it.
+3. Otherwise a locked track leaves by exit-cylinder (two candidates, one chosen by
+   ``exit_selection``), an unlocked one by basic-iteration; either way it is unlocked after.
 
-What this implementation adds to the paper, each switchable in :class:`TrackerConfig`:
+Additions to the paper, each a :class:`TrackerConfig` field (the paper's values turn them off):
 
-- A motion model. An alpha-beta filter (``motion_alpha``, ``motion_beta``) follows the
-  estimates, but learns only from basic-iteration estimates outside the CLOSE band and farther
-  than ``learn_distance`` (0.045 R) from the cylinder, where P3P is well conditioned: just
-  outside the band one frame's estimate is still off by a few hundredths of R along the weak
-  direction, and a velocity from two of them sends a resting camera's prediction away. Inside
-  and while locked it coasts at constant velocity (with ``lock`` off it learns from every
-  estimate). Noisy estimates near the cylinder (where even the best algebraic solution is
-  poor) therefore never reach the velocity. With noise-free constant-velocity motion it
-  predicts exactly. Its first velocity comes from two consecutive such estimates (not from one
-  after a reset, a lock or an exit), and when the prediction has coasted farther than
-  ``max_exit_jump`` from the last estimate (a velocity learned from wrong estimates, or a long
-  stay near the cylinder) the model restarts from that estimate.
-- ``exit_selection``, the choice the paper leaves open. ``"motion"``: the candidate nearer the
-  motion model's prediction for the frame. A straight crossing, a gently curved one and a
-  grazing pass (the prediction coasts along the tangent line and stays on the side the camera
-  leaves towards) all choose right. Before the model has a velocity, the candidate nearer the
-  last estimate it learned from (or the reset position): the side the track came from.
-  ``"oracle"``: the candidate nearer the true position, passed to :meth:`RieckTracker.step` as
-  ``C_true_world`` (the paper's Figure 9, for studies).
-- ``predict`` (default on): basic-iteration starts from the prediction rather than the last
-  estimate, and the CLOSE test looks at both. A camera that moves more than the CLOSE band's
-  width (2 CLOSE = 0.06 R) in one frame jumps across the cylinder without ever being tested for
-  locking; Newton from the old estimate then converges to the ghost on the old side, from the
-  prediction to the right solution. The test on the prediction also catches such a jump.
-- ``exit_distance`` (default 0.045 R, 1.5 CLOSE; None for the paper's test alone): a locked
-  track also leaves when exit-cylinder's candidates lie farther than this from the cylinder.
-  COSTOL alone holds a track locked far too long: moving off the cylinder changes the cosines
-  only at second order (J is singular there), so the best point on the cylinder matches them to
-  O(delta^4), and with exact bearings a camera 0.1-0.3 R off can still pass COSTOL = 1e-6. The
-  candidates measure delta directly. Being larger than CLOSE, the threshold gives the lock a
-  hysteresis, so noisy bearings do not make the track flap in and out.
-- ``exit_frames`` (default 2; 1 for the paper's test): a locked track leaves by the
-  ``exit_distance`` test only when that test has failed on this many consecutive frames. It
-  leaves at once when the motion model's prediction is itself farther than ``exit_distance``
-  from the cylinder (a crossing that goes on), or when the frame's point on the cylinder lies
-  more than ``HOLD_WITHIN`` (0.25 R) from the prediction (a fast departure); a point that no
-  longer matches COSTOL also leaves at once.
-  Bearing noise scatters the candidates by about the square root of the noise in the cosines,
-  which with a far camera can put them past ``exit_distance`` for a single frame while the
-  camera stays on the cylinder; such an exit lands up to 0.1-0.2 R off. A real departure
-  costs one more frame on the cylinder.
-- ``lock_follow`` (default on): the point on the cylinder is the least-squares fit nearest the
-  track (Gauss-Newton along the cylinder from the frame's start point, the prediction), when
-  it converges and matches COSTOL; otherwise the closed form of Appendix C. At some places on
-  the cylinder (for the paper's layout 2.6 R up, near phi = 180 deg of the canonical frame)
-  the cosines fit two places on it almost equally, and with noisy bearings the closed form
-  (which knows nothing of the track) takes the other one now and then, 0.2-0.4 R away. A
-  camera moving along the cylinder with no velocity learned can leave the fit behind in such a
-  place (``python -m eval.bench.tracker`` measures both sides of the trade-off).
-- ``max_exit_jump`` (default 0.5 R): a candidate farther than this from the point it was
-  expanded around is discarded (the expansion holds only nearby); if both are, the track leaves
-  by basic-iteration from the prediction.
-- ``max_newton_step`` (default 0.25 R; None for the paper's unbounded step): with J nearly
-  singular and JCLIP = 1e-50 a Newton step can throw the estimate anywhere; it is scaled down so
-  no r_j changes by more than this in one step.
-- ``lock_refine_steps`` (default 1): a Gauss-Newton step along the cylinder after the closed
-  form (see :func:`track.tracker.lock.lock_onto_cylinder`); 0 is the closed form alone.
-- ``newton_steps`` (default 1, the paper's): basic-iteration steps per frame;
-  ``exit_refine_steps`` (default 1): basic-iteration steps that polish each exit candidate.
+- an alpha-beta motion model (:class:`AlphaBetaMotion`) that learns only from well-conditioned
+  basic-iteration estimates (outside the CLOSE band, beyond ``learn_distance``) and coasts
+  near the cylinder;
+- ``exit_selection``: the exit candidate nearer the motion model's prediction (``"motion"``)
+  or the true position (``"oracle"``, the paper's Figure 9);
+- ``predict``: basic-iteration starts from the prediction, and the CLOSE test also looks at
+  it, so a camera that jumps across the band in one frame is still tested for locking;
+- ``exit_distance`` and ``exit_frames``: a locked track also leaves when exit-cylinder's
+  candidates lie farther than ``exit_distance`` from the cylinder on ``exit_frames``
+  consecutive frames (COSTOL alone matches to O(delta^4) off the cylinder, since J is
+  singular on it);
+- ``lock_follow``: the point on the cylinder is the least-squares fit nearest the track
+  where it converges and matches COSTOL, else the closed form of Appendix C;
+- ``max_exit_jump``, ``max_newton_step``: bounds on an exit candidate's distance and on a
+  Newton step (0.5 R, 0.25 R);
+- ``lock_refine_steps``, ``newton_steps``, ``exit_refine_steps``: Gauss-Newton steps after
+  the closed form, per frame, and per exit candidate.
 
-Units: positions in the canonical frame are in units of the circumradius R (the paper's radius-1
-frame); CLOSE and the other distances are in R. COSTOL bounds a sum of squared cosine
-differences, which is scale-free: the paper's value means the same at any scale.
-
-The branching of Appendix A is written once, as masks over (N,) arrays (``_step_batch``); one
-track is a batch of one. The motion model is :class:`AlphaBetaMotion`.
+Positions in the canonical frame are in units of the circumradius R; CLOSE and the other
+distances are in R; COSTOL bounds a sum of squared cosine differences (scale-free).
+Appendix A's branching is written once, as masks over (N,) arrays (``_step_batch``); one
+track is a batch of one.
 """
 
 from __future__ import annotations
