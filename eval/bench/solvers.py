@@ -5,9 +5,9 @@
 
 First table: PoseLib's benchmark problems (:func:`track.testing.poselib_problems`).
 Gao & Chen runs batched (one call for all N) compiled, as ``solve_p3p`` runs it
-(:mod:`track.solvers.gao_chen_kernel`), and for reference through its numpy implementation (the rows
-the kernel flags, none of these problems today, take that path in the compiled call too);
-Grunert runs batched in numpy; both also run per problem from Python. ``poselib.p3p`` and
+(:mod:`track.solvers.gao_chen_kernel`; the rows the kernel flags, none of these
+problems today, take Grunert's solver); Grunert runs batched in numpy; both also run per
+problem from Python. ``poselib.p3p`` and
 ``cv2.solveP3P`` (P3P, AP3P) are called once per problem. Time per problem is the median of
 ``--passes`` passes divided by N (per-problem calls: one pass over ``--scalar`` problems);
 "solver us" is the batched solver alone, on inputs already checked (the rest of "us/problem"
@@ -44,7 +44,7 @@ def pose_errors(sol, prob):
     return np.where(sol.valid, err, np.inf).min(axis=1)
 
 
-def time_batched(method, prob, passes, compiled=True):
+def time_batched(method, prob, passes):
     """(solutions, seconds per problem with the input checks, without them)."""
     total, solver = [], []
     for _ in range(passes):
@@ -52,7 +52,7 @@ def time_batched(method, prob, passes, compiled=True):
         B, P, _ = check_problem(prob.bearings, prob.points_world)
         t1 = time.perf_counter()
         with np.errstate(all="ignore"):
-            sol = _solve(method, B, P, True, compiled=compiled)
+            sol = _solve(method, B, P, True)
         t2 = time.perf_counter()
         total.append(t2 - t0)
         solver.append(t2 - t1)
@@ -82,9 +82,6 @@ def main(argv=None) -> int:
     for m in ALGEBRAIC:
         sol, t_b, t_solver = time_batched(m, prob, args.passes)
         rows.append((f"{m} (batched)", t_b, t_solver, sol))
-        if m == "gao-chen":
-            sol_n, t_n, t_n_solver = time_batched(m, prob, args.passes, compiled=False)
-            rows.append((f"{m} (numpy, batched)", t_n, t_n_solver, sol_n))
         t_s = time_per_problem(m, prob, min(args.scalar, args.n))
         rows.append((f"{m} (per problem)", t_s, None, sol))
     for m in PEERS:
@@ -106,7 +103,7 @@ def main(argv=None) -> int:
               f"{np.median(err):11.2e} {sol.count.mean():9.3f}")
     B, P, _ = check_problem(prob.bearings, prob.points_world)
     full = solve_batch(B, P)[1]
-    print(f"gao-chen compiled: {int(full.sum())} of {args.n} problems took the numpy path")
+    print(f"gao-chen compiled: {int(full.sum())} of {args.n} problems took the fallback (grunert)")
 
     if args.degenerate:
         methods = ALGEBRAIC + PEERS

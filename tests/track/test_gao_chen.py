@@ -14,8 +14,10 @@ from track.testing import DEGENERATE_FAMILIES, degenerate_problems, ground_truth
 from track import solve_p3p
 from track.solvers._gao_chen_generated import ts1_f1, ts1_y_linear, ts1_z_linear
 from track.conventions import cosines_from_bearings
-from track.solvers.gao_chen import _PERMUTE, i2_component, invariants, ts1
+from track.solvers._kernel_roots import _roots
+from track.solvers.gao_chen import _PERMUTE, f1, i2_component, invariants, ts1
 from track.solvers.problem import Problem, sides_of
+from track.solvers.tolerances import TOLERANCES
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -29,6 +31,33 @@ def params(prob):
     P = Problem.from_cosines_and_sides(cosines_from_bearings(prob.bearings),
                                        sides_of(prob.points_world))
     return P, (P.p, P.q, P.r, P.A, P.B, P.C)
+
+
+def i2_candidates(par, back=(0, 1, 2)):
+    """The I2 component's candidates for each problem: (N, M, 3) distances permuted by back
+    (new[i] = old[back[i]]) and an (N, M) mask."""
+    n = len(par[0])
+    d, ok = np.full((n, 64, 3), np.nan), np.zeros((n, 64), bool)
+    cand, back = np.empty((64, 3)), np.asarray(back, np.int64)
+    for i in range(n):
+        m = i2_component(*(float(v[i]) for v in par), TOLERANCES, back, cand, 0)
+        d[i, :m], ok[i, :m] = cand[:m], True
+    return d, ok
+
+
+def ts1_candidates(par):
+    """TS1's candidates from its linear equations for each problem: (N, 4, 3) and (N, 4) mask."""
+    n = len(par[0])
+    H, ev, w, imag = np.empty((4, 4)), np.empty((2, 4)), np.empty(4), np.empty(4)
+    real, ok1, eok = np.empty(4, np.bool_), np.empty(4, np.bool_), np.empty(16, np.bool_)
+    d1, e = np.empty((4, 3)), np.empty((16, 3))
+    d, ok = np.full((n, 4, 3), np.nan), np.zeros((n, 4), bool)
+    for i in range(n):
+        args = tuple(float(v[i]) for v in par)
+        assert _roots(*f1(*args), TOLERANCES, H, ev, w, real, imag)
+        ts1(*args, TOLERANCES, w, real, imag, d1, ok1, e, eok)
+        d[i], ok[i] = d1, ok1
+    return d, ok
 
 
 def test_generated_module_is_what_the_derivation_writes(tmp_path):
@@ -103,9 +132,8 @@ def test_the_degenerate_component_alone_contains_the_truth(family, name):
         args, back = par, [0, 1, 2]
     else:
         perm, back = _PERMUTE[name]
-        args, back = tuple(par[k] for k in perm), list(back)
-    d, ok = i2_component(*args)
-    d = d[..., back]
+        args = tuple(par[k] for k in perm)
+    d, ok = i2_candidates(args, back)
     err = np.where(ok, np.abs(d - truth[:, None]).max(-1), np.inf).min(1)
     assert np.all(err < 1e-6), (family, np.sort(err)[-3:])
 
@@ -116,7 +144,7 @@ def test_ts1_alone_misses_solutions_on_exact_degenerate_families():
     prob = degenerate_problems("orthogonal", 100, seed=13)
     P, par = params(prob)
     truth = true_distances(prob) / P.scale[:, None]
-    d, ok, _ = ts1(*par)
+    d, ok = ts1_candidates(par)
     err = np.where(ok, np.abs(d - truth[:, None]).max(-1), np.inf).min(1)
     assert np.mean(err > 1e-6) > 0.5
 

@@ -62,9 +62,11 @@ def test_the_kernel_computes_the_same_bits():
     B /= np.linalg.norm(B, axis=-1, keepdims=True)
     P = rng.normal(size=(20, 3, 3))
     scale = rng.uniform(0.5, 2, 20)
-    from track.solvers.refine import precise_parameters
-
-    numpy_ = np.array(precise_parameters(B, P, scale)).T
+    numpy_ = np.array([f(*[b[:, i, c] for c in range(3)], *[b[:, j, c] for c in range(3)],
+                         *extra)[h]
+                       for f, b, extra in ((pc.dd_cosine, B, ()),
+                                           (pc.dd_squared_distance, P, (scale,)))
+                       for i, j in ((1, 2), (2, 0), (0, 1)) for h in (0, 1)]).T
     x = rng.uniform(0.5, 3, (20, 3))
     F = np.array(pc.dd_residual(x[:, 0], x[:, 1], x[:, 2], *numpy_.T)).T
     S = pc.singularity(x[:, 0], x[:, 1], x[:, 2], numpy_[:, 0], numpy_[:, 2], numpy_[:, 4])
@@ -76,8 +78,7 @@ def test_the_kernel_computes_the_same_bits():
         assert k._singularity(*x[i], pp[0], pp[2], pp[4]) == S[i]
 
 
-@pytest.mark.parametrize("compiled", [True, False])
-def test_the_polish_converges_to_the_root_of_the_inputs_where_double_precision_cannot(compiled):
+def test_the_polish_converges_to_the_root_of_the_inputs_where_double_precision_cannot():
     # A camera 1e-6 circumradii from the danger cylinder: the true solution and its partner are
     # about 1e-6 apart, and the rounding of p, q, r, a^2, b^2, c^2 alone moves them by 1e-9 ..
     # 1e-5 (median 2e-9 and one problem in four further than 1e-8, without the polish).
@@ -90,7 +91,7 @@ def test_the_polish_converges_to_the_root_of_the_inputs_where_double_precision_c
     prob = danger_cylinder_problems(40, seed=5, offset=1e-6)
     B, P, _ = check_problem(prob.bearings, prob.points_world)
     with np.errstate(all="ignore"):
-        sol = _solve("gao-chen", B, P, True, compiled=compiled)
+        sol = _solve("gao-chen", B, P, True)
     scale = sides_of(P).max(axis=1)
     truth = np.linalg.norm(P - prob.C_world[:, None], axis=-1) / scale[:, None]
     d = np.abs(sol.distances / scale[:, None, None] - truth[:, None]).max(-1)

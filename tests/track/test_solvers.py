@@ -103,8 +103,8 @@ def test_on_the_danger_cylinder_the_double_root_is_returned_once_with_a_flag():
     flagged = sol.double_root[np.arange(n), nearest]
     assert flagged[found].sum() >= fewest_events(int(found.sum()), 0.98)
     # and once: copies merge into one solution, and so do the two roots into which round-off
-    # in the inputs splits the repeated root when they are within TOLERANCES.dedup (normalised units,
-    # as the solver compares them). Split further apart (1e-7 to 5e-7), both are kept: two
+    # in the inputs splits the repeated root when they are within TOLERANCES.dedup (normalised
+    # units, as the solver compares them). Split further apart (1e-7 to 5e-7), both are kept: two
     # solutions near the truth, on about 6 % of these problems (seeds 101-103: 35 of 600),
     # never three.
     scale = sides_of(prob.points_world).max(axis=1)
@@ -117,32 +117,32 @@ def test_on_the_danger_cylinder_the_double_root_is_returned_once_with_a_flag():
     assert (near_truth[found] == 2).sum() <= most_events(int(found.sum()), 35 / 600)
 
 
-def _crowded(prob, compiled, slots=8):
-    """(solutions with four slots, with ``slots``) by the compiled or the numpy path."""
+def _crowded(prob, slots=8):
+    """(solutions with four slots, with ``slots``) by the compiled Gao & Chen."""
     B, P, _ = check_problem(prob.bearings, prob.points_world)
     with np.errstate(all="ignore"):
-        four = _solve("gao-chen", B, P, True, compiled=compiled)
-        # the back end (finish) and the kernel's outputs (solutions) read the slot count
+        four = _solve("gao-chen", B, P, True)
+        # the kernel's outputs (solutions) and Grunert's back end (finish) read the slot count
         fin.MAX_SOLUTIONS = sol.MAX_SOLUTIONS = slots
         try:
-            more = _solve("gao-chen", B, P, True, compiled=compiled)
+            more = _solve("gao-chen", B, P, True)
         finally:
             fin.MAX_SOLUTIONS = sol.MAX_SOLUTIONS = 4
     return four, more
 
 
-@pytest.mark.parametrize("compiled", [True, False])
 @pytest.mark.parametrize("offset", [0.0, 1e-6])
-def test_next_to_the_cylinder_more_than_four_candidates_merge_pairwise(compiled, offset):
+def test_next_to_the_cylinder_more_than_four_candidates_merge_pairwise(offset):
     # Next to a repeated root more than four candidates can survive deduplication (a copy of
     # the repeated root that is known too poorly to be merged, or one stalled between two
     # roots); P3P has at most four solutions, so the extras are merged into their nearest
     # neighbours, not the worst-ranked dropped (which was, on about one problem in a hundred,
     # a solution far from the others: the true one, say).
     prob = danger_cylinder_problems(300, seed=20, offset=offset)
-    four, more = _crowded(prob, compiled)
+    four, more = _crowded(prob)
     scale = sides_of(prob.points_world).max(axis=1)
     crowded = np.nonzero(more.count > 4)[0]
+    assert len(crowded)  # the case this test is about occurs
     assert np.all(four.count <= 4) and np.all(four.count[crowded] == 4)
     for i in crowded:
         a = more.distances[i][more.valid[i]] / scale[i]
@@ -159,21 +159,21 @@ def test_next_to_the_cylinder_more_than_four_candidates_merge_pairwise(compiled,
     assert not np.any(ground_truth_found(more, prob) & ~ground_truth_found(four, prob))
 
 
-@pytest.mark.parametrize("compiled", [True, False])
 @pytest.mark.parametrize("offset,rate", [(0.0, 0.9963), (1e-6, 0.9913), (1e-3, 0.999)])
-def test_next_to_the_cylinder_the_truth_is_found_to_1e_6(compiled, offset, rate):
+def test_next_to_the_cylinder_the_truth_is_found_to_1e_6(offset, rate):
     # Model: each problem's truth is found with probability ``rate`` (measured on seeds 101-103,
-    # 3000 solves per offset, both paths pooled: 99.63 %, 99.13 %, and 100 %, taken as 99.9 %);
+    # 3000 solves per offset, a numpy and the compiled implementation pooled: 99.63 %, 99.13 %,
+    # and 100 %, taken as 99.9 %);
     # the count over these 500 problems is then accepted unless Bin(500, rate) makes it rarer
     # than ALPHA (tests/stats.py).
     # Polished against the inputs themselves (double-double residuals), the solutions next to
     # the cylinder are those of the inputs as given; what is left is the inputs' own rounding
     # (on the cylinder it moves the repeated root by about 1e-8, which can be 1e-6 in pose).
-    # Before the polish: 91 %, 92 %, 98.5 % (numpy and compiled alike).
+    # Before the polish: 91 %, 92 %, 98.5 %.
     prob = danger_cylinder_problems(500, seed=21, offset=offset)
     B, P, _ = check_problem(prob.bearings, prob.points_world)
     with np.errstate(all="ignore"):
-        sol = _solve("gao-chen", B, P, True, compiled=compiled)
+        sol = _solve("gao-chen", B, P, True)
     assert ground_truth_found(sol, prob).sum() >= fewest_events(len(prob), rate)
 
 

@@ -4,12 +4,12 @@
 - :mod:`.checks`, :mod:`._kernel_checks`: the input checks;
 - :mod:`.tolerances`: every tolerance and step count, :data:`~.tolerances.TOLERANCES`;
 - :mod:`.problem`: Gao & Chen's parameters and system (1);
-- :mod:`.roots`: quartic roots (Ferrari, companion matrix);
-- :mod:`.gao_chen` (with :mod:`._gao_chen_generated`), :mod:`.grunert`: candidate distances;
-- :mod:`.refine`, :mod:`.precise`: Newton refinement and the double-double polish;
-- :mod:`.finish`, :mod:`.solutions`: the shared back end and :class:`BatchSolutions`;
-- :mod:`.gao_chen_kernel` (with :mod:`._kernel_roots`, :mod:`._kernel_candidates`,
-  :mod:`._kernel_finish`): Gao & Chen and the back end compiled with numba;
+- :mod:`.gao_chen_kernel`: Gao & Chen compiled with numba, from bearings to poses: the
+  candidates of :mod:`.gao_chen` (with :mod:`._gao_chen_generated`), the quartics' roots of
+  :mod:`._kernel_roots`, the back end of :mod:`._kernel_finish` with the double-double polish of
+  :mod:`.precise`;
+- :mod:`.grunert` with :mod:`.roots`, :mod:`.refine`, :mod:`.finish`: Grunert's solver in numpy;
+- :mod:`.solutions`: poses from distances and :class:`BatchSolutions`;
 - :mod:`.peers`: OpenCV's and PoseLib's solvers; :mod:`.classify`: Rieck's solution counts.
 """
 

@@ -1,7 +1,10 @@
-"""The compiled kernel's back end for one problem (:mod:`track.solvers.gao_chen_kernel`):
-Newton refinement on system (1), the double-double polish next to a repeated root
-(:mod:`track.solvers.precise`), reality conditions (2), poses and bearing errors, acceptance,
-deduplication and padding to four, as :func:`track.solvers.finish.finish` describes them;
+"""The compiled Gao & Chen's back end for one problem (:mod:`track.solvers.gao_chen_kernel`).
+
+Candidate distances (normalised units) -> Newton refinement on system (1), more steps where it
+converges slowly; next to a repeated root (sigma_min(J) small) the polish against the inputs as
+given, in double-double (:mod:`track.solvers.precise`); reality conditions (2); poses from the
+orthonormal frames of the two triangles and bearing errors; acceptance; deduplication in order of
+error with the ``double_root`` flag; the merge of candidates beyond four; padding to four.
 ``tol`` is :data:`track.solvers.tolerances.TOLERANCES`.
 """
 
@@ -14,9 +17,11 @@ from numba.extending import register_jitable
 
 from . import precise as _pc
 from ._kernel_roots import _OPTS, _absmax3, _finite3, _nanmax
+from .problem import law_of_cosines
 
-# track.solvers.precise compiled into the kernel as it is (its functions call one another by
-# their names, which numba then resolves to their compiled versions)
+# track.solvers.precise and system (1) compiled into the kernel as they are (the functions call
+# one another by their names, which numba then resolves to their compiled versions)
+register_jitable(error_model="numpy")(law_of_cosines)
 for _name in ("two_sum", "fast_two_sum", "split", "two_prod", "dd_add", "dd_mul", "dd_div",
               "dd_sqrt", "dd_dot", "dd_cosine", "_dd_add_square", "dd_squared_distance", "_law",
               "dd_residual", "half_jacobian", "newton_correction", "singularity"):
@@ -31,33 +36,20 @@ _half_jacobian, _newton_correction, _singularity = _pc.half_jacobian, _pc.newton
 # The back end for one problem
 # ---------------------------------------------------------------------------------------------
 @numba.njit(**_OPTS)
-def _residual(x, y, z, p, q, r, a2, b2, c2):
-    """System (1)'s residuals, as :func:`track.solvers.problem.law_of_cosines_residual`."""
-    return (y * y + z * z - 2 * y * z * p - a2,
-            z * z + x * x - 2 * z * x * q - b2,
-            x * x + y * y - 2 * x * y * r - c2)
-
-
-@numba.njit(**_OPTS)
 def _refine(x, y, z, p, q, r, a2, b2, c2, steps, roundoff, backtrack):
-    """:func:`track.solvers.refine.refine_distances` for one candidate."""
-    F0_, F1_, F2_ = _residual(x, y, z, p, q, r, a2, b2, c2)
+    """Newton steps on system (1) for one candidate, each kept only where it lowers the residual
+    (trying the step lengths of ``backtrack``); stops at ``roundoff`` * (x^2 + y^2 + z^2)."""
+    F0_, F1_, F2_ = law_of_cosines(x, y, z, p, q, r, a2, b2, c2)
     for _ in range(steps):
         F0 = _absmax3(F0_, F1_, F2_)
         if not F0 > roundoff * (x ** 2 + y ** 2 + z ** 2):
             break
-        j01, j02 = y - z * p, z - y * p
-        j10, j12 = x - z * q, z - x * q
-        j20, j21 = x - y * r, y - x * r
-        det = j01 * j12 * j20 + j02 * j10 * j21
-        f0, f1, f2 = 0.5 * F0_, 0.5 * F1_, 0.5 * F2_
-        dx = (-f0 * j12 * j21 + j01 * j12 * f2 + j02 * f1 * j21) / det
-        dy = (f0 * j12 * j20 + j02 * (j10 * f2 - f1 * j20)) / det
-        dz = (-j01 * (j10 * f2 - f1 * j20) + f0 * j10 * j21) / det
+        j01, j02, j10, j12, j20, j21, det = _half_jacobian(x, y, z, p, q, r)
+        dx, dy, dz = _newton_correction(j01, j02, j10, j12, j20, j21, det, F0_, F1_, F2_)
         taken = False
         for alpha in backtrack:
             nx, ny, nz = x - alpha * dx, y - alpha * dy, z - alpha * dz
-            G0, G1, G2 = _residual(nx, ny, nz, p, q, r, a2, b2, c2)
+            G0, G1, G2 = law_of_cosines(nx, ny, nz, p, q, r, a2, b2, c2)
             if _absmax3(G0, G1, G2) < F0:
                 x, y, z, F0_, F1_, F2_ = nx, ny, nz, G0, G1, G2
                 taken = True
@@ -69,7 +61,9 @@ def _refine(x, y, z, p, q, r, a2, b2, c2, steps, roundoff, backtrack):
 
 @numba.njit(**_OPTS)
 def _precise_parameters(b, P, scale, pp):
-    """:func:`track.solvers.refine.precise_parameters` for one problem, into pp (12,)."""
+    """p, q, r, a^2, b^2, c^2 of one problem as pairs hi + lo to about 32 digits, into pp (12,):
+    the cosines between the given bearings b (3, 3) and the squared sides of the given points
+    P (3, 3) over scale^2 (:mod:`track.solvers.precise`)."""
     k = 0
     for i, j in ((1, 2), (2, 0), (0, 1)):
         pp[k], pp[k + 1] = _dd_cosine(b[i, 0], b[i, 1], b[i, 2], b[j, 0], b[j, 1], b[j, 2])
@@ -82,7 +76,12 @@ def _precise_parameters(b, P, scale, pp):
 
 @numba.njit(**_OPTS)
 def _polish(x, y, z, pp, steps, tol, backtrack):
-    """:func:`track.solvers.refine.polish_distances` for one candidate: (x, y, z, converged)."""
+    """Newton steps on system (1) next to a repeated root against the precise parameters pp:
+    residuals in double-double, so the steps converge to the root of the inputs as given. A step
+    is kept by Deuflhard's natural monotonicity test, ||J^-1 F(x - a s)|| <= (1 - a / 4) ||s||
+    (the residual test rejects the long, good steps along the weak direction there). Stops on
+    a correction below ``tol`` of the distances (converged), when no step length passes or
+    after ``steps``. Returns (x, y, z, converged)."""
     F0, F1, F2 = _dd_residual(x, y, z, pp[0], pp[1], pp[2], pp[3], pp[4], pp[5], pp[6], pp[7],
                               pp[8], pp[9], pp[10], pp[11])
     for _ in range(steps):
@@ -162,9 +161,9 @@ def _pose_error(d0, d1, d2, b, P, Fw, R, C):
 @numba.njit(**_OPTS)
 def _finish(cand, n, wide, prm, b, P, refine, tol, work, Rb, Cb, order,
             flags, pp, oR, oC, oD, oV, oDR, oE):
-    """:func:`track.solvers.finish.finish` for one problem's n finite candidates cand (n, 3)
-    (normalised units, numpy's column order); ``wide``: numpy finishes the row with more than
-    MAX_SOLUTIONS columns (then PREFILTER applies). Writes the padded outputs."""
+    """The back end (module docstring) for one problem's n finite candidates cand (n, 3)
+    (normalised units); ``wide``: more than four candidates, so those with a residual above
+    ``prefilter`` of x^2 + y^2 + z^2 are dropped first. Writes the padded outputs."""
     p, q, r, a2, b2, c2, scale = prm
     Fw = _frame(P[0], P[1], P[2])
     have_pp = False
@@ -172,19 +171,19 @@ def _finish(cand, n, wide, prm, b, P, refine, tol, work, Rb, Cb, order,
     for k in range(n):
         x, y, z = cand[k, 0], cand[k, 1], cand[k, 2]
         if wide:
-            F0, F1, F2 = _residual(x, y, z, p, q, r, a2, b2, c2)
+            F0, F1, F2 = law_of_cosines(x, y, z, p, q, r, a2, b2, c2)
             if not _absmax3(F0, F1, F2) < tol.prefilter * (x * x + y * y + z * z):
                 continue
         precise = False
         if refine:
             x, y, z = _refine(x, y, z, p, q, r, a2, b2, c2, tol.refine_steps,
                               tol.roundoff, tol.backtrack)
-            F0, F1, F2 = _residual(x, y, z, p, q, r, a2, b2, c2)
+            F0, F1, F2 = law_of_cosines(x, y, z, p, q, r, a2, b2, c2)
             F = _absmax3(F0, F1, F2)
             if F > tol.slow_lo and F < tol.slow_hi:
                 x, y, z = _refine(x, y, z, p, q, r, a2, b2, c2, tol.slow_steps,
                                   tol.roundoff, tol.backtrack)
-                F0, F1, F2 = _residual(x, y, z, p, q, r, a2, b2, c2)
+                F0, F1, F2 = law_of_cosines(x, y, z, p, q, r, a2, b2, c2)
                 F = _absmax3(F0, F1, F2)
             if F < tol.slow_hi and _singularity(x, y, z, p, q, r) <= tol.near_singular:
                 if not have_pp:
@@ -206,8 +205,10 @@ def _finish(cand, n, wide, prm, b, P, refine, tol, work, Rb, Cb, order,
             i -= 1
         order[i] = m
         m += 1
-    # deduplicate in order of error: flags bit 1 = repeats a better one, bit 2 = double root
-    # (track.solvers.finish._copies)
+    # deduplicate in order of error: flags bit 1 = repeats a better one, bit 2 = double root.
+    # Within ``dedup`` a candidate repeats a better one, unless both are polished roots more than
+    # ``precise_dedup`` of their size apart: two distinct roots of a nearly repeated root (1e-8
+    # apart in distances can be 1e-6 apart in pose), both kept and flagged
     live = 0
     for jj in range(m):
         j = order[jj]
@@ -229,7 +230,10 @@ def _finish(cand, n, wide, prm, b, P, refine, tol, work, Rb, Cb, order,
                 flags[i] |= 2
         if not flags[j] & 1:
             live += 1
-    # more than MAX_SOLUTIONS left: merge pairs as track.solvers.finish.finish (_closest_pair)
+    # More than four left: copies known too poorly to merge above (a candidate whose polish
+    # stalled next to a repeated root is known to about the square root of the precision).
+    # Merge the closest pair with a stalled candidate in it (of polished ones if only those are
+    # left) until four remain, keeping the polished one, else the smaller error, flagged.
     while live > oV.shape[0]:
         stalled = False
         for ii in range(m):

@@ -67,7 +67,7 @@ def _cubic_largest_real_root(a, b, c):
         arg = _nanmin(_nanmax(arg, -1.0), 1.0)
         s = 2.0 * rad * math.cos(math.acos(arg) / 3.0)
     s = s - a / 3.0
-    for _ in range(2):  # Newton polish, as the numpy function
+    for _ in range(2):  # Newton polish (the largest root is simple unless the cubic is a cube)
         f = ((s + a) * s + b) * s + c
         df = (3.0 * s + 2.0 * a) * s + b
         step = f / df if abs(df) > 0 else 0.0
@@ -347,7 +347,7 @@ def _companion(k0, k1, k2, k3, k4, tol, H, ev, w, real, imag):
     wr, wi = ev[0], ev[1]
     if not _hessenberg_eigenvalues(H, wr, wi):
         return False
-    # order by |imaginary part| (stable), as numpy sorts LAPACK's eigenvalues
+    # order by |imaginary part| (stable)
     for j in range(4):
         w[j], imag[j] = wr[j], wi[j]
         i = j
@@ -375,7 +375,7 @@ def _companion(k0, k1, k2, k3, k4, tol, H, ev, w, real, imag):
 def _roots(k0, k1, k2, k3, k4, tol, H, ev, w, real, imag):
     """:func:`track.solvers.roots.real_quartic_roots` for one quartic: Ferrari, or the companion
     matrix where Ferrari's residual check fails. False where the latter fails too (the row then
-    takes the numpy path, which raises or decides)."""
+    is flagged for another solver)."""
     if _ferrari(k0, k1, k2, k3, k4, tol, w, real, imag):
         return _companion(k0, k1, k2, k3, k4, tol, H, ev, w, real, imag)
     return True

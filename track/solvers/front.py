@@ -1,8 +1,9 @@
 """Algebraic P3P behind one entry point, :func:`solve_p3p`.
 
-Every solver works on system (1) (:mod:`track.solvers.problem`) and returns distances;
-:func:`track.solvers.finish.finish` turns them into camera-to-world poses, padded to four per
-problem (:class:`track.solvers.solutions.BatchSolutions`).
+Gao & Chen runs compiled, from bearings to poses (:mod:`track.solvers.gao_chen_kernel`);
+Grunert's distances (:mod:`track.solvers.grunert`) meet :func:`track.solvers.finish.finish`; the
+peers are called once per problem (:mod:`track.solvers.peers`). All return camera-to-world poses
+padded to four per problem (:class:`track.solvers.solutions.BatchSolutions`).
 """
 
 from __future__ import annotations
@@ -13,7 +14,6 @@ from ..conventions import cosines_from_bearings
 from ..errors import TrackError
 from .checks import check_problem
 from .finish import finish
-from .gao_chen import gao_chen_distances
 from .grunert import grunert_distances
 from .peers import solve_peer
 from .problem import Problem, sides_of
@@ -31,9 +31,8 @@ def solve_p3p(bearings_cam, points_world, method: str = "gao-chen", *, refine: b
     points_world : (3, 3) or (N, 3, 3) control points, rows P1, P2, P3, world frame (a (3, 3)
         array is shared by all N problems).
     method : ``"gao-chen"`` (default; compiled, :mod:`track.solvers.gao_chen_kernel`),
-    ``"grunert"``,
-        ``"opencv-p3p"``, ``"opencv-ap3p"`` or ``"poselib"`` (the last three are the peers of
-        :mod:`track.solvers.peers`).
+        ``"grunert"``, ``"opencv-p3p"``, ``"opencv-ap3p"`` or ``"poselib"`` (the last three are
+        the peers of :mod:`track.solvers.peers`).
     refine : Newton-polish the algebraic solutions on system (1) (algebraic methods only).
 
     Returns
@@ -49,33 +48,28 @@ def solve_p3p(bearings_cam, points_world, method: str = "gao-chen", *, refine: b
     return out if batched else out.poses(0)
 
 
-def _solve(method, B, P, refine, *, compiled=True):
+def _solve(method, B, P, refine):
     """Checked (N, 3, 3) bearings B and points P -> :class:`BatchSolutions`.
 
-    Gao & Chen runs compiled (:mod:`track.solvers.gao_chen_kernel`) unless ``compiled=False``; the
-    rows the kernel flags take the numpy path below, which is the whole solver for the other
-    methods and for ``compiled=False``.
+    Gao & Chen runs compiled (:mod:`track.solvers.gao_chen_kernel`); the rows the kernel cannot
+    solve (it flags them) take Grunert's solver.
     """
-    if method == "gao-chen" and compiled:
+    if method == "gao-chen":
         # numba loads here, on the first compiled solve: importing track compiles nothing
         from . import gao_chen_kernel
 
         out, full = gao_chen_kernel.solve_batch(B, P, refine)
         rows = np.nonzero(full)[0]
         if len(rows):
-            more = _solve(method, B[rows], P[rows], refine, compiled=False)
+            more = _solve("grunert", B[rows], P[rows], refine)
             for f in _FIELDS:
                 getattr(out, f)[rows] = getattr(more, f)
         return out
-    if method in ("gao-chen", "grunert"):
+    if method == "grunert":
         prob = Problem.from_cosines_and_sides(cosines_from_bearings(B), sides_of(P))
-        solve = gao_chen_distances if method == "gao-chen" else grunert_distances
-        dist, ok, extra = solve(prob)
-        out = finish(dist, ok, prob, B, P, refine=refine, extra=extra,
-                     polish=method == "gao-chen")
-    else:
-        out = solve_peer(method, B, P)
-    return out
+        dist, ok, _ = grunert_distances(prob)
+        return finish(dist, ok, prob, B, P, refine=refine)
+    return solve_peer(method, B, P)
 
 
 def warm_up() -> None:

@@ -1,16 +1,15 @@
 """Gao & Chen's P3P compiled with numba: what ``solve_p3p(..., method="gao-chen")`` runs.
 
 One problem at a time (:func:`_solve_row`): the parameters of
-:class:`track.solvers.problem.Problem` and the invariants I1 .. I4; the candidates of
-:mod:`._kernel_candidates` (TS1 and its safeguards, TS1 with P2 or P3 in the role of P1 and
-Grunert's quartic where f1's roots cluster, the I2, I3, I4 = 0 components where |I_i| <
-``degenerate``), their roots from :mod:`._kernel_roots`; the back end of :mod:`._kernel_finish`.
-The tolerances are one argument, :data:`track.solvers.tolerances.TOLERANCES`. The algorithm is
-the one :mod:`track.solvers.gao_chen` and :func:`track.solvers.finish.finish` describe.
+:class:`track.solvers.problem.Problem` and the invariants; the candidates of
+:mod:`track.solvers.gao_chen` (TS1 and its safeguards; where f1's roots cluster, TS1 with P2 or
+P3 as P1 and Grunert's quartic; the I2, I3, I4 = 0 components where |I_i| < ``degenerate``),
+the quartics' roots from :mod:`._kernel_roots`; the back end of :mod:`._kernel_finish`. The
+tolerances are one argument, :data:`track.solvers.tolerances.TOLERANCES`.
 
-A row whose parameters are not finite, or whose companion matrix is not finite or whose
-eigenvalues do not converge (EISPACK's double-shift QR), is flagged in ``full`` for the numpy
-path (:func:`track.solvers.front._solve`); none of 100,000 random problems today.
+A row whose companion matrix is not finite or whose eigenvalues do not converge (EISPACK's
+double-shift QR) is flagged in ``full``; :func:`track.solvers.front._solve` gives such rows to
+Grunert's solver (none of 100,000 random problems today).
 
 A large batch runs as tasks on a pool of ``numba.config.NUMBA_NUM_THREADS`` Python threads (the
 kernel releases the GIL; ``parallel=True`` would add seconds to the compilation and its OpenMP
@@ -31,18 +30,17 @@ from pathlib import Path
 import numba
 import numpy as np
 
-from . import gao_chen as _gc
-from ._kernel_candidates import _CLUSTERED, _WEAK, _f1, _grunert, _grunert_quartic, \
-    _i2_component, _push, _ts1
+from .gao_chen import _CLUSTERED, _PERMUTE, _WEAK, _grunert_quartic, _push, f1, \
+    grunert_candidates, i2_component, invariants, ts1
 from ._kernel_finish import _finish
 from ._kernel_roots import _OPTS, _roots
-from .solutions import MAX_SOLUTIONS, BatchSolutions
+from . import solutions as _sol
 from .tolerances import TOLERANCES, Tolerances
 
 #: Source files whose functions the kernel compiles in; numba's disk cache is keyed on this
 #: file alone, so :func:`drop_stale_cache` keys it on these too.
-COMPILED_SOURCES = ("gao_chen_kernel.py", "_kernel_roots.py", "_kernel_candidates.py",
-                    "_kernel_finish.py", "_gao_chen_generated.py", "grunert.py", "precise.py")
+COMPILED_SOURCES = ("gao_chen_kernel.py", "gao_chen.py", "_kernel_roots.py", "_kernel_finish.py",
+                    "_gao_chen_generated.py", "grunert.py", "precise.py")
 
 
 def drop_stale_cache(source_dir: Path, cache_dir: Path) -> bool:
@@ -83,7 +81,7 @@ def _permutations():
     out = np.zeros((3, 9), np.int64)
     out[0] = (0, 1, 2, 3, 4, 5, 0, 1, 2)
     for row, name in ((1, "I3"), (2, "I4")):
-        perm, back = _gc._PERMUTE[name]
+        perm, back = _PERMUTE[name]
         out[row, :6], out[row, 6:] = perm, back
     return out
 
@@ -97,8 +95,8 @@ _PERMUTATIONS = _permutations()
 @numba.njit(inline="always", **_OPTS)
 def _solve_row(i, bearings, points, refine, tol, perms, s, R, C, D, V, DR, E):
     """Problem i of bearings and points (N, 3, 3); s: scratch arrays. Returns True where the
-    problem needs the full (numpy) path; otherwise writes row i of the outputs R, C, D, V, DR,
-    E (views are taken here, without reference counting)."""
+    kernel cannot solve it (see the module docstring); otherwise writes row i of the outputs R,
+    C, D, V, DR, E (views are taken here, without reference counting)."""
     b, P = bearings[i], points[i]
     oR, oC, oD, oV, oDR, oE = R[i], C[i], D[i], V[i], DR[i], E[i]
     H, ev, w, real, imag, d, ok, e, eok, cand, work, Rb, Cb, order, flags, dd = s
@@ -123,11 +121,9 @@ def _solve_row(i, bearings, points, refine, tol, perms, s, R, C, D, V, DR, E):
     if not (math.isfinite(p) and math.isfinite(q) and math.isfinite(r) and math.isfinite(A)
             and math.isfinite(B) and math.isfinite(C) and math.isfinite(scale)):
         return True
-    I2 = C * q * (r * p - q) + B * r * (r - p * q)
-    I3 = C * p * (r * q - p) + A * r * (r - p * q)
-    I4 = B * p * (r * q - p) + A * q * (q - r * p)
+    _, I2, I3, I4 = invariants(p, q, r, A, B, C)
     deg = (abs(I2) < tol.degenerate, abs(I3) < tol.degenerate, abs(I4) < tol.degenerate)
-    # Candidates in numpy's column order: TS1 and its quadratics; where f1's roots cluster,
+    # Candidates: TS1 and its quadratics; where f1's roots cluster,
     # TS1 with P2, then P3, in the role of P1 (each with its quadratics) and Grunert; then the
     # degenerate components.
     n = 0
@@ -138,15 +134,15 @@ def _solve_row(i, bearings, points, refine, tol, perms, s, R, C, D, V, DR, E):
         pp = perms[min(t, 2)]
         args = (par[pp[0]], par[pp[1]], par[pp[2]], par[pp[3]], par[pp[4]], par[pp[5]])
         if t < 3:
-            k0, k1, k2, k3, k4 = _f1(*args)
+            k0, k1, k2, k3, k4 = f1(*args)
         else:
             k0, k1, k2, k3, k4 = _grunert_quartic(p, q, r, a2, b2, c2)
         if not _roots(k0, k1, k2, k3, k4, tol, H, ev, w, real, imag):
             return True
         if t == 3:
-            n = _grunert(p, q, r, a2, b2, c2, w, real, cand, n, perms[0, 6:])
+            n = grunert_candidates(p, q, r, a2, b2, c2, w, real, cand, n, perms[0, 6:])
             break
-        st = _ts1(*args, tol, w, real, imag, d, ok, e, eok)
+        st = ts1(*args, tol, w, real, imag, d, ok, e, eok)
         back = pp[6:]
         for j in range(4):
             if ok[j]:
@@ -160,7 +156,7 @@ def _solve_row(i, bearings, points, refine, tol, perms, s, R, C, D, V, DR, E):
     for row in range(3):
         if deg[row]:
             pp = perms[row]
-            n = _i2_component(par[pp[0]], par[pp[1]], par[pp[2]], par[pp[3]], par[pp[4]],
+            n = i2_component(par[pp[0]], par[pp[1]], par[pp[2]], par[pp[3]], par[pp[4]],
                               par[pp[5]], tol, pp[6:], cand, n)
     wide = weak or deg[0] or deg[1] or deg[2]
     _finish(cand, n, wide, prm, b, P, refine, tol, work, Rb, Cb, order, flags, dd, oR, oC,
@@ -230,14 +226,14 @@ def solve_batch(bearings, points, refine: bool = True, tol: Tolerances = TOLERAN
     -------
     solutions : :class:`track.solvers.BatchSolutions` with (N, 4, ...) arrays; rows marked in
         ``full`` hold nothing meaningful.
-    full : (N,) bool, rows the kernel leaves to the numpy path (see the module docstring).
+    full : (N,) bool, rows the kernel cannot solve (see the module docstring).
     """
     # one compiled signature: C-contiguous, writeable float64 (a read-only input, such as the
     # broadcast points of a batch of one, would otherwise compile a second kernel)
     bearings = np.require(bearings, np.float64, ("C", "W"))
     points = np.require(points, np.float64, ("C", "W"))
     n = len(bearings)
-    k = MAX_SOLUTIONS
+    k = _sol.MAX_SOLUTIONS  # read at each call (tests widen it)
     R = np.empty((n, k, 3, 3))
     C = np.empty((n, k, 3))
     D = np.empty((n, k, 3))
@@ -247,4 +243,4 @@ def solve_batch(bearings, points, refine: bool = True, tol: Tolerances = TOLERAN
     full = np.empty(n, bool)
     _run(n, (bearings, points, bool(refine), tol, _PERMUTATIONS),
          (R, C, D, V, DR, E, full))
-    return BatchSolutions(R, C, D, V, DR, E), full
+    return _sol.BatchSolutions(R, C, D, V, DR, E), full

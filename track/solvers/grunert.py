@@ -37,6 +37,15 @@ def grunert_quartic(p, q, r, a2, b2, c2):
     return A4, A3, A2, A1, A0
 
 
+def distances_from_ratio(v, p, q, r, k1, b2):
+    """(s1, s2, s3) for a root v = s3 / s1 of Grunert's quartic, k1 = (a^2 - c^2) / b^2: u = s2 / s1
+    from the two conics with u^2 eliminated, then s1 from the second (Haralick et al. 1994).
+    Floats or arrays (broadcast); the compiled Gao & Chen calls it too."""
+    u = ((-1 + k1) * v * v - 2 * k1 * q * v + 1 + k1) / (2 * (r - v * p))
+    s1 = np.sqrt(b2 / (1 + v * v - 2 * v * q))
+    return s1, u * s1, v * s1
+
+
 def grunert_distances(prob: Problem):
     """Candidate distances (N, 4, 3) and mask (N, 4) from Grunert's quartic.
 
@@ -48,10 +57,7 @@ def grunert_distances(prob: Problem):
     v, real, _ = real_quartic_roots(coeffs)
     P, Q, R = p[:, None], q[:, None], r[:, None]
     k1 = ((a2 - c2) / b2)[:, None]
-    # u from the two conic equations with u^2 eliminated (Haralick et al. 1994)
     with np.errstate(divide="ignore", invalid="ignore"):
-        u = ((-1 + k1) * v * v - 2 * k1 * Q * v + 1 + k1) / (2 * (R - v * P))
-        s1 = np.sqrt(b2[:, None] / (1 + v * v - 2 * v * Q))
-    d = np.stack([s1, u * s1, v * s1], axis=-1)
+        d = np.stack(distances_from_ratio(v, P, Q, R, k1, b2[:, None]), axis=-1)
     ok = real & (v > 0) & np.all(np.isfinite(d), axis=-1)
     return d, ok, (np.zeros(0, int), np.zeros((0, 0, 3)), np.zeros((0, 0), bool))

@@ -14,7 +14,7 @@ of system (1) to about 32 digits (pairs hi + lo of doubles, Dekker's and Knuth's
 transformations), so that Newton steps converge to the solution of the inputs as given.
 
 Every function here is plain arithmetic on its arguments (+, -, *, /, sqrt, no branches),
-registered with numba by :mod:`track.solvers.gao_chen_kernel`: called from Python it runs
+registered with numba by :mod:`track.solvers._kernel_finish`: called from Python it runs
 elementwise on numpy arrays, called from the kernel numba compiles it for scalars, so both
 compute the same bits. Neither may contract a * b + c into a fused multiply-add (numpy does not;
 numba does not without ``fastmath``).

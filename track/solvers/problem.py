@@ -60,11 +60,14 @@ def sides_of(points_world: np.ndarray) -> np.ndarray:
     return np.linalg.norm(P[..., [1, 2, 0], :] - P[..., [2, 0, 1], :], axis=-1)
 
 
+def law_of_cosines(x, y, z, p, q, r, a2, b2, c2):
+    """System (1)'s three residuals at distances x, y, z (floats or arrays, broadcast)."""
+    return (y * y + z * z - 2 * y * z * p - a2,
+            z * z + x * x - 2 * z * x * q - b2,
+            x * x + y * y - 2 * x * y * r - c2)
+
+
 def law_of_cosines_residual(dist, prob: Problem):
     """System (1)'s residuals (N, k, 3) for distances (N, k, 3) (normalised units)."""
-    x, y, z = dist[..., 0], dist[..., 1], dist[..., 2]
-    p, q, r = (v[:, None] for v in (prob.p, prob.q, prob.r))
-    a2, b2, c2 = (v[:, None] for v in (prob.a2, prob.b2, prob.c2))
-    return np.stack([y * y + z * z - 2 * y * z * p - a2,
-                     z * z + x * x - 2 * z * x * q - b2,
-                     x * x + y * y - 2 * x * y * r - c2], axis=-1)
+    par = (v[:, None] for v in (prob.p, prob.q, prob.r, prob.a2, prob.b2, prob.c2))
+    return np.stack(law_of_cosines(dist[..., 0], dist[..., 1], dist[..., 2], *par), axis=-1)

@@ -1,9 +1,9 @@
 """The tolerances and step counts of the algebraic solvers, in one place (:data:`TOLERANCES`).
 
 Distances and sides are in the normalised units of :class:`track.solvers.problem.Problem` (the
-longest side is 1); angles in radians. The numpy code reads the fields by name and the compiled
-kernel (:mod:`track.solvers.gao_chen_kernel`) takes the same tuple as an argument, so a value
-changed here changes both without a recompilation.
+longest side is 1); angles in radians. The compiled Gao & Chen
+(:mod:`track.solvers.gao_chen_kernel`) takes the tuple as an argument, so another value needs no
+recompilation; Grunert's numpy code and the input checks read the same fields.
 """
 
 from __future__ import annotations
@@ -19,8 +19,8 @@ class Tolerances(NamedTuple):
     coincide: float = 1e-12
     collinear: float = 1e-9
     identical: float = 1e-15
-    # quartic roots (roots.py): a Ferrari root whose residual exceeds this fraction of the
-    # polynomial's size sends its quartic to the companion matrix
+    # quartic roots (roots.py, _kernel_roots.py): a Ferrari root whose residual exceeds this
+    # fraction of the polynomial's size sends its quartic to the companion matrix
     ferrari_check: float = 1e-10
     # a quadratic factor whose discriminant is above -quad_tol * scale has a (double) real root
     quad_tol: float = 1e-9
@@ -45,14 +45,16 @@ class Tolerances(NamedTuple):
     # a radicand this little below zero is round-off and counts as 0 (absolute in the square
     # roots of the components, relative to the discriminant's terms in their quadratics)
     negative_slack: float = 1e-12
-    # refinement (refine.py): Newton stops below roundoff * (x^2 + y^2 + z^2)
+    # Newton refinement (refine.py, _kernel_finish.py): stops below roundoff * (x^2 + y^2 + z^2)
     roundoff: float = 1e-15
-    # candidates with sigma_min(J) / |(x, y, z)| at most this are polished in double-double
+    # Gao & Chen's candidates with sigma_min(J) / |(x, y, z)| at most this are polished in
+    # double-double (_kernel_finish.py)
     near_singular: float = 1e-4
     # the polish stops on a correction below this fraction of the largest distance
     polish_tol: float = 1e-15
-    # finish (finish.py): candidates whose residual of system (1) lies in (slow_lo, slow_hi)
-    # after the first steps get slow_steps more (linear convergence next to a repeated root)
+    # back ends (finish.py, _kernel_finish.py): candidates whose residual of system (1) lies in
+    # (slow_lo, slow_hi) after the first steps get slow_steps more (linear convergence next to a
+    # repeated root)
     slow_lo: float = 1e-14
     slow_hi: float = 1e-2
     # before refinement, rows with more than four candidates drop those whose residual is above
