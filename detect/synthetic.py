@@ -18,6 +18,8 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
+from track.pose import look_at
+
 from .errors import DetectError
 from .families import ARUCO_DICTIONARIES, check_family
 
@@ -166,16 +168,6 @@ def tag_truth(H, cells_per_side: int):
 
 
 # --- A synthetic dataset folder in the format ``p3p render`` writes -------------------------
-
-def look_at(C_world, target_world, up_world=(0.0, 0.0, 1.0)) -> np.ndarray:
-    """R_world_cam of an OpenCV camera at C looking at target (x right, y down, z forward)."""
-    z = np.asarray(target_world, float) - np.asarray(C_world, float)
-    z /= np.linalg.norm(z)
-    x = np.cross(z, np.asarray(up_world, float))
-    x /= np.linalg.norm(x)
-    y = np.cross(z, x)
-    return np.column_stack([x, y, z])
-
 
 def ground_tag_world(center_world, size_m, family="tag36h11"):
     """A tag lying face up on z = 0 with its top towards +y: (cells_per_side, origin, ex, ey, corners)."""

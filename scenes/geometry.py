@@ -24,24 +24,6 @@ def rotation_about_axis(axis, angle_rad: float) -> np.ndarray:
     return np.eye(3) + math.sin(angle_rad) * K + (1.0 - math.cos(angle_rad)) * (K @ K)
 
 
-def look_at_R_world_cam(C_world, target_world, up_world) -> np.ndarray:
-    """Camera-to-world rotation of a camera at ``C_world`` looking at ``target_world``.
-
-    OpenCV axes: z along the view direction, x = z x up (to the right of the image), y = z x x
-    (down the image), so that ``up_world`` appears upwards in the image.
-    Returns None when the view direction is parallel to ``up_world``.
-    """
-    z = np.asarray(target_world, dtype=float) - np.asarray(C_world, dtype=float)
-    z /= np.linalg.norm(z)
-    x = np.cross(z, np.asarray(up_world, dtype=float))
-    nx = np.linalg.norm(x)
-    if nx < 1e-9:
-        return None
-    x /= nx
-    y = np.cross(z, x)
-    return np.stack([x, y, z], axis=1)
-
-
 def quaternion_xyzw_from_matrix(R) -> np.ndarray:
     """Unit quaternion (qx, qy, qz, qw) of a rotation matrix, with qw >= 0 (Shepperd's method)."""
     R = np.asarray(R, dtype=float)

@@ -20,11 +20,12 @@ import numpy as np
 from pydantic import ValidationError
 
 from track import DangerCylinder, TrackError
+from track.pose import look_at, looks_along_up
 
 from . import trajectories as traj
 from .errors import SceneError
 from .fields import error_line
-from .geometry import look_at_R_world_cam, normalize, rotation_about_axis
+from .geometry import normalize, rotation_about_axis
 from .model import Background, Camera, LayoutFrame, Scene, Sensor, Tag, Trajectory
 from .schema import SceneFile
 
@@ -134,11 +135,10 @@ def _build(data: dict, source: str, default_name: str) -> Scene:
     R_all = np.empty((len(C_world), 3, 3))
     up = normalize(np.array(look.up))
     for f, C in enumerate(C_world):
-        R = look_at_R_world_cam(C, target, up)
-        if R is None:
+        if looks_along_up(C, target, up):
             fail(_seg_name(seg_of[f]), f"frame {f}: the camera looks along look.up "
                  "(straight down on the target); move it off the axis or set look.up")
-        R_all[f] = R
+        R_all[f] = look_at(C, target, up)
     if look.jitter_deg > 0:
         for f in range(len(R_all)):
             axis = rng.normal(size=3)

@@ -17,6 +17,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .cylinder import DangerCylinder
+from .pose import look_at  # noqa: F401  (the synthetic cameras look with it)
 from .tracker.rieck import RieckTracker
 
 #: Rieck section 5.3: t = (4.3, -4.0, -0.3), points on the unit circle with t_j = tan(phi_j / 2).
@@ -28,24 +29,6 @@ def points_on_circle(t=PAPER_T, radius: float = 1.0, center=(0.0, 0.0, 0.0)) -> 
     phi = 2.0 * np.arctan(np.asarray(t, dtype=float))
     P = np.stack([np.cos(phi), np.sin(phi), np.zeros(3)], axis=1)
     return P * radius + np.asarray(center, dtype=float)
-
-
-def look_at(C_world, target_world, up_world=(0.0, 0.0, 1.0)) -> np.ndarray:
-    """R_world_cam of an OpenCV camera at C looking at target (x right, y down, z forward).
-
-    Works on (3,) or (N, 3) inputs.
-    """
-    C = np.asarray(C_world, dtype=float)
-    f = np.asarray(target_world, dtype=float) - C
-    f = f / np.linalg.norm(f, axis=-1, keepdims=True)
-    up = np.broadcast_to(np.asarray(up_world, dtype=float), f.shape)
-    x = np.cross(f, up)
-    bad = np.linalg.norm(x, axis=-1) < 1e-9
-    if np.any(bad):  # looking along up: pick another up
-        x = np.where(bad[..., None], np.cross(f, np.broadcast_to([1.0, 0.0, 0.0], f.shape)), x)
-    x = x / np.linalg.norm(x, axis=-1, keepdims=True)
-    y = np.cross(f, x)
-    return np.stack([x, y, f], axis=-1)
 
 
 def bearings(points_world, C_world, R_world_cam) -> np.ndarray:

@@ -9,8 +9,7 @@ import pytest
 
 import scenes
 from scenes import SceneError
-from scenes.geometry import (look_at_R_world_cam, matrix_from_quaternion_xyzw,
-                             quaternion_xyzw_from_matrix)
+from scenes.geometry import matrix_from_quaternion_xyzw, quaternion_xyzw_from_matrix
 from track import DangerCylinder
 
 
@@ -134,15 +133,6 @@ def test_tag_corners_are_in_libapriltag_order():
     local = (tag.corners_world - tag.center_world) @ tag.R_world_tag / (tag.size_m / 2)
     assert np.allclose(local[:, :2], [[-1, -1], [1, -1], [1, 1], [-1, 1]])
     assert math.isclose(tag.printed_size_m, tag.size_m * 10 / 8)
-
-
-def test_look_at_points_the_optical_axis_at_the_target_with_up_upwards():
-    C, target = np.array([1.0, 2.0, 3.0]), np.array([0.0, 0.5, 0.0])
-    R = look_at_R_world_cam(C, target, [0, 0, 1])
-    z = R[:, 2]
-    assert np.allclose(z, (target - C) / np.linalg.norm(target - C))
-    assert R[:, 1] @ [0, 0, 1] < 0  # image y (down) points away from world up
-    assert np.isclose(np.linalg.det(R), 1)
 
 
 def test_quaternions_round_trip():
