@@ -399,3 +399,22 @@ class FilterTracker:
         oC = self.cylinder.to_world(np.take_along_axis(mean[:, :, :3], others[..., None], axis=1))
         oC = np.where((ow > 0)[..., None], oC, np.nan)
         return Estimate(C, R, state, None, event, flags, P_world, Hypotheses(oC, ow))
+
+
+def warm_up() -> None:
+    """Compile (or load from numba's disk cache) the filter's kernels: one track and a batch of
+    two step far from the cylinder and on it, and are smoothed. Set-up calls this once, so the
+    first run does not pay the compilation."""
+    from ..testing import bearings, look_at, points_on_circle
+
+    P = points_on_circle()
+    for rho in (1.6, 1.0):
+        C = np.array([[rho, 0.0, 2.0], [rho * np.cos(0.01), rho * np.sin(0.01), 2.0]])
+        B = np.stack([bearings(P, c, look_at(c, P.mean(axis=0))) for c in C])
+        one, two = FilterTracker(P), FilterTracker(P)
+        one.reset(C[0])
+        two.reset(C)
+        for _ in range(3):
+            one.step(B[0])
+            two.step(B)
+        one.smooth()
