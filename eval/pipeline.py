@@ -80,16 +80,24 @@ def run(scene=DEFAULT_SCENE, out_dir=None, methods=None, *, frames=None, quality
         raise EvalError(str(exc)) from None
     res.seconds["detect"] = time.perf_counter() - t
 
-    t = time.perf_counter()
-    methods = track_sequence(out, methods, init=init, progress=progress, smooth=smooth)
-    res.seconds["track"] = time.perf_counter() - t
+    started = None
+    if record:                    # the recording's frames are encoded while tracking runs
+        from .rerun_log import log_sequence, start_images
 
-    if record:
-        from .rerun_log import log_sequence
-
+        started = start_images(out, images)
+    try:
         t = time.perf_counter()
-        res.recording = log_sequence(out, methods=methods, progress=progress, images=images)
-        res.seconds["log"] = time.perf_counter() - t
+        methods = track_sequence(out, methods, init=init, progress=progress, smooth=smooth)
+        res.seconds["track"] = time.perf_counter() - t
+
+        if record:
+            t = time.perf_counter()
+            res.recording = log_sequence(out, methods=methods, progress=progress,
+                                         images=images, started=started)
+            res.seconds["log"] = time.perf_counter() - t
+    finally:
+        if started is not None:
+            started.close()
 
     t = time.perf_counter()
     res.evaluation, res.metrics, res.report, res.pictures = evaluate_and_report(

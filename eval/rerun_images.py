@@ -12,6 +12,7 @@ from __future__ import annotations
 import fractions
 import os
 import sys
+import threading
 from collections import deque
 from concurrent.futures import Future, ThreadPoolExecutor
 from pathlib import Path
@@ -75,8 +76,10 @@ def video_unavailable(width: int, height: int) -> str | None:
 
 
 def encode_av1(paths: list[Path], width: int, height: int, crf: int = VIDEO_CRF,
-               readers: ThreadPoolExecutor | None = None) -> list[tuple[int, bytes, bool]]:
-    """Encode the frames in ``paths`` as low-delay AV1, reading ahead on ``readers``.
+               readers: ThreadPoolExecutor | None = None,
+               stop: threading.Event | None = None) -> list[tuple[int, bytes, bool]] | None:
+    """Encode the frames in ``paths`` as low-delay AV1, reading ahead on ``readers``; None if
+    ``stop`` is set before the end.
 
     Returns one (frame position, sample, is keyframe) per frame, in frame order; each sample is
     the frame's OBUs in the low-overhead bitstream format, keyframes with a sequence header."""
@@ -98,9 +101,13 @@ def encode_av1(paths: list[Path], width: int, height: int, crf: int = VIDEO_CRF,
     codec.width, codec.height, codec.pix_fmt = width, height, "yuv420p"
     codec.time_base = fractions.Fraction(1, 30)     # only orders the frames
     codec.options = {"crf": str(int(crf)), "preset": str(VIDEO_PRESET),
-                     "svtav1-params": f"keyint={VIDEO_KEYFRAME_EVERY}:pred-struct=1:rtc=1:enable-tf=0"}
+                     # low delay, real-time tools, one encoder thread (the other core logs)
+                     "svtav1-params": f"keyint={VIDEO_KEYFRAME_EVERY}:pred-struct=1:rtc=1:"
+                                      "enable-tf=0:lp=1"}
     packets = []
     for k in range(len(paths)):
+        if stop is not None and stop.is_set():
+            return None
         img = next_frame()
         if img.shape[:2] != (height, width):
             raise EvalError(f"frame {k} is {img.shape[1]}x{img.shape[0]}, the first was "
@@ -139,6 +146,7 @@ class ImageSender:
         self.paths, self.note = list(paths), None
         self.pool = ThreadPoolExecutor(max_workers=max(1, min(4, os.cpu_count() or 1)))
         self.readers = ThreadPoolExecutor(max_workers=1)
+        self.stop = threading.Event()
         if encoding == "video" and self.paths:
             first = read_frame(self.paths[0])
             height, width = first.shape[:2]
@@ -149,7 +157,7 @@ class ImageSender:
         self.encoding = encoding
         if encoding == "video" and self.paths:
             self.jobs = [self.pool.submit(encode_av1, self.paths, width, height, int(video_crf),
-                                          self.readers)]
+                                          self.readers, self.stop)]
         else:
             self.jobs = [self.pool.submit(image_bytes, p, encoding, int(jpeg_quality))
                          for p in self.paths]
@@ -177,6 +185,8 @@ class ImageSender:
             bar.update(len(encoded))
 
     def close(self) -> None:
+        """Stop encoding (what is still to do is dropped) and release the threads."""
+        self.stop.set()
         for f in self.jobs:
             f.cancel()
         self.pool.shutdown(wait=True)

@@ -351,9 +351,30 @@ def _log_weak_direction(rec, frames: _Frames, C_world, distance_R, points_world,
     ).partition(np.where(near, 2, 0)))
 
 
+def _image_paths(root: Path, frames_rows: list[dict], index) -> list[Path]:
+    paths = []
+    for k, row in enumerate(frames_rows):
+        image = root / row.get("image", f"images/{int(index[k]):06d}.png")
+        if not image.is_file():
+            raise EvalError(f"{image} is missing (frame {int(index[k])}); rerun p3p "
+                            f"render into {root} to complete the dataset")
+        paths.append(image)
+    return paths
+
+
+def start_images(dataset_dir, images: str = "video") -> ImageSender:
+    """Begin encoding a rendered sequence's frames on worker threads, for a later
+    :func:`log_sequence` (``started=``)."""
+    root = Path(dataset_dir)
+    gt = read_groundtruth(root)
+    rows = read_jsonl(root / "frames.jsonl")[: len(gt)]
+    return ImageSender(_image_paths(root, rows, gt.index), images)
+
+
 def log_sequence(dataset_dir, rrd_path=None, methods=None, *, progress: bool = True,
                  images: str = "video", lossless: bool = False,
-                 jpeg_quality: int = JPEG_QUALITY, video_crf: int = VIDEO_CRF) -> Path:
+                 jpeg_quality: int = JPEG_QUALITY, video_crf: int = VIDEO_CRF,
+                 started: ImageSender | None = None) -> Path:
     """Write the recording of the sequence in ``dataset_dir`` and return its path.
 
     Parameters
@@ -368,6 +389,8 @@ def log_sequence(dataset_dir, rrd_path=None, methods=None, *, progress: bool = T
     lossless : the same as ``images="png"``.
     jpeg_quality : the JPEG quality, 1-100.
     video_crf : AV1's constant rate factor, 0-63 (lower: better and larger).
+    started : the frames' encoding begun earlier by :func:`start_images` (``p3p run`` starts
+        it after rendering, so it runs beside tracking); the image options are then its own.
 
     Raises :class:`EvalError` for a missing or damaged input, naming the file and the fix.
     """
@@ -390,13 +413,7 @@ def log_sequence(dataset_dir, rrd_path=None, methods=None, *, progress: bool = T
     colours = palette.method_colours(methods)
     R = cylinder["radius"]
 
-    image_paths = []
-    for k, row in enumerate(frames_rows):
-        image = root / row.get("image", f"images/{int(gt.index[k]):06d}.png")
-        if not image.is_file():
-            raise EvalError(f"{image} is missing (frame {int(gt.index[k])}); rerun p3p "
-                            f"render into {root} to complete the dataset")
-        image_paths.append(image)
+    image_paths = _image_paths(root, frames_rows, gt.index)
 
     # The wireframe spans the tags and the true camera path along the axis, with a margin
     # (not the estimates: one diverging method would stretch it out of sight); so does the eye.
@@ -415,7 +432,11 @@ def log_sequence(dataset_dir, rrd_path=None, methods=None, *, progress: bool = T
     rec = rr.RecordingStream(APPLICATION_ID)
     frames = _Frames(gt.index, gt.timestamp)
     # the images are decoded and encoded on other threads while the rest is logged
-    sender = ImageSender(image_paths, "png" if lossless else images, jpeg_quality, video_crf)
+    if started is not None and started.paths != image_paths:
+        started.close()
+        started = None                  # begun on other frames: encode these instead
+    sender = started or ImageSender(image_paths, "png" if lossless else images, jpeg_quality,
+                                    video_crf)
     try:
         rec.save(tmp, default_blueprint=blueprint(methods, eye))
         rec.send_recording_name(root.resolve().name)

@@ -552,3 +552,25 @@ def test_the_recording_shows_the_methods_on_disk_in_run_order(tmp_path):
         (tmp_path / "estimates" / f"{name}.jsonl").write_text("")
     assert rerun_log._methods_on_disk(tmp_path) == ["rieck", "rieck+smooth", "grunert",
                                                      "poselib"]
+
+
+def test_frames_encoded_ahead_give_the_same_recording_and_other_frames_are_encoded_anew(
+        rrd, dataset, tmp_path):
+    samples = read_entity(rrd, "/world/camera/gt/image", "VideoStream:sample")
+    ahead = rerun_log.log_sequence(dataset, tmp_path / "ahead.rrd", progress=False,
+                                   started=rerun_log.start_images(dataset))
+    assert read_entity(ahead, "/world/camera/gt/image", "VideoStream:sample") == samples
+    other = rerun_images.ImageSender(sorted((dataset / "images").glob("*.png"))[:2], "jpeg")
+    anew = rerun_log.log_sequence(dataset, tmp_path / "anew.rrd", progress=False, started=other)
+    assert other.stop.is_set()                       # the mismatched one was closed
+    assert read_entity(anew, "/world/camera/gt/image", "VideoStream:sample") == samples
+
+
+def test_a_stopped_encoding_returns_nothing(dataset):
+    import threading
+
+    stop = threading.Event()
+    stop.set()
+    paths = sorted((dataset / "images").glob("*.png"))
+    assert rerun_images.encode_av1(paths, 320, 240, stop=stop) is None
+    assert len(rerun_images.encode_av1(paths, 320, 240)) == len(paths)
