@@ -2,9 +2,10 @@
 
 ``video`` encodes the sequence with SVT-AV1 (through PyAV) as an ``rr.VideoStream``: a
 real-time, low-delay stream (one sample per frame, in frame order) with a keyframe every
-:data:`VIDEO_KEYFRAME_EVERY` frames, so the viewer seeks by decoding at most that many. ``jpeg`` sends each frame as an
-``rr.EncodedImage``; ``png`` sends the PNG files unchanged (lossless). Where AV1 cannot encode the
-frames (no encoder, odd width or height), ``video`` falls back to ``jpeg`` and says why.
+:data:`VIDEO_KEYFRAME_EVERY` frames, so the viewer seeks by decoding at most that many.
+``jpeg`` sends each frame as an ``rr.EncodedImage``; ``png`` sends the PNG files unchanged
+(lossless). Where AV1 cannot encode the frames (no encoder, odd width or height), ``video``
+falls back to ``jpeg`` and says why.
 """
 
 from __future__ import annotations
