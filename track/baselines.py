@@ -1,33 +1,23 @@
 """Trackers built on the algebraic solvers: choose one of a frame's solutions.
 
-Rieck's section 5.4 runs Grunert's method as a tracker with "a very simple criterion ...: the
-one closest to the previously estimated position", and an altered version that "implemented
-locking onto the danger cylinder under the same nearness conditions" as the iterative tracker.
-:class:`SolverTracker` does both, for any method of :func:`track.solvers.solve_p3p`:
+Rieck's section 5.4 runs Grunert's method as a tracker that keeps "the one closest to the
+previously estimated position", and an altered version with "locking onto the danger cylinder
+under the same nearness conditions" as the iterative tracker. :class:`SolverTracker` does both,
+for any method of :func:`track.solvers.solve_p3p`:
 
-* ``selection="nearest-previous"``: the solution nearest the previous estimate (the paper's);
-* ``selection="constant-velocity"``: the one nearest C_prev + (C_prev - C_prev2), the
-  previous estimate moved on by the last frame's motion (the first step uses the previous);
-* ``max_jump`` (off by default, as in the paper, where the nearest solution is "always
-  selected"): a frame whose nearest solution lies farther than this from the reference keeps
-  the previous position instead (event ``"coast"``, a lost frame). Near the cylinder, noise
-  turns the true double root complex; the paper's rule then jumps to a far solution and may
-  follow that branch, the guarded one holds its pose until the true solution is back;
-* ``lock=True`` (section 5.4's altered version): while the previous estimate lies within
-  CLOSE of the cylinder (|1 - sqrt(x^2 + y^2)| <= CLOSE in the canonical frame), run
-  lock-onto-cylinder (Appendix C, :func:`track.tracker.lock.lock_onto_cylinder`); if its cosines
-  match the measured ones ((c'_1 - c^_1)^2 + ... <= COSTOL) the estimate is that point on the
-  cylinder (state "locked"), otherwise the solver's selection (event "lock-rejected").
-  ``exit_distance`` (default 0.045 R, as :class:`track.TrackerConfig`; None for the paper's
-  COSTOL test alone) also refuses the lock when the selected algebraic solution lies farther
-  than that from the cylinder: moving off the cylinder changes the cosines only at second
-  order, so COSTOL alone holds the lock while the camera is 0.1-0.3 R away; and when the
-  point on the cylinder is farther than twice that from the selected solution (the cosines
-  can also match at another place on the cylinder).
+* ``selection="nearest-previous"`` (the paper's) or ``"constant-velocity"`` (nearest
+  C_prev + (C_prev - C_prev2));
+* ``max_jump`` (off, as in the paper): a frame whose nearest solution lies farther than this
+  from the reference keeps the previous position (event ``"coast"``, a lost frame);
+* ``lock=True`` (section 5.4's altered version): within CLOSE of the cylinder, run
+  lock-onto-cylinder (Appendix C) and take its point (state "locked") if its cosines match to
+  COSTOL, else the solver's selection (event "lock-rejected"); ``exit_distance`` (as
+  :class:`track.TrackerConfig`; None: COSTOL alone) also refuses the lock when the selected
+  solution lies farther than that from the cylinder, or the point farther than twice that
+  from the solution.
 
-Events: ``"solve"`` (a solution was selected), ``"lock"``, ``"lock-rejected"``, ``"coast"``
-(no solution this frame: the previous estimate is kept). The step API is that of
-:class:`track.RieckTracker` (:mod:`track.protocol`); the scalar step is the batch of one.
+Events: ``"solve"``, ``"lock"``, ``"lock-rejected"``, ``"coast"``. The step API is
+:class:`track.RieckTracker`'s (:mod:`track.protocol`); the scalar step is the batch of one.
 """
 
 from __future__ import annotations
