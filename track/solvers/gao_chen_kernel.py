@@ -20,7 +20,6 @@ layer is not fork-safe). Compilation is lazy and cached on disk (``cache=True``,
 
 from __future__ import annotations
 
-import hashlib
 import math
 import os
 import threading
@@ -34,6 +33,7 @@ from .gao_chen import _CLUSTERED, _PERMUTE, _WEAK, _grunert_quartic, _push, f1, 
     grunert_candidates, i2_component, invariants, ts1
 from ._kernel_finish import _finish
 from ._kernel_roots import _OPTS, _roots
+from .. import _numba_cache
 from . import solutions as _sol
 from .tolerances import TOLERANCES, Tolerances
 
@@ -44,24 +44,10 @@ COMPILED_SOURCES = ("gao_chen_kernel.py", "gao_chen.py", "_kernel_roots.py", "_k
 
 
 def drop_stale_cache(source_dir: Path, cache_dir: Path) -> bool:
-    """Delete this module's numba cache files in ``cache_dir`` when any of COMPILED_SOURCES in
-    ``source_dir`` changed since they were written (a fingerprint of the sources is kept beside
-    them). Returns whether it deleted anything. A cache folder that cannot be written is left
-    alone (numba then compiles in memory)."""
-    try:
-        digest = hashlib.sha256(b"".join((source_dir / f).read_bytes()
-                                         for f in COMPILED_SOURCES)).hexdigest()
-        stamp = cache_dir / "gao_chen_kernel.sources"
-        if stamp.is_file() and stamp.read_text() == digest:
-            return False
-        stale = list(cache_dir.glob("gao_chen_kernel.*.nb[ci]"))
-        for f in stale:
-            f.unlink()
-        cache_dir.mkdir(parents=True, exist_ok=True)
-        stamp.write_text(digest)
-        return bool(stale)
-    except OSError:
-        return False
+    """Drop this module's numba cache in ``cache_dir`` when any of COMPILED_SOURCES under
+    ``source_dir`` changed (:func:`track._numba_cache.drop_stale_cache`)."""
+    return _numba_cache.drop_stale_cache("gao_chen_kernel", COMPILED_SOURCES, source_dir,
+                                         cache_dir)
 
 
 drop_stale_cache(Path(__file__).parent, Path(__file__).parent / "__pycache__")

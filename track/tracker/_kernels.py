@@ -15,7 +15,6 @@ keys that cache on this file alone, so on import :func:`drop_stale_cache` delete
 from __future__ import annotations
 
 import dataclasses
-import hashlib
 import math
 from collections import namedtuple
 from pathlib import Path
@@ -26,7 +25,7 @@ from llvmlite import ir
 from numba.core import cgutils, types
 from numba.extending import intrinsic, overload
 
-from .. import _ops
+from .. import _numba_cache, _ops
 from .. import cosines as _cos
 from ..cylinder import CanonicalPoints
 
@@ -35,23 +34,9 @@ COMPILED_SOURCES = ("tracker/_kernels.py", "cosines.py", "_ops.py")
 
 
 def drop_stale_cache(source_dir: Path, cache_dir: Path) -> bool:
-    """Delete this module's numba cache files in ``cache_dir`` when any of COMPILED_SOURCES
-    (under ``source_dir``, track/) changed since they were written. Returns whether it deleted
-    anything; a folder that cannot be written is left alone (numba then compiles in memory)."""
-    try:
-        digest = hashlib.sha256(b"".join((source_dir / f).read_bytes()
-                                         for f in COMPILED_SOURCES)).hexdigest()
-        stamp = cache_dir / "_kernels.sources"
-        if stamp.is_file() and stamp.read_text() == digest:
-            return False
-        stale = list(cache_dir.glob("_kernels.*.nb[ci]"))
-        for f in stale:
-            f.unlink()
-        cache_dir.mkdir(parents=True, exist_ok=True)
-        stamp.write_text(digest)
-        return bool(stale)
-    except OSError:
-        return False
+    """Drop this module's numba cache in ``cache_dir`` when any of COMPILED_SOURCES under
+    ``source_dir`` changed (:func:`track._numba_cache.drop_stale_cache`)."""
+    return _numba_cache.drop_stale_cache("_kernels", COMPILED_SOURCES, source_dir, cache_dir)
 
 
 drop_stale_cache(Path(__file__).parent.parent, Path(__file__).parent / "__pycache__")
