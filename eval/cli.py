@@ -7,7 +7,7 @@ import sys
 
 from track import TrackError
 
-from .cli_log import _image_options, _images, add_log_commands
+from .cli_log import add_log_commands, image_options, images_choice
 from .cli_simulate import add_simulate_command
 from .errors import EvalError
 
@@ -27,7 +27,7 @@ def _cmd_run(args) -> int:
 
     res = run(args.scene, args.out, args.methods, frames=args.frames, quality=args.quality,
               init=args.init, progress=not args.no_progress, smooth=args.smooth,
-              screenshots=not args.no_screenshots, images=_images(args))
+              screenshots=not args.no_screenshots, images=images_choice(args))
     print(summary_table(res.evaluation))
     print()
     print("time per stage: " + ", ".join(f"{k} {v:.1f} s" for k, v in res.seconds.items())
@@ -109,7 +109,7 @@ def add_pipeline_commands(sub) -> None:
                      help="leave the viewer's pictures out of the report (by default the "
                           "recording is shown in the headless rerun viewer entering, on and "
                           "leaving the cylinder's 0.05 R band)")
-    _image_options(run)
+    image_options(run)
     run.add_argument("--no-progress", action="store_true",
                      help="no progress output (when stderr is not a terminal, progress is "
                           "one line per stage at most every 10 %%)")

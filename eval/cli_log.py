@@ -24,7 +24,7 @@ def add_log_commands(sub) -> None:
                    "(default DIR/run.rrd)")
     p.add_argument("--methods", nargs="+", default=None, metavar="METHOD",
                    help="methods to show (default: every method in DIR/estimates)")
-    _image_options(p)
+    image_options(p)
     p.add_argument("--jpeg-quality", type=int, default=JPEG_QUALITY, metavar="Q",
                    help=f"--images jpeg: the JPEG quality, 1-100 (default {JPEG_QUALITY})")
     p.add_argument("--video-crf", type=int, default=VIDEO_CRF, metavar="CRF",
@@ -60,7 +60,7 @@ def add_log_commands(sub) -> None:
     p.set_defaults(func=_cmd_view)
 
 
-def _image_options(p) -> None:
+def image_options(p) -> None:
     from .rerun_images import ENCODINGS
 
     p.add_argument("--images", choices=ENCODINGS, default="video",
@@ -70,7 +70,7 @@ def _image_options(p) -> None:
     p.add_argument("--lossless", action="store_true", help="the same as --images png")
 
 
-def _images(args) -> str:
+def images_choice(args) -> str:
     return "png" if args.lossless else args.images
 
 
@@ -78,7 +78,7 @@ def _cmd_log(args) -> int:
     from .rerun_log import log_sequence
 
     out = log_sequence(args.dir, args.out, args.methods, progress=not args.no_progress,
-                       images=_images(args), jpeg_quality=args.jpeg_quality,
+                       images=images_choice(args), jpeg_quality=args.jpeg_quality,
                        video_crf=args.video_crf)
     print(f"wrote {out}")
     return 0

@@ -65,7 +65,7 @@ import rerun as rr
 
 from . import palette
 from .errors import EvalError
-from .rerun_images import ENCODINGS, JPEG_QUALITY, VIDEO_CRF, ImageSender
+from .rerun_images import JPEG_QUALITY, VIDEO_CRF, ImageSender
 from .rerun_layout import (ERROR_FLOOR_R, NEAR_R, ROTATION_FLOOR_DEG, blueprint,
                            cylinder_wireframe, legend_positions, method_path, scene_eye)
 from .rerun_values import (OPENCV_TO_RERUN_PX, _rows, _to_rerun_px, ellipsoid_95, lock_lane,
@@ -396,10 +396,6 @@ def log_sequence(dataset_dir, rrd_path=None, methods=None, *, progress: bool = T
     """
     from .progress import progress_bar
 
-    if not 1 <= int(jpeg_quality) <= 100:
-        raise EvalError(f"the JPEG quality must be 1 to 100, got {jpeg_quality}")
-    if images not in ENCODINGS:
-        raise EvalError(f"images are sent as one of {', '.join(ENCODINGS)}, not {images!r}")
     root = Path(dataset_dir)
     if not root.is_dir():
         raise EvalError(f"dataset folder {root} does not exist; write one with p3p render")
