@@ -64,8 +64,12 @@ def test_ctrl_c_during_p3p_run_exits_130_and_a_rerun_resumes(tmp_path, capsys, l
     scene, out, frames = _scene(tmp_path), tmp_path / "run", 30
     env = dict(os.environ, PYTHONPATH=str(ROOT))
     # p3p as started from a terminal, where Ctrl-C reaches Python's own handler: a shell that
-    # runs the tests in the background starts them with SIGINT ignored, and children inherit it
-    p3p = ("import signal, sys; signal.signal(signal.SIGINT, signal.default_int_handler); "
+    # runs the tests in the background starts them with SIGINT ignored, and children inherit it.
+    # Each frame also waits 0.5 s after it is written, so the interrupt lands while rendering
+    # however busy the machine is (without it, 30 frames took 2.7 s, and a test process kept
+    # waiting for a core could see the second image only after the last).
+    p3p = ("import signal, sys, time; signal.signal(signal.SIGINT, signal.default_int_handler); "
+           "import render.sequence; render.sequence._after_frame = lambda i: time.sleep(0.5); "
            "from eval.cli import main; sys.exit(main(sys.argv[1:]))")
     proc = subprocess.Popen([sys.executable, "-c", p3p, *_run_argv(scene, out, frames)],
                             cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
