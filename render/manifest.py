@@ -21,6 +21,7 @@ from pathlib import Path
 
 from .errors import RenderError
 from .files import atomic_write_bytes
+from .schema import ManifestLine
 
 MANIFEST = "manifest.jsonl"
 
@@ -48,10 +49,10 @@ class Manifest:
 
 
 def _records(path: Path) -> list[dict]:
-    """The sequence records of a manifest file: lines that are JSON objects with a string
-    ``id``. Anything else (a line a foreign writer cut short or damaged, bytes that are not
-    text) is left out, and its sequence counts as not finished: a rerun redoes it unless it is
-    complete on disk."""
+    """The sequence records of a manifest file: lines that are :class:`ManifestLine`
+    records (JSON objects with a string ``id``), as written. Anything else (a line a foreign
+    writer cut short or damaged, bytes that are not text) is left out, and its sequence counts
+    as not finished: a rerun redoes it unless it is complete on disk."""
     try:
         data = path.read_bytes()
     except FileNotFoundError:
@@ -63,10 +64,10 @@ def _records(path: Path) -> list[dict]:
     for line in data.decode("utf-8", errors="replace").splitlines():
         try:
             rec = json.loads(line)
-        except ValueError:
+            ManifestLine.model_validate(rec)
+        except ValueError:  # pydantic's ValidationError is one
             continue
-        if isinstance(rec, dict) and isinstance(rec.get("id"), str):
-            out.append(rec)
+        out.append(rec)
     return out
 
 

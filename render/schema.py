@@ -4,8 +4,9 @@
 :class:`TagsFile` (``tags.json``), :class:`FrameRecord` (a line of ``frames.jsonl``),
 :class:`Metadata` (``metadata.json``) and :class:`ManifestRecord` (a line of
 ``ROOT/manifest.jsonl``) are what the writers build each record through, so the files hold
-exactly these fields. ``python -m render.write_schemas`` writes the JSON Schemas, checked in
-under ``render/schemas/``. Units and frames: see ``render/README.md``.
+exactly these fields; readers validate through them with :func:`read_record`, which ignores
+keys the model does not know. ``python -m render.write_schemas`` writes the JSON Schemas,
+checked in under ``render/schemas/``. Units and frames: see ``render/README.md``.
 """
 
 from __future__ import annotations
@@ -13,10 +14,10 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Annotated, Any, Literal, Union
 
-from pydantic import BaseModel, BeforeValidator, ConfigDict, Field
+from pydantic import BaseModel, BeforeValidator, ConfigDict, Field, ValidationError, model_validator
 from pydantic_core import PydanticCustomError
 
-from scenes.fields import Str, Table, check_type, integer
+from scenes.fields import Str, Table, check_type, error_line, integer
 
 from .mitsuba_scene import DEFAULT_QUALITY, QUALITIES
 
@@ -79,14 +80,34 @@ class SweepFile(Table):
 
 
 # -- the dataset files ------------------------------------------------------------------------
+READ = {"read": True}  # validation context of a reader: unknown keys are ignored
+
+
 class Record(BaseModel):
-    """A record the renderer writes: its fields in file order, nothing else."""
+    """A record the renderer writes: its fields in file order, nothing else. Read with
+    ``context=READ``, keys the model does not know (a newer or foreign writer's) are ignored."""
 
     model_config = ConfigDict(extra="forbid")
+
+    @model_validator(mode="before")
+    @classmethod
+    def _known_keys(cls, data, info):
+        if info.context is READ and isinstance(data, dict):
+            return {k: v for k, v in data.items() if k in cls.model_fields}
+        return data
 
     def record(self) -> dict:
         """The JSON object as written (fields never set are left out)."""
         return self.model_dump(exclude_unset=True)
+
+
+def read_record(model: type[BaseModel], data) -> BaseModel:
+    """``data`` (parsed JSON) validated as ``model``, unknown keys ignored; ValueError with
+    one line ``field: what is wrong and what would be right`` (:func:`scenes.fields.error_line`)."""
+    try:
+        return model.model_validate(data, context=READ)
+    except ValidationError as exc:
+        raise ValueError(error_line(exc, model)) from None
 
 
 Vec2 = Annotated[list[float], Field(min_length=2, max_length=2)]
@@ -203,10 +224,20 @@ class Metadata(Record):
     render_seconds: float | None = None
 
 
-class ManifestRecord(Record):
+class ManifestLine(BaseModel):
+    """What the manifest's reader keeps of a line: a JSON object with a string ``id``; its other
+    keys are kept as written (a line of another writer, or one cut short)."""
+
+    model_config = ConfigDict(extra="allow")
+
+    id: Str
+
+
+class ManifestRecord(Record, ManifestLine):
     """One line of ``ROOT/manifest.jsonl``: a sequence of a dataset, done or failed."""
 
-    id: str
+    model_config = ConfigDict(extra="forbid")
+
     out_dir: str = Field(description="relative to ROOT")
     scene: str = Field(description="preset or file")
     scene_sha256: str = Field(description="of the scene as loaded (metadata.json's scene)")

@@ -37,7 +37,7 @@ from .files import atomic_write_bytes, atomic_write_json, atomic_write_text, rem
 from .groundtruth import camera_record, frame_record, tags_record, tum_line
 from .lock import LOCK_NAME, folder_lock
 from .mitsuba_scene import DEFAULT_QUALITY, QUALITIES
-from .schema import Metadata
+from .schema import Metadata, read_record
 from .sensor import add_noise, apply_distortion, distortion_maps, to_gray_uint8
 
 FORMAT_VERSION = 1
@@ -114,11 +114,11 @@ def completed_render(out_dir: str | os.PathLike, fingerprint: str) -> dict | Non
     disk), else None: a partial, different or missing render."""
     out_dir = Path(out_dir)
     meta = _read_meta(out_dir)
-    if not meta.get("complete") or meta.get("fingerprint") != fingerprint:
+    if meta is None or not meta.complete or meta.fingerprint != fingerprint:
         return None
-    if not all((out_dir / image_name(i)).exists() for i in range(int(meta.get("frames", 0)))):
+    if not all((out_dir / image_name(i)).exists() for i in range(meta.frames)):
         return None
-    return meta
+    return meta.record()
 
 
 def _encode_png(img_u8: np.ndarray) -> bytes:
@@ -136,13 +136,12 @@ def _prepare(out_dir: Path, job: dict, fingerprint: str, overwrite: bool) -> Non
         raise RenderError(f"--out {out_dir} exists and is not a folder")
     if meta_path.exists():
         try:
-            old = json.loads(meta_path.read_text())
-        except (OSError, json.JSONDecodeError) as exc:
-            raise RenderError(f"{meta_path} is unreadable ({exc}); use another --out or "
-                              "--overwrite") from None
-        if old.get("fingerprint") != fingerprint:
+            old = read_metadata(meta_path)
+        except RenderError as exc:
+            raise RenderError(f"{exc}; use another --out or --overwrite") from None
+        if old.fingerprint != fingerprint:
             if not overwrite:
-                diffs = [k for k in job if old.get("job", {}).get(k) != job[k]]
+                diffs = [k for k in job if old.job.record().get(k) != job[k]]
                 raise RenderError(f"{out_dir} holds a different render (differs in: "
                                   f"{', '.join(diffs) or 'format'}); use another --out, or "
                                   "--overwrite to replace it")
@@ -225,22 +224,23 @@ def _render_sequence(scene, out_dir, *, frames, quality, variant, spp, progress,
     _prepare(out_dir, job, fingerprint, overwrite)
 
     meta = _read_meta(out_dir)
-    variants_used = list(meta.get("variants_used", [])) if meta.get("fingerprint") == fingerprint else []
+    same = meta is not None and meta.fingerprint == fingerprint
+    variants_used = list(meta.variants_used) if same else []
     metadata = {"format_version": FORMAT_VERSION, "fingerprint": fingerprint, "complete": False,
                 "scene_name": scene.name, "scene_source": scene.source, "seed": scene.seed,
                 "frames": len(indices), "quality": quality, "spp": spp,
                 "variants_used": variants_used, "versions": _versions(), "job": job,
                 "scene": scene.config}
     todo = [i for i in range(len(indices)) if not (out_dir / image_name(i)).exists()]
-    if not todo and meta.get("complete") and meta.get("fingerprint") == fingerprint:
+    if not todo and same and meta.complete:
         return RenderResult(out_dir, len(indices), 0, len(indices), None,
                             time.perf_counter() - t_start)
-    if not todo and meta.get("fingerprint") == fingerprint and "variant" in meta:
+    if not todo and same and "variant" in meta.model_fields_set:
         # every image is there but the run stopped before it said so: the variant that
         # rendered them stays on record, as in an uninterrupted run's metadata
-        metadata["variant"] = meta["variant"]
-        metadata["variant_reason"] = meta.get("variant_reason")
-        metadata["node"] = meta.get("node")
+        metadata["variant"] = meta.variant
+        metadata["variant_reason"] = meta.variant_reason
+        metadata["node"] = meta.node
     # metadata first: a folder with metadata.json is a dataset this function may resume
     atomic_write_json(out_dir / "metadata.json", Metadata(**metadata).record())
     tr = scene.trajectory
@@ -329,11 +329,25 @@ def render_frame(scene: Scene, renderer, frame: int, *, spp: int, maps=None) -> 
     return to_gray_uint8(img)
 
 
-def _read_meta(out_dir: Path) -> dict:
+def read_metadata(path: Path) -> Metadata:
+    """``metadata.json`` (:class:`render.schema.Metadata`); :class:`RenderError` in one line
+    naming the file and the field when it cannot be read or is not one."""
     try:
-        return json.loads((out_dir / "metadata.json").read_text())
-    except (OSError, json.JSONDecodeError):
-        return {}
+        obj = json.loads(Path(path).read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise RenderError(f"{path} is unreadable ({exc})") from None
+    try:
+        return read_record(Metadata, obj)
+    except ValueError as exc:
+        raise RenderError(f"{path}: {exc}") from None
+
+
+def _read_meta(out_dir: Path) -> Metadata | None:
+    """The folder's metadata, or None when there is none or it cannot be read."""
+    try:
+        return read_metadata(out_dir / "metadata.json")
+    except RenderError:
+        return None
 
 
 def _progress(enabled: bool, **kw):
