@@ -12,6 +12,7 @@ Format (written by ``p3p render``; a user's own file for their own images works 
 key is absent) or ``"half"`` (pixel centres at i + 0.5, as in libapriltag and Mitsuba); a
 ``"half"`` K is shifted by -0.5 on load, so :class:`Camera` always holds OpenCV's convention.
 A distortion object may also give OpenCV's coefficients by name (``k1, k2, p1, p2, k3, ...``).
+The fields and their defaults: :class:`detect.schema.CameraInput`.
 """
 
 from __future__ import annotations
@@ -23,6 +24,7 @@ from pathlib import Path
 import numpy as np
 
 from .errors import DetectError
+from .schema import CameraInput, read_record
 
 DISTORTION_MODELS = ("none", "opencv", "fisheye")
 _MODEL_ALIASES = {"radtan": "opencv", "brown": "opencv", "brown-conrady": "opencv",
@@ -105,27 +107,17 @@ class Camera:
 
     @classmethod
     def from_dict(cls, obj) -> "Camera":
-        if not isinstance(obj, dict):
-            raise DetectError(f"camera must be a JSON object, got {type(obj).__name__}")
-        for key in ("width", "height", "K"):
-            if key not in obj:
-                raise DetectError(f'field "{key}" is missing; camera.json needs width, height and '
-                                  "K (3x3, pixels)")
+        """A parsed ``camera.json`` (:class:`detect.schema.CameraInput`)."""
         try:
-            K = np.array(obj["K"], dtype=float)
-        except (TypeError, ValueError):
-            raise DetectError(f'field "K" must be a 3x3 array of numbers, got {obj["K"]!r}') from None
-        convention = obj.get("pixel_center", "integer")
-        if convention == "half":
-            K = K.copy()
-            if K.shape == (3, 3):
-                K[0, 2] -= 0.5
-                K[1, 2] -= 0.5
-        elif convention != "integer":
-            raise DetectError(f'field "pixel_center" must be "integer" (OpenCV, pixel centres at '
-                              f'i) or "half" (centres at i + 0.5), got {convention!r}')
-        model, coeffs = _parse_distortion(obj.get("distortion"))
-        return cls(width=obj["width"], height=obj["height"], K=K, distortion_model=model,
+            c = read_record(CameraInput, obj)
+        except ValueError as exc:
+            raise DetectError(str(exc)) from None
+        K = np.array(c.K, dtype=float)
+        if c.pixel_center == "half":
+            K[0, 2] -= 0.5
+            K[1, 2] -= 0.5
+        model, coeffs = _parse_distortion(c.distortion)
+        return cls(width=c.width, height=c.height, K=K, distortion_model=model,
                    distortion_coeffs=coeffs)
 
     def to_dict(self) -> dict:
@@ -153,9 +145,6 @@ def _parse_distortion(dist):
         return "none", np.zeros(0)
     if isinstance(dist, (list, tuple)):
         return "opencv", _coeffs(dist)
-    if not isinstance(dist, dict):
-        raise DetectError(f'field "distortion" must be null or an object like {{"model": "opencv", '
-                          f'"coefficients": [k1, k2, p1, p2, k3]}}, got {dist!r}')
     model = str(dist.get("model", "opencv")).lower()
     model = _MODEL_ALIASES.get(model, model)
     if model not in DISTORTION_MODELS:

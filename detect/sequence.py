@@ -3,11 +3,13 @@
 Reads (see issue 4's formats, written by ``p3p render``):
 
 - ``DIR/camera.json`` (required): :mod:`detect.camera`.
-- ``DIR/tags.json`` (optional): ``{"tags": [{"id", "family", "size", "control_point": 1|2|3,
-  ...}]}``. Tags with ``control_point`` 1, 2, 3 are P1, P2, P3 (without that key, the first
-  three in the list). Without the file, every tag36h11 tag is detected and nothing is expected.
-- ``DIR/frames.jsonl`` (optional): per frame ``index`` and ``image`` (relative path); without
-  it, the images in ``DIR/images/`` (or ``DIR`` itself) in name order, indexed 0, 1, ...
+- ``DIR/tags.json`` (optional, :class:`detect.schema.TagsInput`): ``{"tags": [{"id", "family",
+  "size", "control_point": 1|2|3, ...}]}``. Tags with ``control_point`` 1, 2, 3 are P1, P2, P3
+  (without that key, the first three in the list). Without the file, every tag36h11 tag is
+  detected and nothing is expected.
+- ``DIR/frames.jsonl`` (optional, :class:`detect.schema.FrameInput`): per frame ``index`` and
+  ``image`` (relative path); without it, the images in ``DIR/images/`` (or ``DIR`` itself) in
+  name order, indexed 0, 1, ...
 
 Writes ``DIR/detections.jsonl`` atomically, one line per frame
 (:class:`detect.schema.DetectionsLine`)::
@@ -36,10 +38,10 @@ from .bearings import distort_normalized
 from .camera import Camera
 from .detector import make_detector, preset_options
 from .errors import DetectError
-from .frame import FrameDetections, classify_frame, frame_index
+from .frame import FrameDetections, classify_frame
 from .image import read_gray_image
 from .roi import RoiDetector
-from .schema import DetectionsLine
+from .schema import DetectionsLine, FrameInput, TagsInput, read_record
 
 DETECTIONS_FILE = "detections.jsonl"
 IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".tif", ".tiff", ".bmp", ".pgm")
@@ -96,27 +98,11 @@ def _read_tags(path: Path) -> tuple[TagSpec, ...]:
         obj = json.loads(path.read_text())
     except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
         raise DetectError(f"{path} is not readable JSON: {exc}") from None
-    items = obj.get("tags") if isinstance(obj, dict) else obj
-    if not isinstance(items, list) or not items:
-        raise DetectError(f'{path}: expected {{"tags": [{{"id": int, "family": str, '
-                          f'"control_point": 1|2|3, ...}}, ...]}} with at least three tags')
-    specs = []
-    for k, t in enumerate(items):
-        if not isinstance(t, dict) or "id" not in t:
-            raise DetectError(f'{path}: tags[{k}] must be an object with an "id", got {t!r}')
-        cp = t.get("control_point")
-        if cp is not None and cp not in (1, 2, 3):
-            raise DetectError(f"{path}: tags[{k}].control_point must be 1, 2 or 3, got {cp!r}")
-        try:
-            size = None if t.get("size") is None else float(t["size"])
-            if isinstance(t["id"], bool) or int(t["id"]) != t["id"]:
-                raise ValueError
-            spec = TagSpec(int(t["id"]), str(t.get("family", "tag36h11")), size, cp)
-        except (TypeError, ValueError, OverflowError):
-            raise DetectError(f'{path}: tags[{k}] needs an integer "id" and a numeric "size" '
-                              f'(metres), got id {t["id"]!r:.40} and size '
-                              f'{t.get("size")!r:.40}') from None
-        specs.append(spec)
+    try:
+        tags = read_record(TagsInput, {"tags": obj} if isinstance(obj, list) else obj).tags
+    except ValueError as exc:
+        raise DetectError(f"{path}: {exc}") from None
+    specs = [TagSpec(t.id, t.family, t.size, t.control_point) for t in tags]
     if all(s.control_point is None for s in specs):
         if len(specs) < 3:
             raise DetectError(f"{path}: names {len(specs)} tag(s); P3P needs three control "
@@ -144,12 +130,13 @@ def _read_frames(root: Path) -> tuple[tuple[int, str], ...]:
             if not line.strip():
                 continue
             try:
-                obj = json.loads(line)
-                index = frame_index(obj["index"])
-            except (json.JSONDecodeError, KeyError, TypeError, ValueError, OverflowError):
-                raise DetectError(f'{path} line {n}: expected a JSON object with an integer '
-                                  f'"index" (and "image"), got {line[:80]!r}') from None
-            frames.append((index, str(obj.get("image", f"images/{index:06d}.png"))))
+                f = read_record(FrameInput, json.loads(line))
+            except json.JSONDecodeError as exc:
+                raise DetectError(f"{path} line {n} is not JSON ({exc.msg}): "
+                                  f"{line[:80]!r}") from None
+            except ValueError as exc:
+                raise DetectError(f"{path} line {n}: {exc}") from None
+            frames.append((f.index, f.image or f"images/{f.index:06d}.png"))
         if not frames:
             raise DetectError(f"{path} lists no frames")
         return tuple(frames)
@@ -327,13 +314,14 @@ def read_detections(dataset_dir, path=None) -> list[FrameDetections]:
             continue
         try:
             obj = json.loads(line)
-            if not isinstance(obj, dict):
-                raise TypeError(f"a JSON {type(obj).__name__}, not an object")
+            read_record(DetectionsLine, obj)
             frame = FrameDetections.from_json(obj, family=family, control_ids=control)
-        except (json.JSONDecodeError, KeyError, TypeError, ValueError, AttributeError,
-                OverflowError) as exc:
-            raise DetectError(f"{path} line {n} is not a detections record: "
-                              f"{type(exc).__name__}: {exc}; rerun p3p detect") from None
+        except json.JSONDecodeError as exc:
+            raise DetectError(f"{path} line {n} is not a detections record: not JSON "
+                              f"({exc.msg}); rerun p3p detect") from None
+        except (ValueError, TypeError) as exc:
+            raise DetectError(f"{path} line {n} is not a detections record: {exc}; rerun p3p "
+                              "detect") from None
         if control is None and frame.usable:
             frame.control_ids = tuple(sorted(frame.tags))
         frames.append(frame)

@@ -68,11 +68,12 @@ def test_a_missing_camera_json_says_what_it_should_hold(tmp_path):
 
 
 @pytest.mark.parametrize("fields,message", [
-    ({"K": ...}, 'field "K" is missing'),
-    ({"K": [[1, 0], [0, 1]]}, r"K must be 3x3"),
+    ({"K": ...}, r"camera.json: K: is missing: \[\[fx, s, cx\]"),
+    ({"K": [[1, 0], [0, 1]]}, r"K: = \[\[1, 0\], \[0, 1\]\] is not a 3 x 3 list of finite numbers"),
     ({"K": [[-5, 0, 1], [0, 5, 1], [0, 0, 1]]}, "positive fx, fy"),
-    ({"width": 0}, "width must be a positive integer"),
-    ({"pixel_center": "corner"}, 'pixel_center" must be "integer"'),
+    ({"width": 0}, "width: = 0 is impossible: must be > 0"),
+    ({"pixel_center": "corner"}, """pixel_center 'corner' is unknown; use one of "integer" """
+                                 r"\(OpenCV: pixel centres at i\), \"half\""),
     ({"distortion": {"model": "division", "coefficients": [0.1]}}, "model 'division' is unknown"),
     ({"distortion": {"model": "opencv", "coefficients": [0.1, 0.2, 0.3]}}, "4, 5, 8, 12 or 14"),
     ({"distortion": {"model": "opencv"}}, "gives no coefficients"),

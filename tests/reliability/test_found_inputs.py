@@ -54,13 +54,13 @@ def _evaluate(root):
 CASES = {
     "camera.json without K": ("camera.json", lambda b: json.dumps(
         {k: v for k, v in json.loads(b).items() if k != "K"}).encode(), _eval_dataset,
-        EvalError, 'field "K" is missing'),
+        EvalError, r"camera.json: K: is missing: \[\[fx"),
     "camera.json not UTF-8": ("camera.json", lambda b: b"\xfb" + b, _eval_dataset, EvalError,
                               "not readable JSON"),
     "a tag id that is null": ("tags.json", lambda b: json.dumps(
         {"tags": [dict(t, id=None) if k == 0 else t
                   for k, t in enumerate(json.loads(b)["tags"])]}).encode(), _read_dataset,
-        DetectError, r'tags\[0\] needs an integer "id"'),
+        DetectError, r"tags.json: tags\[0\].id: = None is not an integer"),
     "a tag size that is a list": ("tags.json", lambda b: json.dumps(
         {"tags": [dict(t, size=[1]) for t in json.loads(b)["tags"]]}).encode(),
         _read_control_tags, EvalError, "size must be one finite number"),
@@ -70,19 +70,19 @@ CASES = {
                                 _eval_dataset, EvalError, "line 1: C_world must be 3 finite"),
     "a detection whose index does not fit 64 bits": ("detections.jsonl", lambda b: _lines(
         b, lambda r: r.update(index=1e300)), _read_detections, DetectError,
-        r"line 1 is not a detections record: ValueError: a frame index must be a whole number"),
+        r"line 1 is not a detections record: index: = 1e\+300 is not an integer"),
     "a frame whose index does not fit 64 bits": ("frames.jsonl", lambda b: _lines(
         b, lambda r: r.update(index=10 ** 30)), _eval_dataset, EvalError,
         "line 1: a frame index must be a whole number from 0 to 2"),
     "a frame whose index is infinite": ("frames.jsonl", lambda b: _lines(
         b, lambda r: r.update(index=float("inf"))), _read_dataset, DetectError,
-        'line 1: expected a JSON object with an integer "index"'),
+        "line 1: index: = inf is not an integer"),
     "a frame whose tag has ragged corners": ("frames.jsonl", lambda b: _lines(
         b, lambda r: r["tags"]["0"].update(corners_px=[[1, 2], [3]])), _eval_dataset, EvalError,
         r"tags\[0\].corners_px must be 4 x 2"),
     "a detection record whose tags are null": ("detections.jsonl", lambda b: _lines(
         b, lambda r: r.update(tags=None)), _read_detections, DetectError,
-        "line 1 is not a detections record"),
+        "line 1 is not a detections record: tags: must be a table, got NoneType"),
     "a detection with an infinite hamming": ("detections.jsonl", lambda b: _lines(
         b, lambda r: r["tags"]["0"].update(hamming=float("inf"))), _eval_dataset, EvalError,
         "line 1 is not a detections record: OverflowError"),
