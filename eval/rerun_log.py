@@ -90,33 +90,39 @@ ELLIPSOID_ALPHA = 200
 
 # -- reading what the earlier stages wrote ------------------------------------------------------
 def _read_camera(root: Path) -> dict:
+    """``camera.json`` (:class:`detect.schema.CameraInput`): K (OpenCV's pixel centres), size
+    and distortion as written."""
+    from detect.schema import CameraInput, read_record
+
     path = root / "camera.json"
     if not path.is_file():
         raise EvalError(f"{path} is missing: the camera's size and intrinsics (is {root} a "
                         "dataset folder written by p3p render?)")
     try:
-        cam = json.loads(path.read_text())
-        K = np.asarray(cam["K"], float)
-        width, height = int(cam["width"]), int(cam["height"])
-    except (KeyError, ValueError, TypeError, json.JSONDecodeError) as exc:
-        raise EvalError(f"{path} needs width, height and a 3x3 K ({exc})") from None
-    if K.shape != (3, 3):
-        raise EvalError(f"{path}: K must be 3x3, got shape {K.shape}")
-    return {"K": K, "width": width, "height": height, "distortion": cam.get("distortion")}
+        cam = read_record(CameraInput, json.loads(path.read_text()))
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise EvalError(f"{path} is not readable JSON ({exc})") from None
+    except ValueError as exc:
+        raise EvalError(f"{path}: {exc}") from None
+    K = np.asarray(cam.K, float)
+    if cam.pixel_center == "half":
+        K[:2, 2] -= 0.5
+    return {"K": K, "width": cam.width, "height": cam.height, "distortion": cam.distortion}
 
 
 def _read_tags_and_cylinder(root: Path) -> tuple[list[dict], dict]:
+    from render.schema import CylinderRecord, read_record
+
     path = root / "tags.json"
     read_control_tags(root)          # the same checks as every other stage
     data = json.loads(path.read_text())
     try:
-        cyl = data["cylinder"]
-        cylinder = {"center_world": np.asarray(cyl["center_world"], float),
-                    "axis_world": np.asarray(cyl["axis_world"], float),
-                    "radius": float(cyl["radius"])}
-    except (KeyError, ValueError, TypeError) as exc:
-        raise EvalError(f"{path} needs a cylinder with center_world, axis_world and radius "
-                        f"({exc})") from None
+        cyl = read_record(CylinderRecord, data.get("cylinder"))
+    except ValueError as exc:  # the field inside the cylinder, or the cylinder itself
+        msg = str(exc).removeprefix("the top level")
+        raise EvalError(f"{path}: cylinder{'' if msg != str(exc) else '.'}{msg}") from None
+    cylinder = {"center_world": np.asarray(cyl.center_world, float),
+                "axis_world": np.asarray(cyl.axis_world, float), "radius": cyl.radius}
     return data["tags"], cylinder
 
 
