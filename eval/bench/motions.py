@@ -34,7 +34,8 @@ layout tracks the group's runs (one tracker per run when the tracker refuses a b
 camera looks at the control points' centroid. Bearings are exact, plus isotropic angular noise:
 ``rng.normal(scale=sigma, size=B.shape)`` added to the unit bearings, which are then
 renormalised. Every tracker is reset at the true position of frame 0 and steps every frame,
-frame 0 included.
+frame 0 included. ``--start-velocity`` also gives the trackers that take one the true velocity:
+a camera that starts on the cylinder leaves it by a side that its frames alone cannot tell.
 
 Columns, per noise level, motion and method: the median and 95th percentile of the position
 error (units of R) over all frames of all runs, the share of frames more than 0.1 R off, the
@@ -48,6 +49,7 @@ named beside it.
 from __future__ import annotations
 
 import argparse
+import inspect
 import sys
 import time
 
@@ -269,9 +271,20 @@ def _split(total: int, parts: int) -> list[int]:
     return [total // parts + (i < total % parts) for i in range(parts)]
 
 
-def _track(name: str, points_world, C_true_world, B_cam, noise_rad=None):
+def _reset(tracker, C0_world, V0_world):
+    """Reset at C0_world, and with the velocity V0_world where given and the tracker takes one."""
+    if V0_world is not None and "velocity_world" in inspect.signature(tracker.reset).parameters:
+        tracker.reset(C0_world, velocity_world=V0_world)
+    else:
+        tracker.reset(C0_world)
+
+
+def _track(name: str, points_world, C_true_world, B_cam, noise_rad=None,
+           start_velocity: bool = False):
     """Track one layout's runs with method ``name`` (told the bearing noise ``noise_rad``,
-    which only the filter uses, as a user sets it from the detector's pixel noise).
+    which only the filter uses, as a user sets it from the detector's pixel noise). With
+    ``start_velocity`` a tracker whose reset takes a velocity is also given the true one of
+    frame 0 (C[1] - C[0]).
 
     C_true_world (N, F, 3), B_cam (N, F, 3, 3). Returns C_est_world (N, F, 3) and the
     covariances (N, F, 3, 3) with NaN where a frame has none, or None when no frame has one.
@@ -283,14 +296,17 @@ def _track(name: str, points_world, C_true_world, B_cam, noise_rad=None):
     cov = np.full((N, F, 3, 3), np.nan)
     any_cov = False
     trk = make_tracker(name, points_world, bearing_noise_rad=noise_rad)
+    V0 = None
+    if start_velocity and F > 1:
+        V0 = C_true_world[:, 1] - C_true_world[:, 0]
     try:
-        trk.reset(C_true_world[:, 0])
+        _reset(trk, C_true_world[:, 0], V0)
         trackers = None
     except Exception:  # noqa: BLE001 - a tracker without batches: one per run
         trackers = [make_tracker(name, points_world, bearing_noise_rad=noise_rad)
                     for _ in range(N)]
         for n, t in enumerate(trackers):
-            t.reset(C_true_world[n, 0])
+            _reset(t, C_true_world[n, 0], None if V0 is None else V0[n])
     truth = uses_truth(trk)
     for f in range(F):
         if trackers is None:
@@ -312,7 +328,7 @@ def _track(name: str, points_world, C_true_world, B_cam, noise_rad=None):
 
 
 def simulate_motion(motion: str, methods, sigma_rad: float, runs: int, frames: int,
-                    layouts: int, seed: int, progress=None) -> dict:
+                    layouts: int, seed: int, progress=None, start_velocity: bool = False) -> dict:
     """Track ``runs`` runs of one motion at one noise level with every method.
 
     The layouts depend on the seed only (every motion uses the same ones), the paths on (seed,
@@ -337,7 +353,8 @@ def simulate_motion(motion: str, methods, sigma_rad: float, runs: int, frames: i
         B_cam = noisy_bearings(points_world, C_true_world, R_world_cam, sigma_rad,
                                np.random.default_rng([seed, 2, m_idx, g, noise_key]))
         for method in methods:
-            C_est, cov = _track(method, points_world, C_true_world, B_cam, sigma_rad)
+            C_est, cov = _track(method, points_world, C_true_world, B_cam, sigma_rad,
+                                start_velocity)
             per_method[method][0].append(position_errors(C_est, C_true_world, cyl.radius))
             if cov is not None:
                 per_method[method][1].append(mahalanobis_sq(C_est - C_true_world, cov))
@@ -361,7 +378,7 @@ def simulate_motion(motion: str, methods, sigma_rad: float, runs: int, frames: i
 
 def benchmark_rows(methods=DEFAULT_METHODS, motions=MOTIONS, noise_rad=DEFAULT_NOISE_RAD,
                    runs: int = 50, frames: int = 200, layouts: int = 10, seed: int = 0,
-                   progress: bool = False) -> list[dict]:
+                   progress: bool = False, start_velocity: bool = False) -> list[dict]:
     """The table as data: one dict per (noise, motion, method), then per (noise, method) over all
     motions.
 
@@ -387,7 +404,8 @@ def benchmark_rows(methods=DEFAULT_METHODS, motions=MOTIONS, noise_rad=DEFAULT_N
             for motion in motions:
                 if bar is not None:
                     bar.set_postfix_str(f"{motion} sigma={sigma:g}")
-                res = simulate_motion(motion, methods, sigma, runs, frames, layouts, seed, bar)
+                res = simulate_motion(motion, methods, sigma, runs, frames, layouts, seed, bar,
+                                      start_velocity)
                 for method in methods:
                     e, d2 = res[method]
                     row = {"noise_rad": sigma, "motion": motion, "method": method}
@@ -457,6 +475,10 @@ def main(argv=None) -> int:
     parser.add_argument("--noise", nargs="+", type=float, default=list(DEFAULT_NOISE_RAD),
                         help="bearing noise levels, rad per axis (default: 1e-5 5e-5)")
     parser.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
+    parser.add_argument("--start-velocity", action="store_true",
+                        help="also give the trackers that take one (rieck) the true velocity "
+                             "of frame 0 at the reset: separates what a start on the cylinder "
+                             "leaves to chance from what tracking loses")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
     args = parser.parse_args(argv)
     if args.runs < 1 or args.frames < 1 or args.layouts < 1:
@@ -468,9 +490,13 @@ def main(argv=None) -> int:
         parser.error(str(exc))
     t0 = time.perf_counter()
     rows = benchmark_rows(methods, args.motions, args.noise, args.runs, args.frames,
-                          args.layouts, args.seed, progress=not args.no_progress)
+                          args.layouts, args.seed, progress=not args.no_progress,
+                          start_velocity=args.start_velocity)
+    start = ("started at the true position and velocity (trackers that take one)"
+             if args.start_velocity else "started at the true position")
     print(f"{args.runs} runs x {args.frames} frames per motion over "
-          f"{len(_split(args.runs, args.layouts))} layouts, seed {args.seed}; errors in R; "
+          f"{len(_split(args.runs, args.layouts))} layouts, seed {args.seed}, {start}; "
+          f"errors in R; "
           f">0.1R fr = share of frames > 0.1 R off, >0.5R run = share of runs with a frame "
           f"> 0.5 R off (pooled rows: the worst motion's), cov95 = share of frames with "
           f"e^T S^-1 e <= {CHI2_3DOF_95}")

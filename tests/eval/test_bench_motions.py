@@ -244,3 +244,37 @@ def test_tiny_benchmark_rows_and_table():
     text = M.format_table(rows)
     assert text.count("rieck-rules") == 3
     assert "all" in text and "-" in text
+
+
+def test_start_velocity_reaches_only_the_trackers_that_take_one(monkeypatch):
+    import functools
+
+    import eval.methods
+
+    resets = []
+    real = eval.methods.make_tracker
+
+    def make(name, *args, **kwargs):
+        trk = real(name, *args, **kwargs)
+        reset = trk.reset
+
+        @functools.wraps(reset)  # the spy keeps the tracker's own signature
+        def spy(*a, **kw):
+            resets.append((name, sorted(kw)))
+            return reset(*a, **kw)
+
+        trk.reset = spy
+        return trk
+
+    monkeypatch.setattr(eval.methods, "make_tracker", make)
+    points = M.random_layout(np.random.default_rng(0))
+    cyl = M.DangerCylinder(points)
+    C_true = cyl.to_world(np.stack([_path("radial-slow", seed=s, frames=5) for s in (1, 2)]))
+    R = M.look_at(C_true, points.mean(axis=0), cyl.axis_world)
+    B = M.noisy_bearings(points, C_true, R, 1e-5, np.random.default_rng(1))
+    M._track("rieck", points, C_true, B, 1e-5, start_velocity=True)
+    M._track("rieck-rules", points, C_true, B, 1e-5, start_velocity=True)
+    M._track("rieck", points, C_true, B, 1e-5)
+    assert resets[0] == ("rieck", ["velocity_world"])
+    assert all(r == ("rieck-rules", []) for r in resets[1:-1]) and len(resets) > 2
+    assert resets[-1] == ("rieck", [])

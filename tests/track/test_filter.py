@@ -142,6 +142,49 @@ def test_a_camera_crossing_at_constant_speed_leaves_the_cylinder_the_way_it_move
         assert err.max() < 0.05
 
 
+def test_a_start_on_the_cylinder_given_its_velocity_follows_the_side_the_camera_takes():
+    """On the cylinder a frame cannot tell the two sides apart; a start at rest leaves the
+    first frames' side to the frames, a start given its velocity knows it. A camera weaving
+    out of the cylinder or into it (0.05 R, 50 frames a period): over its first half period
+    the velocity halves the worst error (measured: 0.022 R against 0.044 R, mean of 12 runs);
+    a reset that ignored it would give the same errors."""
+    P = points_on_circle(radius=1.0)
+    cyl = DangerCylinder(P)
+    sigma = 2e-5
+    t = np.arange(25)
+    early = {False: [], True: []}
+    for direction in (+1, -1):
+        rho = 1.0 + direction * 0.05 * np.sin(2 * np.pi * t / 50)
+        phi = 1.1 + 0.008 * t
+        C, B0 = _path(cyl, np.stack([rho * np.cos(phi), rho * np.sin(phi), 2.2 + 0 * t], axis=1))
+        for seed in range(6):
+            B = _noisy(np.random.default_rng(seed), B0, sigma)
+            for given in (False, True):
+                trk = _filter(P, sigma)
+                trk.reset(C[0], velocity_world=C[1] - C[0] if given else None)
+                est = np.array([trk.step(b).C_world for b in B])
+                early[given].append(np.linalg.norm(est - C, axis=1).max() / cyl.radius)
+    assert np.mean(early[True]) < 0.7 * np.mean(early[False]), early
+
+
+def test_a_batch_reset_takes_one_velocity_per_track():
+    P = points_on_circle(radius=1.0)
+    cyl = DangerCylinder(P)
+    trk = FilterTracker(P)
+    C = cyl.to_world(np.array([[1.0, 0.0, 2.0], [0.0, 1.0, 2.5]]))
+    V = np.array([[1e-2, 0.0, 0.0], [0.0, 0.0, -2e-2]])
+    trk.reset(C, velocity_world=V)
+    mean = trk._state["mean"][:, 0]
+    np.testing.assert_allclose(cyl.to_world(mean[:, :3]), C, atol=1e-12)
+    np.testing.assert_allclose(cyl.to_world(mean[:, :3] + mean[:, 3:]) - C, V, atol=1e-12)
+    sd = np.sqrt(np.diagonal(trk._state["cov"][:, 0], axis1=-2, axis2=-1))
+    np.testing.assert_allclose(sd[:, 3:], trk.config.start.known_velocity_std)
+    trk.reset(C)
+    sd = np.sqrt(np.diagonal(trk._state["cov"][:, 0], axis1=-2, axis2=-1))
+    np.testing.assert_allclose(sd[:, 3:], trk.config.start.velocity_std)
+    assert np.all(trk._state["mean"][:, 0, 3:] == 0.0)
+
+
 def test_a_profile_with_two_modes_splits_at_the_dip_between_them():
     from track.tracker.update import modes
 
@@ -606,6 +649,13 @@ def test_selection_merges_branches_that_met_prunes_the_unlikely_and_keeps_the_be
      "config must be a FilterConfig, got str"),
     (lambda: FilterTracker(points_on_circle()).reset([0.0, np.nan, 1.0]),
      "C_world contains NaN or infinite values"),
+    (lambda: FilterConfig(start=Start(known_velocity_std=0.0)),
+     "Start.known_velocity_std must be a positive number, got 0.0"),
+    (lambda: FilterTracker(points_on_circle()).reset([0.5, 0.5, 2.0], velocity_world=[0.0, 1.0]),
+     "velocity_world must have the shape of C_world, (3,), got (2,)"),
+    (lambda: FilterTracker(points_on_circle()).reset([0.5, 0.5, 2.0],
+                                                     velocity_world=[0.0, np.inf, 0.0]),
+     "velocity_world contains NaN or infinite values"),
 ])
 def test_bad_configuration_is_a_one_line_error_naming_the_field(make, message):
     with pytest.raises(TrackError) as e:

@@ -132,10 +132,14 @@ class Branches:
 
 @dataclass(frozen=True)
 class Start:
-    """The state a reset gives: position and velocity standard deviations (R, R per frame)."""
+    """The state a reset gives: position and velocity standard deviations (R, R per frame).
+
+    known_velocity_std : the velocity's standard deviation when the reset is given a velocity.
+    """
 
     position_std: float = 0.02
     velocity_std: float = 0.02
+    known_velocity_std: float = 1e-3
 
 
 @dataclass(frozen=True)
@@ -170,6 +174,7 @@ class FilterConfig:
             _check_positive(f"Branches.{name}", getattr(b, name))
         _check_positive("Start.position_std", self.start.position_std)
         _check_positive("Start.velocity_std", self.start.velocity_std)
+        _check_positive("Start.known_velocity_std", self.start.known_velocity_std)
 
 
 class FilterTracker:
@@ -185,7 +190,9 @@ class FilterTracker:
     record : keep every frame's moments for :meth:`smooth` (default: for one track only).
 
     ``reset(C_world)`` with (3,) or (N, 3), then ``step(bearings_cam)`` per frame with (3, 3) or
-    (N, 3, 3). The estimate carries ``covariance`` (world frame) and ``hypotheses``.
+    (N, 3, 3). The estimate carries ``covariance`` (world frame) and ``hypotheses``. A start on
+    the cylinder leaves the side the camera leaves it by to the velocity:
+    ``reset(C_world, velocity_world)`` gives it where it is known.
     """
 
     uses_truth = False
@@ -204,8 +211,13 @@ class FilterTracker:
         self._state = None
 
     # -- set-up --------------------------------------------------------------------------------
-    def reset(self, C_world) -> None:
-        """Start from optical centre(s) C_world, (3,) for one track or (N, 3) for N tracks."""
+    def reset(self, C_world, velocity_world=None) -> None:
+        """Start from optical centre(s) C_world, (3,) for one track or (N, 3) for N tracks.
+
+        velocity_world : optional velocity of the centre(s), world units per frame, the shape of
+            C_world; the start then has :attr:`Start.known_velocity_std` about it instead of
+            :attr:`Start.velocity_std` about zero.
+        """
         C = np.asarray(C_world, dtype=float)
         if C.shape == (3,):
             batch = False
@@ -215,6 +227,13 @@ class FilterTracker:
             raise TrackError(f"C_world must have shape (3,) or (N, 3), got {C.shape}")
         if not np.all(np.isfinite(C)):
             raise TrackError("C_world contains NaN or infinite values")
+        if velocity_world is not None:
+            V = np.asarray(velocity_world, dtype=float)
+            if V.shape != C.shape:
+                raise TrackError(f"velocity_world must have the shape of C_world, {C.shape}, "
+                                 f"got {V.shape}")
+            if not np.all(np.isfinite(V)):
+                raise TrackError("velocity_world contains NaN or infinite values")
         can = self.cylinder.to_canonical(C.reshape(-1, 3))
         if np.any(np.abs(can[:, 2]) < 1e-9):
             raise TrackError("C_world lies in the control points' plane (eta = 0): P3P has no "
@@ -223,8 +242,13 @@ class FilterTracker:
         st = self.config.start
         mean = np.zeros((n, H, 6))
         mean[:, 0, :3] = can
+        v_std = st.velocity_std
+        if velocity_world is not None:
+            v_can = self.cylinder.directions_to_canonical(V.reshape(-1, 3))
+            mean[:, 0, 3:] = v_can / self.cylinder.radius
+            v_std = st.known_velocity_std
         cov = np.zeros((n, H, 6, 6))
-        cov[:, :] = np.diag([st.position_std ** 2] * 3 + [st.velocity_std ** 2] * 3)
+        cov[:, :] = np.diag([st.position_std ** 2] * 3 + [v_std ** 2] * 3)
         logw = np.full((n, H), -np.inf)
         logw[:, 0] = 0.0
         self._state = dict(batch=batch, mean=mean, cov=cov, logw=logw,
