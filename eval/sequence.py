@@ -1,14 +1,23 @@
-"""Reading a dataset folder's ground truth and control points (what ``p3p render`` wrote)."""
+"""Reading a dataset folder's ground truth and control points (what ``p3p render`` wrote).
+
+``frames.jsonl`` is read through :class:`FrameTruth`, ``tags.json`` through :class:`TagsRefs`
+and :class:`ControlTagInput`: the fields eval needs of :mod:`render.schema`'s records (and of
+``detect.synthetic``'s), unknown keys ignored; errors are one line naming file and field.
+"""
 
 from __future__ import annotations
 
 import json
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Annotated, Literal
 
 import numpy as np
+from pydantic import BaseModel, ConfigDict, Field
 
-from detect.frame import frame_index
+from render.schema import read_record
+from scenes import fields
+from scenes.fields import check_type, integer
 
 from .errors import EvalError
 
@@ -76,46 +85,83 @@ def read_json(path: Path, what: str):
         raise EvalError(f"{path} is not readable JSON ({exc}); expected {what}") from None
 
 
-def numbers(value, shape: tuple, field: str) -> np.ndarray:
-    """``value`` as a finite float array of ``shape``; ValueError naming ``field`` otherwise."""
-    try:
-        a = np.array(value, dtype=float)
-    except (TypeError, ValueError, OverflowError):
-        a = None
-    if a is None or a.shape != shape or not np.all(np.isfinite(a)):
-        want = " x ".join(map(str, shape)) or "one"
-        raise ValueError(f"{field} must be {want} finite number(s), got {value!r:.80}")
-    return a
+# -- what eval reads of frames.jsonl and tags.json (render.schema's records, or
+# detect.synthetic's, which leave out segment, trajectory_frame, cylinder, ...) ----------------
+class _Input(BaseModel):
+    model_config = ConfigDict(extra="ignore")
+
+
+FrameIndex = integer(check_type("a frame index is a whole number from 0 to 2^63 - 1",
+                                lambda v: not isinstance(v, int) or 0 <= v < 2 ** 63,
+                                "impossible"), ge=0, lt=2 ** 63)
+Corners = Annotated[list[list[float]], check_type(
+    "a 4 x 2 list of finite numbers", lambda v: isinstance(v, list) and len(v) == 4
+    and all(map(fields.numbers(2), v)))]
+CornersWorld = Annotated[list[list[float]], check_type(
+    "a 4 x 3 list of finite numbers", lambda v: isinstance(v, list) and len(v) == 4
+    and all(map(fields.numbers(3), v)))]
+
+
+class TagProjectionInput(_Input):
+    """A tag's exact projection in a frame, pixels (OpenCV's convention)."""
+
+    center_px: fields.Vec2 = Field(description="[u, v], pixels")
+    corners_px: Corners = Field(description="4 x [u, v], pixels, in tags.json's corner order")
+    visible: fields.Bool = Field(description="true or false")
+
+
+class FrameTruth(_Input):
+    """What eval reads of a line of ``frames.jsonl``: index, time, pose, cylinder distance,
+    image and tag projections."""
+
+    index: FrameIndex = Field(description="the frame's index, an integer")
+    timestamp: fields.Num = Field(description="seconds")
+    C_world: fields.Vec3 = Field(description="[x, y, z], the camera centre, world units")
+    R_world_cam: fields.Mat3 = Field(description="3 x 3 rotation, camera to world")
+    cylinder_distance: fields.Num = Field(description="signed distance to the danger "
+                                          "cylinder, world units")
+    image: fields.Str = Field(description="the image's path relative to the dataset folder")
+    tags: dict[str, TagProjectionInput] = Field(description="by tag id: center_px, "
+                                                "corners_px, visible")
+
+
+class TagRef(_Input):
+    """A tag of ``tags.json`` as eval first reads it: an object, maybe a control point."""
+
+    control_point: Annotated[Literal[1, 2, 3], check_type(
+        "use 1, 2 or 3", lambda v: v in (1, 2, 3) and not isinstance(v, bool),
+        "impossible")] | None = None
+
+
+class TagsRefs(_Input):
+    tags: Annotated[list[TagRef], Field(min_length=1), check_type(
+        "a list of one or more tags", lambda v: isinstance(v, list) and v != [], "must")]
+
+
+class ControlTagInput(_Input):
+    """What eval reads of a control tag of ``tags.json``; world units."""
+
+    id: fields.Int = Field(description="the tag's id, an integer")
+    size: fields.Positive = Field(description="edge of the black square, world units")
+    control_point: Literal[1, 2, 3]
+    center_world: fields.Vec3 = Field(description="[x, y, z], the tag's centre")
+    corners_world: CornersWorld = Field(description="4 x [x, y, z], in tags.json's "
+                                        "corner order")
+
+
+FRAME_HINT = "expected the record p3p render writes (rerun it)"
+TAGS_FORMAT = ('{"tags": [{"id", "family", "size", "control_point", "center_world", '
+               '"corners_world"}, ...]}')
+TAGS_HINT = f"expected {TAGS_FORMAT}"
 
 
 def check_frame_record(rec, path: Path, n: int) -> dict:
-    """One line of ``frames.jsonl``, checked: index (int), timestamp, C_world (3),
-    R_world_cam (3 x 3) and cylinder_distance finite, image a string, tags an object of
-    {"center_px" (2), "corners_px" (4 x 2), "visible"}. :class:`EvalError` names the line and
-    field."""
+    """One line of ``frames.jsonl`` checked as :class:`FrameTruth` (unknown keys kept, not
+    checked); :class:`EvalError` in one line naming the file, line and field."""
     try:
-        if not isinstance(rec.get("index"), int) or isinstance(rec["index"], bool):
-            raise ValueError(f"index must be an integer, got {rec.get('index')!r:.40}")
-        frame_index(rec["index"])   # and one that fits the frame arrays
-        numbers(rec.get("timestamp"), (), "timestamp")
-        numbers(rec.get("C_world"), (3,), "C_world")
-        numbers(rec.get("R_world_cam"), (3, 3), "R_world_cam")
-        numbers(rec.get("cylinder_distance"), (), "cylinder_distance")
-        if not isinstance(rec.get("image"), str):
-            raise ValueError(f"image must be a path (string), got {rec.get('image')!r:.40}")
-        tags = rec.get("tags")
-        if not isinstance(tags, dict):
-            raise ValueError(f"tags must be an object {{id: {{...}}}}, got {tags!r:.40}")
-        for tid, t in tags.items():
-            if not isinstance(t, dict):
-                raise ValueError(f"tags[{tid}] must be an object, got {t!r:.40}")
-            numbers(t.get("center_px"), (2,), f"tags[{tid}].center_px")
-            numbers(t.get("corners_px"), (4, 2), f"tags[{tid}].corners_px")
-            if not isinstance(t.get("visible"), bool):
-                raise ValueError(f"tags[{tid}].visible must be true or false")
+        read_record(FrameTruth, rec)
     except ValueError as exc:
-        raise EvalError(f"{path} line {n}: {exc}; expected the record p3p render writes "
-                        "(rerun it)") from None
+        raise EvalError(f"{path} line {n}: {exc}; {FRAME_HINT}") from None
     return rec
 
 
@@ -140,41 +186,41 @@ def read_groundtruth(dataset_dir) -> GroundTruth:
 
 
 def read_tag_records(dataset_dir) -> list[dict]:
-    """The ``tags`` list of ``tags.json``, each an object with an integer id."""
+    """The ``tags`` list of ``tags.json`` (:class:`TagsRefs`: objects, control points 1, 2, 3
+    or none)."""
     path = _need(Path(dataset_dir) / "tags.json", "the tags and their world positions")
-    obj = read_json(path, '{"tags": [{"id", "family", "size", "control_point", '
-                          '"center_world", "corners_world"}, ...]}')
-    tags = obj.get("tags") if isinstance(obj, dict) else None
-    if not isinstance(tags, list) or not all(isinstance(t, dict) for t in tags) or not tags:
-        raise EvalError(f'{path}: expected {{"tags": [{{"id", "family", "size", '
-                        '"control_point", "center_world", "corners_world"}, ...]}')
-    return tags
+    obj = read_json(path, TAGS_FORMAT)
+    try:
+        read_record(TagsRefs, obj)
+    except ValueError as exc:
+        raise EvalError(f"{path}: {exc}; {TAGS_HINT}") from None
+    return obj["tags"]
 
 
 def read_control_tags(dataset_dir) -> ControlTags:
+    """P1, P2, P3: the tags whose control_point is 1, 2, 3 (once each), read as
+    :class:`ControlTagInput`."""
     path = Path(dataset_dir) / "tags.json"
     tags = read_tag_records(dataset_dir)
-    try:
-        by_cp = {}
-        for t in tags:
-            cp = t.get("control_point")
-            if cp is None:
-                continue
-            if cp not in (1, 2, 3) or isinstance(cp, bool) or cp in by_cp:
-                raise ValueError(f"control_point {cp!r:.20} is not 1, 2 or 3 once each")
-            by_cp[cp] = t
-        ordered = [by_cp[1], by_cp[2], by_cp[3]]
-        for t in ordered:
-            if not isinstance(t.get("id"), int) or isinstance(t["id"], bool):
-                raise ValueError(f"id {t.get('id')!r:.20} is not an integer")
-        return ControlTags(
-            ids=tuple(int(t["id"]) for t in ordered),
-            sizes=tuple(float(numbers(t.get("size"), (), "size")) for t in ordered),
-            points_world=np.array([numbers(t.get("center_world"), (3,), "center_world")
-                                   for t in ordered]),
-            corners_world=np.array([numbers(t.get("corners_world"), (4, 3), "corners_world")
-                                    for t in ordered]),
-        )
-    except (KeyError, ValueError, TypeError) as exc:
-        raise EvalError(f"{path} does not name control points 1, 2 and 3 with their ids, sizes, "
-                        f"centres and corners ({exc})") from None
+    where = {}
+    for k, t in enumerate(tags):
+        cp = t.get("control_point")
+        if cp in where:
+            raise EvalError(f"{path}: tags[{k}].control_point: = {cp} is given to "
+                            f"tags[{where[cp]}] too; each of 1, 2, 3 names one tag")
+        if cp is not None:
+            where[cp] = k
+    missing = [cp for cp in (1, 2, 3) if cp not in where]
+    if missing:
+        raise EvalError(f"{path}: no tag has control_point {' or '.join(map(str, missing))}; "
+                        f"P3P needs control points 1, 2 and 3; {TAGS_HINT}")
+    ordered = []
+    for cp in (1, 2, 3):
+        try:
+            ordered.append(read_record(ControlTagInput, tags[where[cp]]))
+        except ValueError as exc:
+            raise EvalError(f"{path}: tags[{where[cp]}].{exc}; {TAGS_HINT}") from None
+    return ControlTags(
+        ids=tuple(t.id for t in ordered), sizes=tuple(t.size for t in ordered),
+        points_world=np.array([t.center_world for t in ordered], float),
+        corners_world=np.array([t.corners_world for t in ordered], float))

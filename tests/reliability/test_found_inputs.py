@@ -63,23 +63,27 @@ CASES = {
         DetectError, r"tags.json: tags\[0\].id: = None is not an integer"),
     "a tag size that is a list": ("tags.json", lambda b: json.dumps(
         {"tags": [dict(t, size=[1]) for t in json.loads(b)["tags"]]}).encode(),
-        _read_control_tags, EvalError, "size must be one finite number"),
+        _read_control_tags, EvalError,
+        r"tags.json: tags\[0\].size: = \[1\] is not a finite number"),
     "tags that are null": ("tags.json", lambda b: b'{"tags": [null, null, null]}',
-                           _read_control_tags, EvalError, r'expected \{"tags"'),
+                           _read_control_tags, EvalError,
+                           r"tags.json: tags\[0\]: must be a table, got NoneType; "
+                           r'expected \{"tags"'),
     "a frame without C_world": ("frames.jsonl", lambda b: _lines(b, lambda r: r.pop("C_world")),
-                                _eval_dataset, EvalError, "line 1: C_world must be 3 finite"),
+                                _eval_dataset, EvalError,
+                                r"line 1: C_world: is missing: \[x, y, z\], the camera centre"),
     "a detection whose index does not fit 64 bits": ("detections.jsonl", lambda b: _lines(
         b, lambda r: r.update(index=1e300)), _read_detections, DetectError,
         r"line 1 is not a detections record: index: = 1e\+300 is not an integer"),
     "a frame whose index does not fit 64 bits": ("frames.jsonl", lambda b: _lines(
         b, lambda r: r.update(index=10 ** 30)), _eval_dataset, EvalError,
-        "line 1: a frame index must be a whole number from 0 to 2"),
+        r"line 1: index: = 10+ is impossible: a frame index is a whole number from 0 to 2\^63"),
     "a frame whose index is infinite": ("frames.jsonl", lambda b: _lines(
         b, lambda r: r.update(index=float("inf"))), _read_dataset, DetectError,
         "line 1: index: = inf is not an integer"),
     "a frame whose tag has ragged corners": ("frames.jsonl", lambda b: _lines(
         b, lambda r: r["tags"]["0"].update(corners_px=[[1, 2], [3]])), _eval_dataset, EvalError,
-        r"tags\[0\].corners_px must be 4 x 2"),
+        r"line 1: tags.0.corners_px: = \[\[1, 2\], \[3\]\] is not a 4 x 2 list of finite numbers"),
     "a detection record whose tags are null": ("detections.jsonl", lambda b: _lines(
         b, lambda r: r.update(tags=None)), _read_detections, DetectError,
         "line 1 is not a detections record: tags: must be a table, got NoneType"),
