@@ -18,14 +18,7 @@ import numpy as np
 from .bearings import control_point_bearings, cosines_from_bearings
 from .camera import Camera
 from .detection import TagDetection
-
-
-def frame_index(value) -> int:
-    """A frame index read from a file: a whole number in [0, 2^63), else ValueError."""
-    index = int(value)
-    if index != value or not 0 <= index < 2 ** 63:
-        raise ValueError(f"a frame index must be a whole number from 0 to 2^63 - 1, got {value!r}")
-    return index
+from .schema import DetectionsLine, read_record
 
 
 @dataclass(eq=False)
@@ -79,14 +72,23 @@ class FrameDetections:
     @classmethod
     def from_json(cls, obj: dict, *, family: str = "tag36h11",
                   control_ids: Sequence[int] | None = None) -> "FrameDetections":
-        tags = {int(k): TagDetection.from_json(int(k), family, v) for k, v in obj["tags"].items()}
-        return cls(index=frame_index(obj["index"]), image=str(obj["image"]), tags=tags,
-                   missing_ids=list(obj.get("missing_ids", [])),
-                   unexpected_ids=list(obj.get("unexpected_ids", [])),
-                   duplicate_ids=list(obj.get("duplicate_ids", [])),
-                   usable=bool(obj["usable"]),
+        """A line of ``detections.jsonl`` read through :class:`detect.schema.DetectionsLine`
+        (its defaults for the id lists); ValueError in one line naming the field otherwise."""
+        line = read_record(DetectionsLine, obj)
+        tags = {}
+        for k, t in line.tags.items():
+            try:
+                tag_id = int(k)
+            except ValueError:
+                raise ValueError(f"tags: key {k!r:.40} is not a tag id (an integer)") from None
+            tags[tag_id] = TagDetection(tag_id, family, np.asarray(t.center_px, float),
+                                        np.asarray(t.corners_px, float), t.decision_margin,
+                                        t.hamming)
+        return cls(index=line.index, image=line.image, tags=tags, missing_ids=line.missing_ids,
+                   unexpected_ids=line.unexpected_ids, duplicate_ids=line.duplicate_ids,
+                   usable=line.usable,
                    control_ids=tuple(control_ids) if control_ids is not None else None,
-                   reason=None if obj.get("reason") is None else str(obj["reason"]))
+                   reason=line.reason)
 
     def bearings_cam(self, camera: Camera) -> np.ndarray | None:
         """(3, 3) unit bearings of P1, P2, P3 (rows), or None when the frame is not usable."""

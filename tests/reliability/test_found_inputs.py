@@ -89,7 +89,8 @@ CASES = {
         "line 1 is not a detections record: tags: must be a table, got NoneType"),
     "a detection with an infinite hamming": ("detections.jsonl", lambda b: _lines(
         b, lambda r: r["tags"]["0"].update(hamming=float("inf"))), _eval_dataset, EvalError,
-        "line 1 is not a detections record: OverflowError"),
+        "line 1 is not a detections record: ValueError: tags.0.hamming: = inf is not valid: "
+        "Input should be a finite number"),
     "an estimate without state": ("estimates/rieck.jsonl", lambda b: _lines(
         b, lambda r: r.pop("state")), _evaluate, EvalError, "line 1: state must be a string"),
     "an estimate with a 2 x 3 covariance": ("estimates/rieck.jsonl", lambda b: _lines(
