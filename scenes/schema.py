@@ -30,13 +30,16 @@ class CircleLayout(Table):
     """Three points on a circle: P_j at polar angle phi_j of the layout frame."""
 
     kind: Literal["circle"] = "circle"
-    radius_m: Positive = 1.0
-    center_m: Vec3 = [0.0, 0.0, 0.0]
+    radius_m: Positive = Field(1.0, description="the circle's radius")
+    center_m: Vec3 = Field([0.0, 0.0, 0.0], description="the circle's centre, world")
     tilt_deg: number(check_bound("the tilt is in (-90, 90) degrees", lambda v: abs(v) < 90),
-                     gt=-90, lt=90) = 0.0
-    yaw_deg: Num = 0.0
-    t: Vec3 | None = Field(None, description="t_j = tan(phi_j / 2) (Rieck section 5.3)")
-    angles_deg: Vec3 | None = Field(None, description="the points' polar angles phi_j")
+                     gt=-90, lt=90) = Field(0.0, description="the circle's plane tilted "
+                                            "about world x")
+    yaw_deg: Num = Field(0.0, description="rotation about the plane's normal")
+    t: Vec3 | None = Field(None, description="t_j = tan(phi_j / 2) (Rieck section 5.3: "
+                           "[4.3, -4.0, -0.3]); give t or angles_deg")
+    angles_deg: Vec3 | None = Field(None, description="the points' polar angles phi_j; give "
+                                    "t or angles_deg")
 
     @model_validator(mode="after")
     def _one_of(self):
@@ -50,8 +53,8 @@ class PointsLayout(Table):
     """Three world points; the face normal is (P2 - P1) x (P3 - P1), or its opposite."""
 
     kind: Literal["points"]
-    points_m: Mat3
-    flip_normal: Bool = False
+    points_m: Mat3 = Field(description="P1, P2, P3: three world points")
+    flip_normal: Bool = Field(False, description="face normal -(P2 - P1) x (P3 - P1)")
 
 
 def _layout_kind(v):
@@ -64,11 +67,14 @@ Layout = Annotated[Union[Annotated[CircleLayout, Tag("circle")],
 
 # -- [tags], [camera], [background], [sensor], [look] ----------------------------------------
 class Tags(Table):
+    """The three AprilTags, one centred on each control point."""
+
     family: Literal[tuple(TAG_FAMILIES)] = "tag36h11"
     ids: Ints3 = Field([0, 1, 2], description="one per control point P1, P2, P3")
     size_m: NumOr3 = Field(0.2, description="edge of the black square, metres; one or one "
                            "per tag")
-    rotation_deg: NumOr3 = 0.0
+    rotation_deg: NumOr3 = Field(0.0, description="each tag's rotation about its normal; "
+                                 "one or one per tag")
 
     @model_validator(mode="after")
     def _ids(self):
@@ -94,8 +100,10 @@ class Distortion(Table):
 
 
 class CameraTable(Table):
-    width: integer(gt=0) = 640
-    height: integer(gt=0) = 480
+    """A pinhole camera with square pixels, OpenCV's pixel convention."""
+
+    width: integer(gt=0) = Field(640, description="pixels")
+    height: integer(gt=0) = Field(480, description="pixels")
     K: Mat3 | None = Field(None, description="[[fx, 0, cx], [0, fy, cy], [0, 0, 1]], fx = fy; "
                            "instead of fov_x_deg")
     fov_x_deg: number(check_bound("a horizontal field of view in (0.5, 170) deg",
@@ -130,26 +138,28 @@ class CameraTable(Table):
 class BackgroundTable(Table):
     """Ground texture, props and (quality ``shaded``) the lighting; lengths in units of R."""
 
-    ground: Literal["checker", "noise", "plain"] = "checker"
-    ground_size_R: Positive = 16.0
+    ground: Literal["checker", "noise", "plain"] = Field("checker", description="texture")
+    ground_size_R: Positive = Field(16.0, description="side of the square ground")
     ground_albedo: Annotated[Vec2, check_type(
         "albedos lie in [0, 1]", lambda v: not numbers(2)(v) or all(0 <= x <= 1 for x in v),
-        "impossible")] = [0.25, 0.55]
-    checker_size_R: Positive = 0.25
-    light_height_R: Positive = 6.0
-    light_size_R: Positive = 8.0
-    light_power: NonNeg = Field(0.8, description="irradiance on the tags' plane, relative")
-    ambient: NonNeg = Field(0.0, description="constant environment radiance")
+        "impossible")] = Field([0.25, 0.55], description="darkest and lightest albedo")
+    checker_size_R: Positive = Field(0.25, description="side of a checker square (and the "
+                                     "noise's blotch scale)")
+    light_height_R: Positive = Field(6.0, description="shaded: the square area light's height")
+    light_size_R: Positive = Field(8.0, description="shaded: the area light's side")
+    light_power: NonNeg = Field(0.8, description="shaded: white at the layout's centre "
+                                "comes out at light_power")
+    ambient: NonNeg = Field(0.0, description="shaded: constant environment radiance")
     props: integer(check_bound(f"give 0 to {MAX_PROPS} boxes on the ground",
                                lambda v: 0 <= v <= MAX_PROPS), ge=0, le=MAX_PROPS) = Field(
-        6, description="boxes on the ground 1.8 R to 3.5 R from the axis")
+        6, description="boxes on the ground 1.8 R to 3.5 R from the axis (shadows in shaded)")
 
 
 class SensorTable(Table):
     """Effects applied after rendering: Gaussian noise, motion blur by sub-frame averaging."""
 
     noise_sigma: NonNeg = Field(0.0, description="standard deviation, fraction of full scale")
-    blur_subframes: integer(ge=1) = 1
+    blur_subframes: integer(ge=1) = Field(1, description="motion blur: sub-frames averaged")
     shutter: number(check_bound("a fraction of the frame interval in (0, 1]",
                                 lambda v: 0 < v <= 1), gt=0, le=1) = Field(
         0.5, description="exposure, fraction of the frame interval centred on the frame time")
@@ -165,6 +175,8 @@ def _target(v):
 
 
 class LookTable(Table):
+    """Where the camera looks, and the checks every frame must pass."""
+
     target: Annotated[Union[Literal["tags"], list[float]], BeforeValidator(_target)] = Field(
         "tags", description='"tags" (their centroid) or a world point [x, y, z]')
     up: Annotated[Vec3, check_type("a non-zero vector", lambda v: not numbers(3)(v) or any(v),
@@ -191,6 +203,8 @@ class _Segment(Table):
 
 
 class Radial(_Segment):
+    """Along the ray at theta_deg, from rho_from_R to rho_to_R from the axis (and back)."""
+
     kind: Literal["radial"]
     name: Str | None = Field(None, description="label written to frames.jsonl; default the kind")
     theta_deg: Num = 0.0
@@ -208,6 +222,8 @@ class Radial(_Segment):
 
 
 class Graze(_Segment):
+    """A tangent pass at theta_deg; the closest approach is 1 + offset_R from the axis."""
+
     kind: Literal["graze"]
     name: Str | None = Field(None, description="label written to frames.jsonl; default the kind")
     theta_deg: Num = 0.0
@@ -218,6 +234,8 @@ class Graze(_Segment):
 
 
 class Orbit(_Segment):
+    """An arc at rho_R from the axis, from theta_from_deg to theta_to_deg."""
+
     kind: Literal["orbit"]
     name: Str | None = Field(None, description="label written to frames.jsonl; default the kind")
     rho_R: Positive = 1.0
@@ -228,6 +246,8 @@ class Orbit(_Segment):
 
 
 class Helix(_Segment):
+    """An orbit rising from height_from_R to height_to_R."""
+
     kind: Literal["helix"]
     name: Str | None = Field(None, description="label written to frames.jsonl; default the kind")
     rho_R: Positive = 1.0
@@ -239,7 +259,7 @@ class Helix(_Segment):
 
 
 class Random(_Segment):
-    """Rieck's section 5.3 moves as a walk near the cylinder."""
+    """Rieck's section 5.3 near-cylinder moves as a walk of ``frames`` frames."""
 
     kind: Literal["random"]
     name: Str | None = Field(None, description="label written to frames.jsonl; default the kind")
@@ -258,6 +278,8 @@ class Random(_Segment):
 
 
 class Line(_Segment):
+    """A straight line in the layout's Cartesian (x, y, h)."""
+
     kind: Literal["line"]
     name: Str | None = Field(None, description="label written to frames.jsonl; default the kind")
     from_R: Vec3 = Field(description="layout Cartesian (x, y, h), units of R")
@@ -281,7 +303,8 @@ class SceneFile(Table):
 
     name: Str | None = Field(None, description="default: the file's name")
     description: Str = ""
-    seed: integer(ge=0) = Field(0, description="seeds every random choice")
+    seed: integer(ge=0) = Field(0, description="seeds random trajectories, look-at jitter, "
+                                "ground texture, props, Monte Carlo and sensor noise")
     fps: Positive = Field(30.0, description="frame rate: timestamps = frame / fps")
     layout: Layout = Field(description="a table: the control points P1, P2, P3 (tag centres)")
     tags: Tags = Field(default_factory=Tags)
@@ -290,7 +313,8 @@ class SceneFile(Table):
     sensor: SensorTable = Field(default_factory=SensorTable)
     look: LookTable = Field(default_factory=LookTable)
     trajectory: Annotated[list[Segment], BeforeValidator(_segments)] = Field(
-        description="give one or more [[trajectory]] tables")
+        description="give one or more [[trajectory]] tables: segments, joined by straight "
+        "transits where they do not meet")
 
 
 def json_schemas() -> dict[str, dict]:
