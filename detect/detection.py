@@ -70,18 +70,6 @@ class TagDetection:
             "hamming": int(self.hamming),
         }
 
-    @classmethod
-    def from_json(cls, tag_id: int, family: str, obj: dict) -> "TagDetection":
-        """The per-tag object of ``detections.jsonl``; ValueError or TypeError when a field
-        is missing its shape (its numbers may be non-finite: a frame's status says so)."""
-        center = np.asarray(obj["center_px"], float)
-        corners = np.asarray(obj["corners_px"], float)
-        if center.shape != (2,) or corners.shape != (4, 2):
-            raise ValueError(f"tag {tag_id}: center_px must be [u, v] and corners_px 4 x [u, v], "
-                             f"got shapes {center.shape} and {corners.shape}")
-        return cls(int(tag_id), family, center, corners, float(obj["decision_margin"]),
-                   int(obj["hamming"]))
-
 
 def homography_center(corners_px) -> np.ndarray:
     """(4, 2) quad corners in cyclic order -> (2,) intersection of its diagonals.

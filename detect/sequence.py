@@ -314,7 +314,6 @@ def read_detections(dataset_dir, path=None) -> list[FrameDetections]:
             continue
         try:
             obj = json.loads(line)
-            read_record(DetectionsLine, obj)
             frame = FrameDetections.from_json(obj, family=family, control_ids=control)
         except json.JSONDecodeError as exc:
             raise DetectError(f"{path} line {n} is not a detections record: not JSON "
