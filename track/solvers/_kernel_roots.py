@@ -1,8 +1,10 @@
-"""The compiled kernel's scalar helpers and quartic roots (:mod:`track.solvers.gao_chen_kernel`).
+"""The compiled kernels' scalar helpers and quartic roots (:mod:`track.solvers.gao_chen_kernel`,
+:mod:`track.solvers.grunert`).
 
-One quartic k0 w^4 + ... + k4 at a time: Ferrari's method (:func:`_ferrari`), with the companion
-matrix's eigenvalues (EISPACK's balancing and double-shift QR) where Ferrari's residual check
-fails (:func:`_roots`); ``tol`` is :data:`track.solvers.tolerances.TOLERANCES`.
+One quartic k0 w^4 + ... + k4 at a time (TS1's f1 in w = x^2, Grunert's in v = s3 / s1):
+Ferrari's method (:func:`_ferrari`), with the companion matrix's eigenvalues (EISPACK's balancing
+and double-shift QR) where Ferrari's residual check fails (:func:`_roots`); ``tol`` is
+:data:`track.solvers.tolerances.TOLERANCES`.
 """
 
 from __future__ import annotations
@@ -52,18 +54,20 @@ def _finite3(x, y, z):
 # ---------------------------------------------------------------------------------------------
 @numba.njit(**_OPTS)
 def _cubic_largest_real_root(a, b, c):
-    """:func:`track.solvers.roots._cubic_largest_real_root` (only the branch it keeps is
-    evaluated)."""
+    """Largest real root of s^3 + a s^2 + b s + c: Cardano with the non-cancelling cube root
+    where there is one real root, else the trigonometric form; polished by Newton steps."""
     p = b - a * a / 3.0
-    q = 2.0 * a ** 3 / 27.0 - a * b / 3.0 + c
-    D = (q / 2.0) ** 2 + (p / 3.0) ** 3
+    # cubes by pow (x ** 3 compiles to two products, a rounding apart: near a double root the
+    # largest root moves by the square root of that)
+    q = 2.0 * math.pow(a, 3.0) / 27.0 - a * b / 3.0 + c
+    D = (q / 2.0) ** 2 + math.pow(p / 3.0, 3.0)
     if D > 0:
         sq = math.sqrt(_nanmax(D, 0.0))
         u = np.cbrt(-q / 2.0 - (sq if q >= 0 else -sq))
         s = u - p / (3.0 * u) if u != 0.0 else 0.0
     else:
         rad = math.sqrt(-_nanmin(p, 0.0) / 3.0)
-        arg = -q / (2.0 * rad ** 3) if rad > 0 else 0.0
+        arg = -q / (2.0 * math.pow(rad, 3.0)) if rad > 0 else 0.0
         arg = _nanmin(_nanmax(arg, -1.0), 1.0)
         s = 2.0 * rad * math.cos(math.acos(arg) / 3.0)
     s = s - a / 3.0
@@ -79,7 +83,9 @@ def _cubic_largest_real_root(a, b, c):
 
 @numba.njit(**_OPTS)
 def _quadratic_roots(beta, gamma, quad_tol):
-    """:func:`track.solvers.roots._quadratic_roots`: (t1, t2, real, imag)."""
+    """Roots of t^2 + beta t + gamma: (t1, t2, real, imag), near-zero negative discriminants
+    clamped (a double root is real); a complex pair gives its real part twice and ``imag`` its
+    imaginary part."""
     disc = beta * beta - 4.0 * gamma
     scale = beta * beta + 4.0 * abs(gamma)
     real = disc >= -quad_tol * scale
@@ -98,9 +104,10 @@ def _poly(k0, k1, k2, k3, k4, w):
 
 @numba.njit(**_OPTS)
 def _ferrari(k0, k1, k2, k3, k4, tol, w, real, imag):
-    """Ferrari's roots of k0 w^4 + ... + k4 into w, real, imag (4,) as
-    :func:`track.solvers.roots.real_quartic_roots` finds them; True where its residual check sends
-    the polynomial to the companion matrix."""
+    """Ferrari's roots of k0 w^4 + ... + k4 into w (real parts), real, imag (|imaginary parts|)
+    (4,), solved in 1 / w where |k0| < |k4| and real ones polished by Newton steps; True where
+    the residual check sends the polynomial to the companion matrix (Ferrari's depressing shift
+    cancels the small roots when the roots spread over many orders of magnitude)."""
     if abs(k0) < abs(k4):  # solve in u = 1 / w
         c0, c1, c2, c3, c4 = k4, k3, k2, k1, k0
         rev = True
@@ -333,9 +340,9 @@ def _hessenberg_eigenvalues(H, wr, wi):
 
 @numba.njit(**_OPTS)
 def _companion(k0, k1, k2, k3, k4, tol, H, ev, w, real, imag):
-    """:func:`track.solvers.roots._companion_roots` for one quartic (the eigenvalues by
-    :func:`_hessenberg_eigenvalues` instead of LAPACK's; H (4, 4) and ev (2, 4) are scratch);
-    False where they fail."""
+    """The roots of one quartic as :func:`_ferrari` returns them, by the eigenvalues of its
+    balanced companion matrix (:func:`_hessenberg_eigenvalues`; H (4, 4) and ev (2, 4) are
+    scratch), ordered by |imaginary part|; False where they fail."""
     lead = k0 if k0 != 0 else tol.tiny
     H[:, :] = 0.0
     H[0, 0], H[0, 1], H[0, 2], H[0, 3] = -k1 / lead, -k2 / lead, -k3 / lead, -k4 / lead
@@ -373,9 +380,8 @@ def _companion(k0, k1, k2, k3, k4, tol, H, ev, w, real, imag):
 
 @numba.njit(**_OPTS)
 def _roots(k0, k1, k2, k3, k4, tol, H, ev, w, real, imag):
-    """:func:`track.solvers.roots.real_quartic_roots` for one quartic: Ferrari, or the companion
-    matrix where Ferrari's residual check fails. False where the latter fails too (the row then
-    is flagged for another solver)."""
+    """Real roots of one quartic into w, real, imag (4,): Ferrari, or the companion matrix where
+    Ferrari's residual check fails. False where the latter fails too."""
     if _ferrari(k0, k1, k2, k3, k4, tol, w, real, imag):
         return _companion(k0, k1, k2, k3, k4, tol, H, ev, w, real, imag)
     return True
