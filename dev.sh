@@ -82,7 +82,7 @@ ensure_venv() {
     say "installing the project and its dependencies into $VENV"
     "$VENV/bin/python" -m pip install -q --upgrade pip >/dev/null
     "$VENV/bin/python" -m pip install -q -e '.[dev]'
-    say "compiling the Gao & Chen and filter kernels (numba caches them in track/*/__pycache__)"
+    say "compiling the Gao & Chen, Grunert and filter kernels (numba caches them in track/*/__pycache__)"
     "$VENV/bin/python" -c 'from track.solvers.front import warm_up; warm_up()'
     "$VENV/bin/python" -c 'from track.tracker.filter import warm_up; warm_up()'
     echo "$want" >"$stamp"

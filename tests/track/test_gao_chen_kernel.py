@@ -172,7 +172,7 @@ def test_importing_track_loads_no_compiled_solver():
     # solve, not on import
     mods = ("track.solvers.gao_chen_kernel", "track.solvers.gao_chen",
             "track.solvers._kernel_roots", "track.solvers._kernel_finish",
-            "track.solvers._kernel_checks")
+            "track.solvers._kernel_checks", "track.solvers.grunert")
     code = f"import sys, track; print(sorted(set({mods!r}) & set(sys.modules)))"
     out = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True,
                          text=True, check=True, timeout=60)
@@ -278,4 +278,4 @@ def test_the_disk_cache_is_dropped_when_a_compiled_source_changes(tmp_path):
         (cache / "gao_chen_kernel._kernel-1.py311.nbi").write_text("rebuilt")
         assert not drop_stale_cache(src, cache)
     assert {"gao_chen.py", "_kernel_roots.py", "_kernel_finish.py", "precise.py",
-            "_gao_chen_generated.py", "grunert.py"} <= set(COMPILED_SOURCES)
+            "_gao_chen_generated.py", "grunert.py", "problem.py"} <= set(COMPILED_SOURCES)

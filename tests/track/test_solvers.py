@@ -4,7 +4,6 @@ path against the scalar path, repeated roots on the danger cylinder, and bad inp
 import numpy as np
 import pytest
 
-import track.solvers.finish as fin
 import track.solvers.solutions as sol
 from track import Pose, TrackError, solve_p3p
 from track.conventions import cosines_from_bearings
@@ -12,7 +11,7 @@ from track.solvers.checks import check_problem
 from track.solvers.front import _solve
 from track.solvers.grunert import grunert_quartic
 from track.solvers.problem import Problem, sides_of
-from track.solvers.roots import real_quartic_roots
+from track.solvers._kernel_roots import _roots
 from track.solvers.tolerances import TOLERANCES
 from track.testing import danger_cylinder_problems, ground_truth_found, poselib_problems
 
@@ -122,12 +121,12 @@ def _crowded(prob, slots=8):
     B, P, _ = check_problem(prob.bearings, prob.points_world)
     with np.errstate(all="ignore"):
         four = _solve("gao-chen", B, P, True)
-        # the kernel's outputs (solutions) and Grunert's back end (finish) read the slot count
-        fin.MAX_SOLUTIONS = sol.MAX_SOLUTIONS = slots
+        # the kernels' outputs read the slot count
+        sol.MAX_SOLUTIONS = slots
         try:
             more = _solve("gao-chen", B, P, True)
         finally:
-            fin.MAX_SOLUTIONS = sol.MAX_SOLUTIONS = 4
+            sol.MAX_SOLUTIONS = 4
     return four, more
 
 
@@ -182,6 +181,17 @@ def test_scalar_call_flags_double_roots():
     flags = [p.flags for i in range(20) for p in solve_p3p(prob.bearings[i],
                                                            prob.points_world[i])]
     assert any("double_root" in f for f in flags)
+
+
+def real_quartic_roots(coeffs):
+    """The kernels' roots (track.solvers._kernel_roots._roots) of quartics (M, 5): roots, real,
+    imag (M, 4)."""
+    c = np.asarray(coeffs, float)
+    roots, real, imag = np.empty((len(c), 4)), np.empty((len(c), 4), bool), np.empty((len(c), 4))
+    H, ev = np.empty((4, 4)), np.empty((2, 4))
+    for i, ci in enumerate(c):
+        assert _roots(*ci, TOLERANCES, H, ev, roots[i], real[i], imag[i])
+    return roots, real, imag
 
 
 def test_real_quartic_roots_match_numpy_roots():

@@ -8,7 +8,8 @@
   candidates of :mod:`.gao_chen` (with :mod:`._gao_chen_generated`), the quartics' roots of
   :mod:`._kernel_roots`, the back end of :mod:`._kernel_finish` with the double-double polish of
   :mod:`.precise`;
-- :mod:`.grunert` with :mod:`.roots`, :mod:`.refine`, :mod:`.finish`: Grunert's solver in numpy;
+- :mod:`.grunert`: Grunert's candidates, compiled with the same roots and refinement, and
+  :mod:`.finish`, their back end in numpy;
 - :mod:`.solutions`: poses from distances and :class:`BatchSolutions`;
 - :mod:`.peers`: OpenCV's and PoseLib's solvers; :mod:`.classify`: Rieck's solution counts.
 """

@@ -1,4 +1,5 @@
-"""The compiled Gao & Chen's back end for one problem (:mod:`track.solvers.gao_chen_kernel`).
+"""The compiled Gao & Chen's back end for one problem (:mod:`track.solvers.gao_chen_kernel`);
+Grunert's solver (:mod:`track.solvers.grunert`) refines its candidates with it too.
 
 Candidate distances (normalised units) -> Newton refinement on system (1), more steps where it
 converges slowly; next to a repeated root (sigma_min(J) small) the polish against the inputs as
@@ -36,6 +37,17 @@ _half_jacobian, _newton_correction, _singularity = _pc.half_jacobian, _pc.newton
 # The back end for one problem
 # ---------------------------------------------------------------------------------------------
 @numba.njit(**_OPTS)
+def _push(cand, n, x, y, z, back):
+    """Append (x, y, z) permuted back (new[i] = old[back[i]]) if finite; returns the count."""
+    if not _finite3(x, y, z):
+        return n
+    for i in range(3):
+        k = back[i]
+        cand[n, i] = x if k == 0 else (y if k == 1 else z)
+    return n + 1
+
+
+@numba.njit(**_OPTS)
 def _refine(x, y, z, p, q, r, a2, b2, c2, steps, roundoff, backtrack):
     """Newton steps on system (1) for one candidate, each kept only where it lowers the residual
     (trying the step lengths of ``backtrack``); stops at ``roundoff`` * (x^2 + y^2 + z^2)."""
@@ -57,6 +69,23 @@ def _refine(x, y, z, p, q, r, a2, b2, c2, steps, roundoff, backtrack):
         if not taken:  # the next step would start from the same point and fail the same way
             break
     return x, y, z
+
+
+@numba.njit(**_OPTS)
+def _refine_candidate(x, y, z, p, q, r, a2, b2, c2, tol):
+    """``refine_steps`` Newton steps (:func:`_refine`), then ``slow_steps`` more where the residual
+    is between ``slow_lo`` and ``slow_hi`` (near a repeated root Newton converges only linearly).
+    Returns (x, y, z, F), F the residual's largest magnitude."""
+    x, y, z = _refine(x, y, z, p, q, r, a2, b2, c2, tol.refine_steps, tol.roundoff,
+                      tol.backtrack)
+    F0, F1, F2 = law_of_cosines(x, y, z, p, q, r, a2, b2, c2)
+    F = _absmax3(F0, F1, F2)
+    if F > tol.slow_lo and F < tol.slow_hi:
+        x, y, z = _refine(x, y, z, p, q, r, a2, b2, c2, tol.slow_steps, tol.roundoff,
+                          tol.backtrack)
+        F0, F1, F2 = law_of_cosines(x, y, z, p, q, r, a2, b2, c2)
+        F = _absmax3(F0, F1, F2)
+    return x, y, z, F
 
 
 @numba.njit(**_OPTS)
@@ -176,15 +205,7 @@ def _finish(cand, n, wide, prm, b, P, refine, tol, work, Rb, Cb, order,
                 continue
         precise = False
         if refine:
-            x, y, z = _refine(x, y, z, p, q, r, a2, b2, c2, tol.refine_steps,
-                              tol.roundoff, tol.backtrack)
-            F0, F1, F2 = law_of_cosines(x, y, z, p, q, r, a2, b2, c2)
-            F = _absmax3(F0, F1, F2)
-            if F > tol.slow_lo and F < tol.slow_hi:
-                x, y, z = _refine(x, y, z, p, q, r, a2, b2, c2, tol.slow_steps,
-                                  tol.roundoff, tol.backtrack)
-                F0, F1, F2 = law_of_cosines(x, y, z, p, q, r, a2, b2, c2)
-                F = _absmax3(F0, F1, F2)
+            x, y, z, F = _refine_candidate(x, y, z, p, q, r, a2, b2, c2, tol)
             if F < tol.slow_hi and _singularity(x, y, z, p, q, r) <= tol.near_singular:
                 if not have_pp:
                     _precise_parameters(b, P, scale, pp)

@@ -1,37 +1,25 @@
-"""Grunert's back end: candidate distances -> refined, accepted, deduplicated poses, padded to
-four (:func:`finish`). The compiled Gao & Chen has its own (:mod:`track.solvers._kernel_finish`),
-which adds the polish next to a repeated root and the merge of more than four candidates.
+"""Grunert's back end in numpy: refined candidate distances -> accepted, deduplicated poses,
+padded to four (:func:`finish`). The candidates and their refinement are compiled
+(:mod:`track.solvers.grunert`); the compiled Gao & Chen has its own back end
+(:mod:`track.solvers._kernel_finish`), which adds the polish next to a repeated root and the merge
+of more than four candidates.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-from .problem import Problem, law_of_cosines_residual
-from .refine import refine_distances
-from .solutions import MAX_SOLUTIONS, BatchSolutions, bearing_errors, poses_from_distances
+from . import solutions as _sol
+from .problem import Problem
+from .solutions import BatchSolutions, bearing_errors, poses_from_distances
 from .tolerances import TOLERANCES as TOL
 
 
-def finish(dist, ok, prob: Problem, bearings, points, refine: bool = True) -> BatchSolutions:
-    """Candidate distances (N, k, 3), k <= 4, in normalised units with mask (N, k) -> Newton
-    refinement on system (1) (more steps where it converges slowly), reality conditions (2),
-    poses, acceptance (bearing error <= ``accept`` rad), deduplication (distances within
-    ``dedup``: the survivor is flagged ``double_root``), padding to 4."""
-    dist = np.where(ok[..., None], dist, np.nan)
-    if refine:
-        with np.errstate(invalid="ignore"):
-            dist = refine_distances(dist, prob)
-            # Near a repeated root Newton converges only linearly: give the candidates that are
-            # close but not yet there (a few per hundred problems) many more steps.
-            F = np.abs(law_of_cosines_residual(dist, prob)).max(-1)
-            slow = ok & (F > TOL.slow_lo) & (F < TOL.slow_hi)
-            if np.any(slow):
-                n_, k_ = np.nonzero(slow)
-                sub = Problem(*(getattr(prob, f)[n_] for f in
-                                ("p", "q", "r", "a2", "b2", "c2", "scale")))
-                dist[n_, k_] = refine_distances(dist[n_, k_][:, None], sub,
-                                                TOL.slow_steps)[:, 0]
+def finish(dist, ok, prob: Problem, bearings, points) -> BatchSolutions:
+    """Candidate distances (N, k, 3), k <= 4, in normalised units with mask (N, k) -> reality
+    conditions (2), poses, acceptance (bearing error <= ``accept`` rad), deduplication
+    (distances within ``dedup``: the survivor is flagged ``double_root``), padding to
+    MAX_SOLUTIONS (read at each call)."""
     ok = ok & np.all(np.isfinite(dist), -1) & np.all(dist > 0, -1)  # reality conditions (2)
     dist = np.where(ok[..., None], dist, 1.0)
     world = dist * prob.scale[:, None, None]
@@ -56,8 +44,8 @@ def finish(dist, ok, prob: Problem, bearings, points, refine: bool = True) -> Ba
             double[:, i] |= same
     ok = ok & ~dup
     # compact valid ones to the front, keep at most 4
-    order = np.argsort(~ok, axis=1, kind="stable")[:, :MAX_SOLUTIONS]
-    pad = MAX_SOLUTIONS - order.shape[1]
+    order = np.argsort(~ok, axis=1, kind="stable")[:, :_sol.MAX_SOLUTIONS]
+    pad = _sol.MAX_SOLUTIONS - order.shape[1]
     order = np.concatenate([order, np.repeat(order[:, :1], pad, axis=1)], axis=1)
     dist, ok, err, R, C, double = (take(a) for a in (dist, ok, err, R, C, double))
     if pad:

@@ -1,9 +1,10 @@
 """Algebraic P3P behind one entry point, :func:`solve_p3p`.
 
 Gao & Chen runs compiled, from bearings to poses (:mod:`track.solvers.gao_chen_kernel`);
-Grunert's distances (:mod:`track.solvers.grunert`) meet :func:`track.solvers.finish.finish`; the
-peers are called once per problem (:mod:`track.solvers.peers`). All return camera-to-world poses
-padded to four per problem (:class:`track.solvers.solutions.BatchSolutions`).
+Grunert's candidates, compiled with the same roots and refinement (:mod:`track.solvers.grunert`),
+meet :func:`track.solvers.finish.finish`; the peers are called once per problem
+(:mod:`track.solvers.peers`). All return camera-to-world poses padded to four per problem
+(:class:`track.solvers.solutions.BatchSolutions`).
 """
 
 from __future__ import annotations
@@ -13,8 +14,6 @@ import numpy as np
 from ..conventions import cosines_from_bearings
 from ..errors import TrackError
 from .checks import check_problem
-from .finish import finish
-from .grunert import grunert_distances
 from .peers import solve_peer
 from .problem import Problem, sides_of
 from .solutions import _FIELDS
@@ -51,11 +50,11 @@ def solve_p3p(bearings_cam, points_world, method: str = "gao-chen", *, refine: b
 def _solve(method, B, P, refine):
     """Checked (N, 3, 3) bearings B and points P -> :class:`BatchSolutions`.
 
-    Gao & Chen runs compiled (:mod:`track.solvers.gao_chen_kernel`); the rows the kernel cannot
-    solve (it flags them) take Grunert's solver.
+    Gao & Chen and Grunert run compiled; the rows the Gao & Chen kernel cannot solve (it flags
+    them) take Grunert's solver.
     """
+    # numba loads here, on the first compiled solve: importing track compiles nothing
     if method == "gao-chen":
-        # numba loads here, on the first compiled solve: importing track compiles nothing
         from . import gao_chen_kernel
 
         out, full = gao_chen_kernel.solve_batch(B, P, refine)
@@ -66,16 +65,18 @@ def _solve(method, B, P, refine):
                 getattr(out, f)[rows] = getattr(more, f)
         return out
     if method == "grunert":
+        from . import grunert
+
         prob = Problem.from_cosines_and_sides(cosines_from_bearings(B), sides_of(P))
-        dist, ok, _ = grunert_distances(prob)
-        return finish(dist, ok, prob, B, P, refine=refine)
+        return grunert.solve_batch(prob, B, P, refine)
     return solve_peer(method, B, P)
 
 
 def warm_up() -> None:
-    """Compile (or load from the disk cache) the Gao & Chen kernel and the input checks: set-up
-    calls this once, so that the first run does not pay the compilation."""
+    """Compile (or load from the disk cache) the Gao & Chen and Grunert kernels and the input
+    checks: set-up calls this once, so that the first run does not pay the compilation."""
     P = np.array([[1.0, 0.0, 0.0], [-0.5, 0.8, 0.0], [-0.5, -0.8, 0.0]])
     v = P - np.array([0.3, -0.2, 2.0])
     B = v / np.linalg.norm(v, axis=1, keepdims=True)
     solve_p3p(B[None], P)
+    solve_p3p(B[None], P, method="grunert")  # grunert_distances runs the same kernel

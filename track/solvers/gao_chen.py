@@ -12,7 +12,7 @@ P2 = B, P3 = C; p = cos(alpha) = c1, q = cos(beta) = c2, r = cos(gamma) = c3; A,
 * Safeguards (not in the paper): at a root whose linear initial is nearly zero, that clusters or
   that round-off made a nearly real complex pair, y and z also come from system (1)'s quadratics;
   where roots cluster or |I1| < ``small_i1``, TS1 with P2 or P3 as P1 and Grunert's quartic
-  (:func:`grunert_candidates`) add candidates. Every candidate meets the same refinement and
+  (:func:`track.solvers.grunert.grunert_candidates`) add candidates. Every candidate meets the same refinement and
   acceptance test (:mod:`track.solvers._kernel_finish`), so they add solutions, no false ones.
 
 One problem at a time, scalars and scratch arrays; :mod:`track.solvers.gao_chen_kernel` runs it.
@@ -26,8 +26,8 @@ import numba
 from numba.extending import register_jitable
 
 from ._gao_chen_generated import ts1_f1, ts1_y_linear, ts1_z_linear
+from ._kernel_finish import _push
 from ._kernel_roots import _OPTS, _finite3, _nanmax, _nanmin
-from .grunert import distances_from_ratio, grunert_quartic
 
 #: Parameter permutations (into the I2 component) and distance permutations (back) for I3, I4.
 _PERMUTE = {
@@ -45,13 +45,11 @@ def invariants(p, q, r, A, B, C):
     return I1, I2, I3, I4
 
 
-# the plain functions above and of grunert.py, compiled where the kernel calls them
+# the plain functions above, compiled where the kernel calls them
 register_jitable(error_model="numpy")(invariants)
-register_jitable(error_model="numpy")(distances_from_ratio)
 f1 = numba.njit(**_OPTS)(ts1_f1)
 _y_linear = numba.njit(**_OPTS)(ts1_y_linear)
 _z_linear = numba.njit(**_OPTS)(ts1_z_linear)
-_grunert_quartic = numba.njit(**_OPTS)(grunert_quartic)
 
 # Status bits of ts1.
 _WEAK, _CLUSTERED = 1, 2
@@ -129,17 +127,6 @@ def ts1(p, q, r, A, B, C, tol, w, real, imag, d, ok, e, eok):
     if not status & _WEAK:
         status = 0  # `clustered` counts only among the rows with weak roots
     return status
-
-
-@numba.njit(**_OPTS)
-def _push(cand, n, x, y, z, back):
-    """Append (x, y, z) permuted back (new[i] = old[back[i]]) if finite; returns the count."""
-    if not _finite3(x, y, z):
-        return n
-    for i in range(3):
-        k = back[i]
-        cand[n, i] = x if k == 0 else (y if k == 1 else z)
-    return n + 1
 
 
 @numba.njit(**_OPTS)
@@ -234,18 +221,4 @@ def i2_component(p, q, r, A, B, C, tol, back, cand, n):
         x = _gsqrt(_div(-A, r * r - 1), s_)
         z = _gsqrt(_div(r * r * (A + C) - C, r * r - 1), s_)
         n = _push(cand, n, x, r * x, z, back)
-    return n
-
-
-@numba.njit(**_OPTS)
-def grunert_candidates(p, q, r, a2, b2, c2, w, real, cand, n, back):
-    """Grunert's candidates (:mod:`track.solvers.grunert`) from the roots w, real (4,) of his
-    quartic: appends them to cand; returns the count."""
-    k1 = (a2 - c2) / b2
-    for j in range(4):
-        v = w[j]
-        if not (real[j] and v > 0):
-            continue
-        s1, s2, s3 = distances_from_ratio(v, p, q, r, k1, b2)
-        n = _push(cand, n, s1, s2, s3, back)
     return n

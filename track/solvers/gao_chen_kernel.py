@@ -29,9 +29,9 @@ from pathlib import Path
 import numba
 import numpy as np
 
-from .gao_chen import _CLUSTERED, _PERMUTE, _WEAK, _grunert_quartic, _push, f1, \
-    grunert_candidates, i2_component, invariants, ts1
-from ._kernel_finish import _finish
+from .gao_chen import _CLUSTERED, _PERMUTE, _WEAK, f1, i2_component, invariants, ts1
+from .grunert import _grunert_quartic, grunert_candidates
+from ._kernel_finish import _finish, _push
 from ._kernel_roots import _OPTS, _roots
 from .. import _numba_cache
 from . import solutions as _sol
@@ -40,7 +40,7 @@ from .tolerances import TOLERANCES, Tolerances
 #: Source files whose functions the kernel compiles in; numba's disk cache is keyed on this
 #: file alone, so :func:`drop_stale_cache` keys it on these too.
 COMPILED_SOURCES = ("gao_chen_kernel.py", "gao_chen.py", "_kernel_roots.py", "_kernel_finish.py",
-                    "_gao_chen_generated.py", "grunert.py", "precise.py")
+                    "_gao_chen_generated.py", "grunert.py", "precise.py", "problem.py")
 
 
 def drop_stale_cache(source_dir: Path, cache_dir: Path) -> bool:
@@ -126,7 +126,7 @@ def _solve_row(i, bearings, points, refine, tol, perms, s, R, C, D, V, DR, E):
         if not _roots(k0, k1, k2, k3, k4, tol, H, ev, w, real, imag):
             return True
         if t == 3:
-            n = grunert_candidates(p, q, r, a2, b2, c2, w, real, cand, n, perms[0, 6:])
+            n = grunert_candidates(p, q, r, a2, b2, c2, w, real, d, ok, cand, n, perms[0, 6:])
             break
         st = ts1(*args, tol, w, real, imag, d, ok, e, eok)
         back = pp[6:]

@@ -157,7 +157,7 @@ def half_jacobian(x, y, z, p, q, r):
 
 def newton_correction(j01, j02, j10, j12, j20, j21, det, F0, F1, F2):
     """The Newton correction (J^-1 F) for residuals F and :func:`half_jacobian`'s terms
-    (Cramer's rule written out, as :func:`track.solvers.refine.refine_distances`)."""
+    (Cramer's rule written out: the Jacobian has a zero diagonal)."""
     f0, f1, f2 = 0.5 * F0, 0.5 * F1, 0.5 * F2
     dx = (-f0 * j12 * j21 + j01 * j12 * f2 + j02 * f1 * j21) / det
     dy = (f0 * j12 * j20 + j02 * (j10 * f2 - f1 * j20)) / det
