@@ -167,6 +167,70 @@ def test_a_start_on_the_cylinder_given_its_velocity_follows_the_side_the_camera_
     assert np.mean(early[True]) < 0.7 * np.mean(early[False]), early
 
 
+def _other_branch(cyl, C, B):
+    """The P3P solution nearest the truth's other side at frame 0, followed frame by frame."""
+    from track import solve_p3p
+
+    prev, out = C[0], []
+    for c, b in zip(C, B):
+        sols = np.array([p.C_world for p in solve_p3p(b, cyl.points_world)])
+        sols = sols[np.linalg.norm(sols - c, axis=1) > 1e-6]
+        prev = sols[np.argmin(np.linalg.norm(sols - prev, axis=1))]
+        out.append(prev)
+    return np.array(out)
+
+
+def test_the_speed_prior_prefers_the_slow_branch_of_two_that_explain_every_frame():
+    """A camera 0.16-0.2 R outside the cylinder moving at 0.006 R per frame (a stretch of a
+    benchmark random walk, layout and path rounded): its other P3P branch, 0.43-0.6 R away inside,
+    explains every frame as well and moves at 0.015-0.02 R per frame. Started with both at equal
+    weight, each with its own velocity, the filter without a speed prior ends on the other
+    branch (the evidence's Occam factor favours it); the speed prior (sigma_s = 0.01 R per
+    frame: about 1.3 nats per frame for the camera) settles on the camera."""
+    P = np.array([[-1.84, 0.19, 0.0], [1.50, -0.89, 0.0], [-0.92, 1.39, 0.0]])
+    cyl = DangerCylinder(P)
+    sigma, frames = 1e-5, 21
+    can = np.array([-0.12, -1.15, 3.24]) + np.arange(frames)[:, None] * [0.0043, -0.0039, 0.002]
+    C, B0 = _path(cyl, can)
+    M = _other_branch(cyl, C, B0)
+    assert np.all(np.linalg.norm(M - C, axis=1) / cyl.radius > 0.4)
+    assert np.all(np.linalg.norm(np.diff(M, axis=0), axis=1) > 2 * np.linalg.norm(C[1] - C[0]))
+    for seed in range(3):
+        B = _noisy(np.random.default_rng(seed), B0, sigma)
+        weight_of_other = {}
+        for prior in (None, 0.01):
+            trk = _filter(P, sigma, motion=ConstantVelocity(speed_prior=prior))
+            trk.reset(C[0], velocity_world=C[1] - C[0])
+            st = trk._state  # the second hypothesis: the other branch, at equal weight
+            st["mean"][0, 1, :3] = cyl.to_canonical(M[0])
+            st["mean"][0, 1, 3:] = cyl.directions_to_canonical(M[1] - M[0]) / cyl.radius
+            st["cov"][0, 1] = st["cov"][0, 0]
+            st["logw"][0, 1] = 0.0
+            for b in B:
+                est = trk.step(b)
+            near = 0.02 * cyl.radius
+            w = sum(w for c, w in est.hypotheses if np.linalg.norm(c - M[-1]) < near)
+            if np.linalg.norm(est.C_world - M[-1]) < near:
+                w = 1.0 - sum(w for _, w in est.hypotheses)
+            weight_of_other[prior] = w
+        assert weight_of_other[0.01] < 0.01, (seed, weight_of_other)
+        assert weight_of_other[None] > 0.5, (seed, weight_of_other)
+
+
+def test_the_speed_prior_is_minus_log_of_one_plus_v_squared_over_sigma_squared():
+    m = ConstantVelocity(speed_prior=0.02)
+    v = np.array([[0.01, -0.02, 0.005], [0.0, 0.0, 0.0]])
+    np.testing.assert_allclose(m.log_speed_prior(v),
+                               [-np.log(1.0 + (1e-4 + 4e-4 + 2.5e-5) / 4e-4), 0.0], rtol=1e-14)
+    # beyond sigma_s the factor between two speeds is their ratio squared
+    fast, faster = np.array([0.3, 0.0, 0.0]), np.array([0.0, 0.6, 0.0])
+    assert m.log_speed_prior(fast) - m.log_speed_prior(faster) == pytest.approx(np.log(4.0),
+                                                                                rel=1e-2)
+    assert ConstantVelocity(speed_prior=None).log_speed_prior(v) == 0.0
+    with pytest.raises(TrackError, match="speed_prior must be a positive number"):
+        ConstantVelocity(speed_prior=0.0)
+
+
 def test_a_batch_reset_takes_one_velocity_per_track():
     P = points_on_circle(radius=1.0)
     cyl = DangerCylinder(P)

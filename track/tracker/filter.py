@@ -25,9 +25,10 @@ filter carries what one frame cannot decide:
   candidates around it (section 5.2) start hypotheses of their own, and so do the algebraic
   solutions of :func:`track.solvers.solve_p3p` near a prediction (or anywhere, once the best
   hypothesis no longer explains the cosines). Each hypothesis's weight is multiplied by its
-  evidence, the Laplace approximation exp(-f/2) / sqrt(det S) of the frame's likelihood, so
-  later frames decide between branches that one frame cannot tell apart. Hypotheses that meet
-  are merged, unlikely ones pruned.
+  evidence, the Laplace approximation exp(-f/2) / sqrt(det S) of the frame's likelihood, and
+  by the motion model's speed prior 1 / (1 + |v|^2 / sigma_s^2), so later frames decide
+  between branches that one frame cannot tell apart. Hypotheses that meet are merged,
+  unlikely ones pruned.
 - Out: the best hypothesis's position, the orientation from the bearings
   (:func:`track.tracker.orientation.rotation_components`), the covariance of the significant
   hypotheses (weight >= :data:`SIGNIFICANT`) about it, the others as ``Estimate.hypotheses``.
@@ -307,7 +308,8 @@ class FilterTracker:
         p_hat, f, post_m, post_P, loglik, Hp, prior_P, Pinv = manoeuvre(
             cfg, k, tr, prior_m, c_meas, S_c, W, p_hat, f, post_m, post_P, loglik, Hp, prior_P,
             Pinv)
-        logw = st["logw"][tr, par] + cfg.branches.tempering * loglik
+        logw = (st["logw"][tr, par] + cfg.branches.tempering * loglik
+                + cfg.motion.log_speed_prior(post_m[:, 3:]))
         tr, par, post_m, post_P, logw, f, src = weak_posterior(
             cfg.branches.band, k, tr, par, post_m, post_P, logw, f, Hp, prior_m, prior_P, Pinv,
             c_meas, W)

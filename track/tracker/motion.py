@@ -43,11 +43,19 @@ class ConstantVelocity:
     manoeuvre_noise : q_m, the standard deviation per axis of the position jump (R) and of the
         velocity change (R per frame) in a frame of manoeuvre.
     manoeuvre_probability : pi, the prior probability of a manoeuvre in a frame, in [0, 1).
+    speed_prior : sigma_s, R per frame, or None: a heavy-tailed prior on the velocity,
+        p(v) proportional to 1 / (1 + |v|^2 / sigma_s^2), which weighs the branches (each frame
+        multiplies a hypothesis's weight by it) and leaves the prediction as it is. Two P3P
+        branches that both explain every frame then differ by how fast they move: the other
+        solution of a slow camera near the cylinder moves several times faster than the
+        camera. Beyond sigma_s the factor depends on the ratio of the speeds only, so a fast
+        camera is not outweighed by a slightly slower branch (a Gaussian prior would be).
     """
 
     process_noise: float = 3e-3
     manoeuvre_noise: float = 0.05
     manoeuvre_probability: float = 0.01
+    speed_prior: float | None = 0.01
 
     def __post_init__(self):
         for name in ("process_noise", "manoeuvre_noise"):
@@ -55,6 +63,10 @@ class ConstantVelocity:
             if not (isinstance(q, (int, float)) and math.isfinite(q) and q > 0):
                 raise TrackError(f"ConstantVelocity.{name} must be a positive number (R, per "
                                  f"frame), got {q!r}")
+        s = self.speed_prior
+        if s is not None and not (isinstance(s, (int, float)) and math.isfinite(s) and s > 0):
+            raise TrackError(f"ConstantVelocity.speed_prior must be a positive number (R per "
+                             f"frame) or None, got {s!r}")
         pi = self.manoeuvre_probability
         if not (isinstance(pi, (int, float)) and math.isfinite(pi) and 0 <= pi < 1):
             raise TrackError(f"ConstantVelocity.manoeuvre_probability must be a number in "
@@ -92,6 +104,14 @@ class ConstantVelocity:
         Q[i, i + 3] = Q[i + 3, i] = q2 / 2.0
         Q[i + 3, i + 3] = q2
         return Q
+
+    def log_speed_prior(self, velocity) -> np.ndarray | float:
+        """log of the speed prior's factor, -log(1 + |v|^2 / sigma_s^2), for velocities
+        (..., 3); 0 without a prior."""
+        if self.speed_prior is None:
+            return 0.0
+        v = np.asarray(velocity, float)
+        return -np.log1p(np.einsum("...i,...i->...", v, v) / self.speed_prior ** 2)
 
     def predict(self, mean, cov, manoeuvre: bool = False):
         """Moments one frame on: mean (..., 6), cov (..., 6, 6) -> (mean', cov'); with
