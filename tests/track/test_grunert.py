@@ -78,6 +78,32 @@ def test_a_problem_without_a_usable_quartic_yields_nothing():
     assert not ok[1].any() and ok[[0, 2]].any()
 
 
+def test_a_problem_without_a_usable_quartic_has_no_solution_and_the_others_the_truth():
+    from track.solvers import grunert
+
+    prob = poselib_problems(3, seed=35)
+    P = _problem(prob)
+    P.p[1] = np.nan
+    sol = grunert.solve_batch(P, prob.bearings, prob.points_world)
+    assert not sol.valid[1].any() and np.isnan(sol.error[1]).all()
+    assert ground_truth_found(sol, prob)[[0, 2]].all()
+
+
+@pytest.mark.parametrize("width", [2, 6])
+def test_solutions_are_padded_to_max_solutions(monkeypatch, width):
+    from track.solvers import solutions
+
+    monkeypatch.setattr(solutions, "MAX_SOLUTIONS", width)
+    prob = poselib_problems(200, seed=36)
+    sol = solve_p3p(prob.bearings, prob.points_world, method="grunert")
+    assert sol.valid.shape == (200, width) and sol.R_world_cam.shape == (200, width, 3, 3)
+    assert np.all(np.sort(~sol.valid, axis=1, kind="stable") == ~sol.valid)  # valid first
+    assert np.isnan(sol.C_world[~sol.valid]).all() and not sol.double_root[~sol.valid].any()
+    assert sol.count.max() <= min(width, 4)
+    if width == 6:  # wider than any solution count: every truth is there
+        assert ground_truth_found(sol, prob).all()
+
+
 def test_the_disk_cache_is_dropped_when_a_compiled_source_changes(tmp_path):
     src, cache = tmp_path / "src", tmp_path / "cache"
     src.mkdir()

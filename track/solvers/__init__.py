@@ -8,9 +8,8 @@
   candidates of :mod:`.gao_chen` (with :mod:`._gao_chen_generated`), the quartics' roots of
   :mod:`._kernel_roots`, the back end of :mod:`._kernel_finish` with the double-double polish of
   :mod:`.precise`;
-- :mod:`.grunert`: Grunert's candidates, compiled with the same roots and refinement, and
-  :mod:`.finish`, their back end in numpy;
-- :mod:`.solutions`: poses from distances and :class:`BatchSolutions`;
+- :mod:`.grunert`: Grunert's solver, compiled on the same roots, refinement and back end;
+- :mod:`.solutions`: bearing errors and :class:`BatchSolutions`;
 - :mod:`.peers`: OpenCV's and PoseLib's solvers; :mod:`.classify`: Rieck's solution counts.
 """
 

@@ -1,8 +1,8 @@
 """Algebraic P3P behind one entry point, :func:`solve_p3p`.
 
 Gao & Chen runs compiled, from bearings to poses (:mod:`track.solvers.gao_chen_kernel`);
-Grunert's candidates, compiled with the same roots and refinement (:mod:`track.solvers.grunert`),
-meet :func:`track.solvers.finish.finish`; the peers are called once per problem
+Grunert's solver is compiled on the same roots, refinement and back end
+(:mod:`track.solvers.grunert`); the peers are called once per problem
 (:mod:`track.solvers.peers`). All return camera-to-world poses padded to four per problem
 (:class:`track.solvers.solutions.BatchSolutions`).
 """
@@ -79,4 +79,8 @@ def warm_up() -> None:
     v = P - np.array([0.3, -0.2, 2.0])
     B = v / np.linalg.norm(v, axis=1, keepdims=True)
     solve_p3p(B[None], P)
-    solve_p3p(B[None], P, method="grunert")  # grunert_distances runs the same kernel
+    solve_p3p(B[None], P, method="grunert")
+    from . import grunert
+
+    grunert.grunert_distances(Problem.from_cosines_and_sides(cosines_from_bearings(B[None]),
+                                                             sides_of(P[None])))

@@ -13,11 +13,12 @@ real positive root v gives u linearly, then s1, s2, s3. The selection of section
 solution nearest the previous estimate) and the locking variant live in :mod:`track.baselines`.
 
 Compiled, one problem at a time, in the parameters of :class:`track.solvers.problem.Problem`
-(normalised units): the quartic's roots (:func:`track.solvers._kernel_roots._roots`) and the
-candidates' Newton refinement (:func:`track.solvers._kernel_finish._refine_candidate`) of the
-Gao & Chen kernel; poses, acceptance and deduplication in numpy
-(:func:`track.solvers.finish.finish`). A problem whose quartic's companion matrix fails yields
-nothing. Compilation is lazy and cached on disk (``cache=True``); on import
+(normalised units), on the Gao & Chen kernel's functions: the quartic's roots
+(:func:`track.solvers._kernel_roots._roots`), the candidates' Newton refinement
+(:func:`track.solvers._kernel_finish._refine_candidate`) and the back end
+(:func:`track.solvers._kernel_finish._finish`: poses, acceptance, deduplication, padding), the
+latter without the polish next to a repeated root. A problem whose quartic's companion matrix
+fails yields nothing. Compilation is lazy and cached on disk (``cache=True``); on import
 :func:`drop_stale_cache` deletes the cache when any of COMPILED_SOURCES changed.
 """
 
@@ -30,11 +31,10 @@ import numpy as np
 from numba.extending import register_jitable
 
 from .. import _numba_cache
-from ._kernel_finish import _push, _refine_candidate
+from . import solutions as _sol
+from ._kernel_finish import _finish, _push, _refine_candidate
 from ._kernel_roots import _OPTS, _finite3, _roots
-from .finish import finish
 from .problem import Problem
-from .solutions import BatchSolutions
 from .tolerances import TOLERANCES, Tolerances
 
 #: Source files whose functions this module's compiled code takes in.
@@ -111,10 +111,9 @@ def _quartic_roots(p, q, r, a2, b2, c2, tol, H, ev, w, real, imag):
 
 
 @numba.njit(cache=True, **_OPTS)
-def _candidates_kernel(prm, refine, tol, H, ev, w, real, imag, D, OK):
+def _candidates_kernel(prm, tol, H, ev, w, real, imag, D, OK):
     """Candidate distances D (N, 4, 3), one per root, and mask OK (N, 4) for the parameters
-    prm (N, 6); where ``refine``, each candidate refined as the Gao & Chen kernel refines its
-    own (:func:`track.solvers._kernel_finish._refine_candidate`)."""
+    prm (N, 6), unrefined."""
     for i in range(prm.shape[0]):
         p, q, r, a2, b2, c2 = prm[i, 0], prm[i, 1], prm[i, 2], prm[i, 3], prm[i, 4], prm[i, 5]
         d, ok = D[i], OK[i]
@@ -123,22 +122,6 @@ def _candidates_kernel(prm, refine, tol, H, ev, w, real, imag, D, OK):
             ok[:] = False
             continue
         _ratio_distances(p, q, r, a2, b2, c2, w, real, d, ok)
-        if refine:
-            for j in range(4):
-                if ok[j]:
-                    d[j, 0], d[j, 1], d[j, 2], _ = _refine_candidate(
-                        d[j, 0], d[j, 1], d[j, 2], p, q, r, a2, b2, c2, tol)
-
-
-def _candidates(prob: Problem, refine: bool, tol: Tolerances):
-    """:func:`_candidates_kernel` on ``prob``: (D (N, 4, 3), OK (N, 4))."""
-    prm = np.stack([prob.p, prob.q, prob.r, prob.a2, prob.b2, prob.c2],
-                   axis=1).astype(np.float64, copy=False)  # one compiled signature
-    n = len(prm)
-    D, OK = np.empty((n, 4, 3)), np.empty((n, 4), bool)
-    _candidates_kernel(prm, bool(refine), tol, np.empty((4, 4)), np.empty((2, 4)), np.empty(4),
-                       np.empty(4, np.bool_), np.empty(4), D, OK)
-    return D, OK
 
 
 def grunert_distances(prob: Problem, tol: Tolerances = TOLERANCES):
@@ -147,21 +130,67 @@ def grunert_distances(prob: Problem, tol: Tolerances = TOLERANCES):
 
     Returns also an empty ``extra`` triple (callers unpack three values).
     """
-    D, OK = _candidates(prob, False, tol)
+    prm = np.stack([prob.p, prob.q, prob.r, prob.a2, prob.b2, prob.c2],
+                   axis=1).astype(np.float64, copy=False)  # one compiled signature
+    n = len(prm)
+    D, OK = np.empty((n, 4, 3)), np.empty((n, 4), bool)
+    _candidates_kernel(prm, tol, np.empty((4, 4)), np.empty((2, 4)), np.empty(4),
+                       np.empty(4, np.bool_), np.empty(4), D, OK)
     return D, OK, (np.zeros(0, int), np.zeros((0, 0, 3)), np.zeros((0, 0), bool))
 
 
+@numba.njit(cache=True, **_OPTS)
+def _solve_kernel(prm, B, P, refine, tol, s, R, C, D, V, DR, E):
+    """Grunert's solutions of the problems prm (N, 7: p, q, r, a^2, b^2, c^2, scale), bearings B
+    and points P (N, 3, 3): the candidates, refined where ``refine``
+    (:func:`track.solvers._kernel_finish._refine_candidate`), meet
+    :func:`track.solvers._kernel_finish._finish`, which writes row i of R, C, D, V, DR, E;
+    s: scratch arrays (see _scratch)."""
+    H, ev, w, real, imag, d, ok, cand, work, Rb, Cb, order, flags, pp = s
+    for i in range(prm.shape[0]):
+        p, q, r, a2, b2, c2 = prm[i, 0], prm[i, 1], prm[i, 2], prm[i, 3], prm[i, 4], prm[i, 5]
+        n = 0
+        if _quartic_roots(p, q, r, a2, b2, c2, tol, H, ev, w, real, imag):
+            _ratio_distances(p, q, r, a2, b2, c2, w, real, d, ok)
+            for j in range(4):
+                if not ok[j]:
+                    continue
+                x, y, z = d[j, 0], d[j, 1], d[j, 2]
+                if refine:
+                    x, y, z, _ = _refine_candidate(x, y, z, p, q, r, a2, b2, c2, tol)
+                cand[n, 0], cand[n, 1], cand[n, 2] = x, y, z
+                n += 1
+        _finish(cand, n, False, (p, q, r, a2, b2, c2, prm[i, 6]), B[i], P[i], False, tol, work,
+                Rb, Cb, order, flags, pp, R[i], C[i], D[i], V[i], DR[i], E[i])
+
+
+def _scratch():
+    """The scratch arrays of _solve_kernel, as it unpacks them."""
+    return (np.empty((4, 4)), np.empty((2, 4)), np.empty(4), np.empty(4, np.bool_), np.empty(4),
+            np.empty((4, 3)), np.empty(4, np.bool_), np.empty((4, 3)), np.empty((4, 5)),
+            np.empty((4, 3, 3)), np.empty((4, 3)), np.empty(4, np.int64), np.empty(4, np.int8),
+            np.empty(12))
+
+
 def solve_batch(prob: Problem, bearings, points, refine: bool = True,
-                tol: Tolerances = TOLERANCES) -> BatchSolutions:
-    """Grunert's solutions of N problems: the compiled candidates, refined where ``refine``,
-    meet :func:`track.solvers.finish.finish`.
+                tol: Tolerances = TOLERANCES) -> _sol.BatchSolutions:
+    """Grunert's solutions of N problems (:func:`_solve_kernel`).
 
     Parameters
     ----------
     prob : the problems' parameters (:meth:`Problem.from_cosines_and_sides` of the inputs).
     bearings, points : (N, 3, 3) checked unit bearings and control points (rows).
     refine : as :func:`track.solvers.solve_p3p`.
-    tol : the tolerances and step counts of the candidates' refinement.
+    tol : the tolerances and step counts of the candidates' refinement and the back end.
     """
-    D, OK = _candidates(prob, refine, tol)
-    return finish(D, OK, prob, bearings, points)
+    # one compiled signature: C-contiguous, writeable float64
+    prm = np.stack([prob.p, prob.q, prob.r, prob.a2, prob.b2, prob.c2, prob.scale],
+                   axis=1).astype(np.float64, copy=False)
+    bearings = np.require(bearings, np.float64, ("C", "W"))
+    points = np.require(points, np.float64, ("C", "W"))
+    n = len(prm)
+    k = _sol.MAX_SOLUTIONS  # read at each call (tests widen it)
+    out = (np.empty((n, k, 3, 3)), np.empty((n, k, 3)), np.empty((n, k, 3)),
+           np.empty((n, k), bool), np.empty((n, k), bool), np.empty((n, k)))
+    _solve_kernel(prm, bearings, points, bool(refine), tol, _scratch(), *out)
+    return _sol.BatchSolutions(*out)
