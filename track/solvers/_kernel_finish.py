@@ -1,5 +1,6 @@
-"""The compiled Gao & Chen's back end for one problem (:mod:`track.solvers.gao_chen_kernel`);
-Grunert's solver (:mod:`track.solvers.grunert`) refines its candidates with it too.
+"""The compiled back end for one problem of Gao & Chen (:mod:`track.solvers.gao_chen_kernel`)
+and Grunert (:mod:`track.solvers.grunert`, which refines its candidates first and skips the
+polish).
 
 Candidate distances (normalised units) -> Newton refinement on system (1), more steps where it
 converges slowly; next to a repeated root (sigma_min(J) small) the polish against the inputs as
@@ -147,8 +148,8 @@ def _cross(u0, u1, u2, v0, v1, v2):
 
 @numba.njit(**_OPTS)
 def _frame(X, Y, Z):
-    """Orthonormal frame of a triangle (rows X, Y, Z of 3 values each): columns e1, e2, e3 as
-    in :func:`track.solvers.solutions.poses_from_distances`; returns them as 9 values."""
+    """Orthonormal frame of a triangle (rows X, Y, Z of 3 values each): columns e1 along X Y,
+    e3 normal to the triangle, e2 = e3 x e1; returns them as 9 values."""
     e10, e11, e12 = _unit(Y[0] - X[0], Y[1] - X[1], Y[2] - X[2])
     c0, c1, c2 = _cross(e10, e11, e12, Z[0] - X[0], Z[1] - X[1], Z[2] - X[2])
     e30, e31, e32 = _unit(c0, c1, c2)
@@ -159,9 +160,9 @@ def _frame(X, Y, Z):
 @numba.njit(**_OPTS)
 def _pose_error(d0, d1, d2, b, P, Fw, R, C):
     """Pose (R (3, 3), C (3,) written) from world-unit distances along the bearings b (3, 3),
-    control points P (3, 3) with frame Fw; returns the largest bearing error (radians), as
-    :func:`track.solvers.solutions.poses_from_distances` and
-    :func:`track.solvers.solutions.bearing_errors`."""
+    control points P (3, 3) with frame Fw: R maps the frame of the triangle built by the
+    distances along the bearings onto Fw (exact when the distances solve system (1)). Returns the
+    largest bearing error (radians), as :func:`track.solvers.solutions.bearing_errors`."""
     X0 = (d0 * b[0, 0], d0 * b[0, 1], d0 * b[0, 2])
     X1 = (d1 * b[1, 0], d1 * b[1, 1], d1 * b[1, 2])
     X2 = (d2 * b[2, 0], d2 * b[2, 1], d2 * b[2, 2])

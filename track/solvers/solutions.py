@@ -1,4 +1,4 @@
-"""What a solver returns: poses from distances, their bearing errors, and
+"""What a solver returns: the bearing errors of poses (the peers' check) and
 :class:`BatchSolutions`, padded to ``MAX_SOLUTIONS = 4`` per problem.
 
 Batched results have a leading (N, 4) and a boolean ``valid`` mask; the scalar call of
@@ -24,36 +24,6 @@ def _cross(u, v):
 
 def _unit(u):
     return u / np.sqrt(np.einsum("...i,...i->...", u, u))[..., None]
-
-
-def poses_from_distances(dist, bearings, points):
-    """Camera-to-world poses from distances along the bearings.
-
-    Parameters
-    ----------
-    dist : (N, k, 3) distances x, y, z to P1, P2, P3 (world units).
-    bearings : (N, 3, 3) unit bearings (rows), camera frame.
-    points : (N, 3, 3) control points (rows), world frame.
-
-    Returns
-    -------
-    R_world_cam : (N, k, 3, 3), C_world : (N, k, 3). The rotation maps the triangle built by
-    the distances along the bearings onto the control points (orthonormal frames of the two
-    triangles, exact when the distances solve system (1)).
-    """
-    Xc = dist[..., :, None] * bearings[:, None, :, :]  # (N, k, 3, 3) camera-frame points
-
-    def frame(X):
-        e1 = _unit(X[..., 1, :] - X[..., 0, :])
-        e3 = _unit(_cross(e1, X[..., 2, :] - X[..., 0, :]))
-        return np.stack([e1, _cross(e3, e1), e3], axis=-1)  # columns
-
-    with np.errstate(invalid="ignore", divide="ignore"):
-        Fc = frame(Xc)
-        Fw = frame(points)[:, None]
-    R = Fw @ np.swapaxes(Fc, -1, -2)
-    C = points[:, None, 0, :] - np.einsum("...ij,...j->...i", R, Xc[..., 0, :])
-    return R, C
 
 
 def bearing_errors(R, C, bearings, points):
