@@ -136,3 +136,14 @@ def test_the_graph_sees_imports_inside_functions_and_relative_ones():
     assert comps == [{"pkg.a", "pkg.b", "pkg.sub.c"}]
     cycle = a_cycle(graph, comps[0])
     assert cycle[0] == cycle[-1] and all(w in graph[v] for v, w in zip(cycle, cycle[1:]))
+
+
+#: The size above which a hand-written module should be split (generated code aside).
+MAX_LINES = 500
+
+
+def test_no_hand_written_module_is_over_500_lines():
+    too_long = {name: n for name, path in project_modules().items()
+                if not path.stem.endswith("_generated")
+                and (n := len(path.read_text(encoding="utf-8").splitlines())) > MAX_LINES}
+    assert not too_long, f"modules over {MAX_LINES} lines (split them): {too_long}"

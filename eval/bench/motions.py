@@ -97,24 +97,11 @@ def _cylindrical(rho, phi, z) -> np.ndarray:
 
 
 def motion_path(name: str, rng: np.random.Generator, frames: int) -> np.ndarray:
-    """The canonical camera centres C_can (frames, 3) of one run of motion ``name``.
-
-    Parameters
-    ----------
-    name : one of :data:`MOTIONS`.
-    rng : the generator every random choice of the run comes from (height, starting angle,
-        direction, speeds, the random walk's velocity).
-    frames : number of frames.
-
-    Notes
-    -----
-    ``rest-leave`` inwards and ``radial-slow`` move along a straight line through the axis; at
-    200 frames they reach it only at the run's end (at most 1 R from the cylinder).
-
-    Returns
-    -------
-    C_can : (frames, 3) positions in the canonical frame of the danger cylinder, units of R (the
-        cylinder is x^2 + y^2 = 1; z is the height above the control points' plane).
+    """The canonical camera centres C_can (frames, 3) of one run of motion ``name`` (one of
+    :data:`MOTIONS`), in units of R (the cylinder is x^2 + y^2 = 1, z the height above the
+    control points' plane); every random choice of the run (height, starting angle, direction,
+    speeds, the random walk's velocity) comes from ``rng``. ``rest-leave`` inwards and
+    ``radial-slow`` move along a line through the axis, which they reach only at the run's end.
     """
     if frames < 1:
         raise ValueError(f"frames must be >= 1, got {frames}")
