@@ -78,14 +78,18 @@ class CameraInput(_Input):
         "integer", description="a half K is shifted by -0.5 on load")
 
 
+#: A tag's ``control_point`` in ``tags.json``: 1, 2 or 3 (P1, P2, P3).
+ControlPoint = Annotated[Literal[1, 2, 3], check_type(
+    "use 1, 2 or 3", lambda v: v in (1, 2, 3) and not isinstance(v, bool), "impossible")]
+
+
 class TagInput(_Input):
     """A tag of ``tags.json``; without any ``control_point``, the first three are P1, P2, P3."""
 
     id: integer()
     family: Str = "tag36h11"
     size: Num | None = Field(None, description="edge of the black square, metres")
-    control_point: Annotated[Literal[1, 2, 3], check_type(
-        "use 1, 2 or 3", lambda v: v in (1, 2, 3) and not isinstance(v, bool), "impossible")] | None = None
+    control_point: ControlPoint | None = None
 
 
 class TagsInput(_Input):

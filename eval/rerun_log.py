@@ -90,24 +90,18 @@ ELLIPSOID_ALPHA = 200
 
 # -- reading what the earlier stages wrote ------------------------------------------------------
 def _read_camera(root: Path) -> dict:
-    """``camera.json`` (:class:`detect.schema.CameraInput`): K (OpenCV's pixel centres), size
-    and distortion as written."""
-    from detect.schema import CameraInput, read_record
+    """``camera.json`` as :class:`detect.Camera` reads it: K (OpenCV's pixel centres) and size."""
+    from detect import Camera, DetectError
 
     path = root / "camera.json"
     if not path.is_file():
         raise EvalError(f"{path} is missing: the camera's size and intrinsics (is {root} a "
                         "dataset folder written by p3p render?)")
     try:
-        cam = read_record(CameraInput, json.loads(path.read_text()))
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
-        raise EvalError(f"{path} is not readable JSON ({exc})") from None
-    except ValueError as exc:
-        raise EvalError(f"{path}: {exc}") from None
-    K = np.asarray(cam.K, float)
-    if cam.pixel_center == "half":
-        K[:2, 2] -= 0.5
-    return {"K": K, "width": cam.width, "height": cam.height, "distortion": cam.distortion}
+        cam = Camera.from_json(path)
+    except DetectError as exc:
+        raise EvalError(str(exc)) from None
+    return {"K": np.asarray(cam.K, float), "width": cam.width, "height": cam.height}
 
 
 def _read_tags_and_cylinder(root: Path) -> tuple[list[dict], dict]:

@@ -10,11 +10,12 @@ from __future__ import annotations
 import json
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Annotated, Literal
+from typing import Annotated
 
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
+from detect.schema import ControlPoint
 from render.schema import read_record
 from scenes import fields
 from scenes.fields import check_type, integer
@@ -128,9 +129,7 @@ class FrameTruth(_Input):
 class TagRef(_Input):
     """A tag of ``tags.json`` as eval first reads it: an object, maybe a control point."""
 
-    control_point: Annotated[Literal[1, 2, 3], check_type(
-        "use 1, 2 or 3", lambda v: v in (1, 2, 3) and not isinstance(v, bool),
-        "impossible")] | None = None
+    control_point: ControlPoint | None = None
 
 
 class TagsRefs(_Input):
@@ -143,7 +142,7 @@ class ControlTagInput(_Input):
 
     id: fields.Int = Field(description="the tag's id, an integer")
     size: fields.Positive = Field(description="edge of the black square, world units")
-    control_point: Literal[1, 2, 3]
+    control_point: ControlPoint
     center_world: fields.Vec3 = Field(description="[x, y, z], the tag's centre")
     corners_world: CornersWorld = Field(description="4 x [x, y, z], in tags.json's "
                                         "corner order")

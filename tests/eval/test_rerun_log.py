@@ -574,3 +574,18 @@ def test_a_stopped_encoding_returns_nothing(dataset):
     paths = sorted((dataset / "images").glob("*.png"))
     assert rerun_images.encode_av1(paths, 320, 240, stop=stop) is None
     assert len(rerun_images.encode_av1(paths, 320, 240)) == len(paths)
+
+
+def test_the_recording_reads_the_camera_as_detection_does(tmp_path):
+    """A ``"half"`` camera.json (pixel centres at i + 0.5) gives the K of OpenCV's convention,
+    shifted by -0.5, as detect.Camera holds it; a bad file is one line naming the field."""
+    K = [[500.0, 0.0, 320.5], [0.0, 500.0, 240.5], [0.0, 0.0, 1.0]]
+    (tmp_path / "camera.json").write_text(json.dumps(
+        {"width": 640, "height": 480, "K": K, "pixel_center": "half"}))
+    cam = rerun_log._read_camera(tmp_path)
+    assert (cam["width"], cam["height"]) == (640, 480)
+    np.testing.assert_array_equal(cam["K"], [[500.0, 0.0, 320.0], [0.0, 500.0, 240.0],
+                                             [0.0, 0.0, 1.0]])
+    (tmp_path / "camera.json").write_text(json.dumps({"width": 640, "K": K}))
+    with pytest.raises(EvalError, match=r"camera\.json: height: is missing"):
+        rerun_log._read_camera(tmp_path)
