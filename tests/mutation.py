@@ -6,11 +6,17 @@ tests written for that module notice it. The table printed at the end gives, per
 mutants, how many the tests killed, and the score (killed / all). The surviving mutants' diffs are
 written to ``build/mutation/<module>/survivors.diff``. Not part of the default test run: it takes
 minutes per module (``--jobs`` runs that many mutants at once).
+
+The numba kernels (:data:`INTERPRETED`) are mutated as plain Python: mutmut skips decorated
+functions and its trampolines cannot be compiled, so in their copy each top-level
+``@numba.njit(...)`` becomes an assignment after the function (:func:`undecorate_njit`) and their
+tests run with ``NUMBA_DISABLE_JIT=1``.
 """
 
 from __future__ import annotations
 
 import argparse
+import ast
 import json
 import os
 import shutil
@@ -37,7 +43,11 @@ MODULES = {
     "track/tracker/smoother.py": ["tests/track/test_filter.py", "tests/eval/test_smoothing.py"],
     "eval/metrics.py": ["tests/eval/test_metrics.py", "tests/eval/test_covariance.py"],
     "detect/bearings.py": ["tests/detect/test_bearings.py", "tests/detect/test_geometry.py"],
+    "track/tracker/_kernels.py": ["tests/track/test_filter_kernels_reference.py"],
 }
+
+#: Modules of numba kernels, mutated with the JIT disabled (see the module's docstring).
+INTERPRETED = frozenset({"track/tracker/_kernels.py"})
 
 #: mutmut's exit-code classes, as `mutmut export-cicd-stats` names them.
 COUNTED = ("killed", "survived", "no_tests", "timeout", "suspicious", "skipped", "segfault")
@@ -47,8 +57,43 @@ def _slug(module: str) -> str:
     return module.removesuffix(".py").replace("/", ".")
 
 
+def _is_njit(node: ast.expr) -> bool:
+    """Is ``node`` ``numba.njit`` or a call of it?"""
+    if isinstance(node, ast.Call):
+        node = node.func
+    return (isinstance(node, ast.Attribute) and node.attr == "njit"
+            and isinstance(node.value, ast.Name) and node.value.id == "numba")
+
+
+def undecorate_njit(source: str) -> str:
+    """``source`` with each top-level function's sole ``@numba.njit(...)`` decorator moved to an
+    assignment after the function (``f = numba.njit(...)(f)``): the same module, whose functions
+    mutmut mutates (it leaves decorated ones alone)."""
+    lines = source.splitlines(keepends=True)
+    tree = ast.parse(source)
+    functions = [node for node in tree.body if isinstance(node, ast.FunctionDef)
+                 and len(node.decorator_list) == 1 and _is_njit(node.decorator_list[0])]
+    for node in reversed(functions):   # from the bottom, so the line numbers above stay valid
+        decorator = node.decorator_list[0]
+        text = ast.get_source_segment(source, decorator)
+        lines.insert(node.end_lineno, f"\n\n{node.name} = {text}({node.name})\n")
+        del lines[decorator.lineno - 1:decorator.end_lineno]
+    return "".join(lines)
+
+
+def environment(module: str) -> dict:
+    """The environment mutmut runs ``module``'s mutants in."""
+    # One thread per mutant: --jobs sets the parallelism, and small matrices gain nothing from more.
+    env = dict(os.environ, PYTHONDONTWRITEBYTECODE="1", OMP_NUM_THREADS="1",
+               OPENBLAS_NUM_THREADS="1", MKL_NUM_THREADS="1")
+    if module in INTERPRETED:
+        env["NUMBA_DISABLE_JIT"] = "1"
+    return env
+
+
 def prepare(module: str, work: Path) -> None:
-    """A fresh copy of the project in ``work`` whose pyproject.toml configures mutmut for ``module``."""
+    """A fresh copy of the project in ``work`` whose pyproject.toml configures mutmut for ``module``
+    (whose numba decorators, for a module in :data:`INTERPRETED`, :func:`undecorate_njit` moves)."""
     if work.exists():
         shutil.rmtree(work)
     work.mkdir(parents=True)
@@ -64,14 +109,14 @@ def prepare(module: str, work: Path) -> None:
         'pytest_add_cli_args = ["-p", "no:cacheprovider", "-q"]\n'
     )
     (work / "pyproject.toml").write_text((ROOT / "pyproject.toml").read_text() + config)
+    if module in INTERPRETED:
+        (work / module).write_text(undecorate_njit((ROOT / module).read_text()))
 
 
 def mutate(module: str, work: Path, jobs: int) -> dict:
     """Runs mutmut for one module in ``work``; returns its counts (``killed``, ``survived``, ...)."""
     prepare(module, work)
-    # One thread per mutant: --jobs sets the parallelism, and small matrices gain nothing from more.
-    env = dict(os.environ, PYTHONDONTWRITEBYTECODE="1", OMP_NUM_THREADS="1",
-               OPENBLAS_NUM_THREADS="1", MKL_NUM_THREADS="1")
+    env = environment(module)
     with open(work / "mutmut.log", "w") as log:
         run = subprocess.run([sys.executable, "-m", "mutmut", "run", "--max-children", str(jobs)],
                              cwd=work, stdout=log, stderr=subprocess.STDOUT, env=env)
