@@ -45,7 +45,6 @@ is :mod:`track.tracker.update`; where hypotheses start and which survive a frame
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -54,128 +53,24 @@ from ..cosines import eta_squared
 from ..cylinder import DangerCylinder
 from ..errors import TrackError
 from ..estimate import BAD_BEARINGS, IN_PLANE, LOCKED, UNLOCKED, Estimate, Hypotheses
+from . import _far_step
+# the configuration's classes are the filter's API too: track.tracker.filter.FilterConfig, ...
+from .filter_config import (DEFAULT_BEARING_NOISE_RAD, DETECTOR_PIXEL_NOISE_PX,  # noqa: F401
+                            Branches, FilterConfig, MeasurementModel, Start)
 from .hypotheses import candidates, nearest_parent, select_hypotheses
-from .motion import ConstantVelocity
 from .orientation import rotation_components
-from .paper import CLOSE
 from .smoother import rts_smooth
-from .update import (SIGNIFICANT, cosine_covariance, inv3, manoeuvre, map_position,
-                     update_moments, weak_posterior)
+from .update import (MANOEUVRE_TEST, SIGNIFICANT, cosine_covariance, inv3,
+                     manoeuvre, map_position, update_moments, weak_posterior)
 
-#: The detector's centre error, 2-D RMS in pixels (detect/README.md: 0.016-0.03 px on renders).
-DETECTOR_PIXEL_NOISE_PX = 0.03
-#: Bearing noise without a camera to derive it from, in rad per axis.
-DEFAULT_BEARING_NOISE_RAD = 4e-5
 ETA2_MIN = 1e-12
+_ONE = np.zeros(1, np.int64)
+_NOT_BAD = np.zeros(1, bool)
+_NOT_BAD.flags.writeable = False
 
 
-def _check_positive(name, v):
-    if not (isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
-            and v > 0):
-        raise TrackError(f"{name} must be a positive number, got {v!r}")
-
-
-@dataclass(frozen=True)
-class MeasurementModel:
-    """Bearing noise, rad per axis of isotropic angular noise on each unit bearing.
-
-    bearing_noise_rad : given directly, or None to derive it from ``pixel_noise_px`` and the
-        camera's focal length (sigma = pixel_noise_px / sqrt(2) / f, the per-axis share of a
-        2-D RMS); without a camera :data:`DEFAULT_BEARING_NOISE_RAD`.
-    pixel_noise_px : the detector's 2-D RMS centre error in pixels.
-    """
-
-    bearing_noise_rad: float | None = None
-    pixel_noise_px: float = DETECTOR_PIXEL_NOISE_PX
-
-    def __post_init__(self):
-        if self.bearing_noise_rad is not None:
-            _check_positive("MeasurementModel.bearing_noise_rad", self.bearing_noise_rad)
-        _check_positive("MeasurementModel.pixel_noise_px", self.pixel_noise_px)
-
-    def sigma_rad(self, camera=None) -> float:
-        if self.bearing_noise_rad is not None:
-            return float(self.bearing_noise_rad)
-        if camera is None:
-            return DEFAULT_BEARING_NOISE_RAD
-        K = np.asarray(camera.K, float)
-        f = 0.5 * (K[0, 0] + K[1, 1])
-        return float(self.pixel_noise_px / math.sqrt(2.0) / f)
-
-
-@dataclass(frozen=True)
-class Branches:
-    """How hypotheses are born, merged and pruned (distances in R).
-
-    max_hypotheses : hypotheses kept per track.
-    band : the lock point and exit candidates start hypotheses when a prediction lies within
-        this of the cylinder.
-    gate : an algebraic solution starts a hypothesis when it lies within this of a prediction.
-    surprise : a best hypothesis whose MAP cost (chi-square, 3 dof) exceeds this no longer
-        explains the cosines: the next frame tries every algebraic solution.
-    prune : hypotheses less likely than this relative to the best are dropped.
-    tempering : the power of each frame's evidence in the weights (1: Bayes' rule). Two branches
-        that both explain every frame differ only by their prediction errors, which are not the
-        independent draws the evidence assumes; below 1 their weights drift apart more slowly,
-        so one frame's noise does not prune the true branch.
-    merge : two hypotheses closer than this in position and velocity (Mahalanobis, in their
-        summed covariance) merge.
-    """
-
-    max_hypotheses: int = 4
-    band: float = 0.1
-    gate: float = 0.3
-    surprise: float = 30.0
-    prune: float = 1e-5
-    tempering: float = 1.0
-    merge: float = 1.0
-
-
-@dataclass(frozen=True)
-class Start:
-    """The state a reset gives: position and velocity standard deviations (R, R per frame).
-
-    known_velocity_std : the velocity's standard deviation when the reset is given a velocity.
-    """
-
-    position_std: float = 0.02
-    velocity_std: float = 0.02
-    known_velocity_std: float = 1e-3
-
-
-@dataclass(frozen=True)
-class FilterConfig:
-    """Parameters of :class:`FilterTracker`, grouped by what they model.
-
-    motion : :class:`track.tracker.motion.ConstantVelocity` (process noise in R per frame^2).
-    measurement : :class:`MeasurementModel` (bearing noise).
-    branches : :class:`Branches`.
-    start : :class:`Start`.
-    iterations : Gauss-Newton iterations of each update.
-    close : CLOSE (R): within it of the cylinder the estimate's state is ``"locked"``.
-    """
-
-    motion: ConstantVelocity = field(default_factory=ConstantVelocity)
-    measurement: MeasurementModel = field(default_factory=MeasurementModel)
-    branches: Branches = field(default_factory=Branches)
-    start: Start = field(default_factory=Start)
-    iterations: int = 8
-    close: float = CLOSE
-
-    def __post_init__(self):
-        if not (isinstance(self.iterations, int) and self.iterations >= 1):
-            raise TrackError(f"FilterConfig.iterations must be an integer >= 1, "
-                             f"got {self.iterations!r}")
-        _check_positive("FilterConfig.close", self.close)
-        b = self.branches
-        if not (isinstance(b.max_hypotheses, int) and b.max_hypotheses >= 1):
-            raise TrackError(f"Branches.max_hypotheses must be an integer >= 1, "
-                             f"got {b.max_hypotheses!r}")
-        for name in ("band", "gate", "surprise", "prune", "tempering", "merge"):
-            _check_positive(f"Branches.{name}", getattr(b, name))
-        _check_positive("Start.position_std", self.start.position_std)
-        _check_positive("Start.velocity_std", self.start.velocity_std)
-        _check_positive("Start.known_velocity_std", self.start.known_velocity_std)
+def _NO_HYPOTHESES():
+    return Hypotheses(np.empty((0, 3)), np.empty(0))
 
 
 class FilterTracker:
@@ -197,6 +92,10 @@ class FilterTracker:
     """
 
     uses_truth = False
+    #: Step the tracks that hold one hypothesis far from the cylinder compiled whole
+    #: (:mod:`track.tracker._far_step`); False steps every track on the general path, which
+    #: gives the same bits, only slower.
+    compiled_far_step = True
 
     def __init__(self, points_world, config: FilterConfig | None = None, camera=None,
                  record: bool | None = None):
@@ -207,6 +106,11 @@ class FilterTracker:
         self.cylinder = DangerCylinder(self.points_world)
         self._k = self.cylinder.canonical
         self.sigma_rad = self.config.measurement.sigma_rad(camera)
+        self._sigma2 = float(np.asarray(self.sigma_rad, float) ** 2)
+        cfg = self.config
+        self._model = _far_step.model_rows(cfg.motion, self._sigma2, cfg.iterations,
+                                           cfg.branches.band, MANOEUVRE_TEST, cfg.branches.surprise)
+        self._geometry = _far_step.geometry_rows(self.cylinder, self.points_world)
         self._points_list = self.points_world.tolist()
         self._record = record
         self._state = None
@@ -256,6 +160,8 @@ class FilterTracker:
                            surprised=np.zeros(n, bool))
         record = (not batch) if self._record is None else self._record
         self._history = [] if record else None
+        # the new-state arrays of the last two frames (the state holds the newer)
+        self._older = self._newer = None
 
     @property
     def n_tracks(self) -> int | None:
@@ -268,28 +174,119 @@ class FilterTracker:
         """One frame: (3, 3) bearings after a (3,) reset, (N, 3, 3) after an (N, 3) reset."""
         if self._state is None:
             raise TrackError("call reset(C_world) before step()")
-        st, cfg, k = self._state, self.config, self._k
+        st, H = self._state, self.config.branches.max_hypotheses
+        if not st["batch"] and self.compiled_far_step:
+            est = self._step_one(bearings_cam)
+            if est is not None:
+                return est
         B, bad = screen_bearings(bearings_cam, batch=st["batch"])
-        n, H = st["mean"].shape[:2]
+        n = len(st["mean"])
         if len(B) != n:
             raise TrackError(f"bearings_cam has {len(B)} frames but the tracker was reset with "
                              f"{n} tracks")
+        self._bad = bad
+        # A track holding one hypothesis far from the cylinder steps compiled whole
+        # (track.tracker._far_step); the others, and any it flags, on the general path.
+        logw = st["logw"]
+        single = ~bad & ~st["surprised"] & np.isfinite(logw[:, 0])
+        if H > 1:
+            single &= ~np.any(np.isfinite(logw[:, 1:]), axis=1)
+        far = np.nonzero(single)[0] if self.compiled_far_step else np.zeros(0, np.int64)
+        new = None
+        if far.size:
+            new, ok, _ = self._step_far(far, np.ascontiguousarray(B), n, H)
+            far = far[ok]
+        if far.size == n:
+            in_plane = np.zeros(n, bool)
+        else:
+            rest = np.ones(n, bool)
+            rest[far] = False
+            rest = np.nonzero(rest)[0]
+            sub, in_plane_rest = self._step_general(rest, B, bad, H)
+            if new is None:
+                new = sub
+            else:
+                for key, value in sub.items():
+                    new[key][rest] = value
+            in_plane = np.zeros(n, bool)
+            in_plane[rest] = in_plane_rest
+        if self._history is not None:
+            self._history.append(dict(prior_m=new["prior_m"], prior_P=new["prior_P"],
+                                      parent=new["parent"], mean=new["mean"], cov=new["cov"],
+                                      logw=new["logw"], bearings=B, bad=bad))
+        self._older, self._newer = self._newer, new
+        st.update(mean=new["mean"], cov=new["cov"], logw=new["logw"], surprised=new["surprised"])
+        return self._estimate(B, st["mean"], st["cov"], st["logw"], in_plane)
+
+    def _step_far(self, idx, B, n, H, new=None):
+        """The tracks ``idx`` that hold one hypothesis (in slot 0), stepped by
+        :func:`track.tracker._far_step.far_rows` into ``new`` (the new state's arrays for all n
+        tracks; allocated when None). Returns new, with the rows of idx written where ok, ok
+        (len(idx),) and the ok rows' poses ((len(idx), 8, 3), as far_rows writes them)."""
+        st = self._state
+        if new is None:
+            new = dict(mean=np.empty((n, H, 6)), cov=np.empty((n, H, 6, 6)),
+                       prior_m=np.empty((n, H, 6)), prior_P=np.empty((n, H, 6, 6)),
+                       logw=np.empty((n, H)), parent=np.empty((n, H), np.int64),
+                       surprised=np.empty(n, bool))
+        ok, pose = np.empty(len(idx), bool), np.empty((len(idx), 8, 3))
+        _far_step.far_rows(idx, st["mean"], st["cov"], B, self._model, self._geometry,
+                           new["mean"], new["cov"], new["prior_m"], new["prior_P"], new["logw"],
+                           new["parent"], new["surprised"], pose, ok)
+        return new, ok, pose
+
+    def _step_one(self, bearings_cam):
+        """One track's frame on the compiled path alone, or None where it does not apply (more
+        than one hypothesis, a surprised track, bad input, or a frame the kernel flags); the
+        general path then takes the frame from the same state."""
+        st = self._state
+        B = np.asarray(bearings_cam, dtype=float)
+        logw = st["logw"][0].tolist()
+        if B.shape != (3, 3) or st["surprised"][0] or not math.isfinite(logw[0]) or any(
+                math.isfinite(w) for w in logw[1:]):
+            return None
+        B = np.ascontiguousarray(B).reshape(1, 3, 3)
+        # Without a history nothing but the state holds its arrays, so the arrays of two frames
+        # back are free to be written again.
+        spare = self._older if self._history is None else None
+        new, ok, pose = self._step_far(_ONE, B, 1, len(logw), spare)
+        if not ok[0]:
+            return None
+        self._bad = _NOT_BAD
+        if self._history is not None:
+            self._history.append(dict(prior_m=new["prior_m"], prior_P=new["prior_P"],
+                                      parent=new["parent"], mean=new["mean"], cov=new["cov"],
+                                      logw=new["logw"], bearings=B, bad=_NOT_BAD))
+        self._older, self._newer = self._newer, new
+        st.update(mean=new["mean"], cov=new["cov"], logw=new["logw"], surprised=new["surprised"])
+        pose = pose[0]
+        return Estimate(pose[0], pose[4:7], LOCKED if pose[7, 0] <= self.config.close
+                        else UNLOCKED, None, "basic", 0, pose[1:4], _NO_HYPOTHESES())
+
+    def _step_general(self, idx, B_all, bad_all, H):
+        """The tracks ``idx``: every hypothesis predicted, the candidates near the cylinder
+        started, each updated, the posterior along u profiled, the survivors selected. Returns
+        their new state and which of them had bearings in the control points' plane."""
+        st, cfg, k = self._state, self.config, self._k
+        n = len(idx)
+        st_mean, st_cov, st_logw, st_surprised = (st[key][idx] for key in
+                                                  ("mean", "cov", "logw", "surprised"))
+        B, bad = B_all[idx], bad_all[idx]
         c_meas = cosines_from_bearings(B)
         # frames in the points' plane, or with bad bearings, are not used: predict only
         in_plane = (eta_squared(c_meas[:, 0], c_meas[:, 1], c_meas[:, 2]) < ETA2_MIN) | bad
-        self._bad = bad
         S_c = cosine_covariance(c_meas, self.sigma_rad)
         W = inv3(S_c)
 
-        active = np.isfinite(st["logw"])
-        mean_p, cov_p = cfg.motion.predict(st["mean"], st["cov"])
+        active = np.isfinite(st_logw)
+        mean_p, cov_p = cfg.motion.predict(st_mean, st_cov)
 
         # Starting points: every hypothesis's own prediction, and the candidates near them.
         tr, par = np.nonzero(active & ~in_plane[:, None])
         starts = [mean_p[tr, par, :3]]
         tracks, parents = [tr], [par]
         for cand_tr, cand_p in candidates(cfg.branches, k, self.cylinder, self.points_world, B,
-                                          st["logw"], st["surprised"], mean_p, active, c_meas,
+                                          st_logw, st_surprised, mean_p, active, c_meas,
                                           in_plane):
             j = nearest_parent(cand_tr, cand_p, mean_p, cov_p, active)
             starts.append(cand_p)
@@ -308,7 +305,7 @@ class FilterTracker:
         p_hat, f, post_m, post_P, loglik, Hp, prior_P, Pinv = manoeuvre(
             cfg, k, tr, prior_m, c_meas, S_c, W, p_hat, f, post_m, post_P, loglik, Hp, prior_P,
             Pinv)
-        logw = (st["logw"][tr, par] + cfg.branches.tempering * loglik
+        logw = (st_logw[tr, par] + cfg.branches.tempering * loglik
                 + cfg.motion.log_speed_prior(post_m[:, 3:]))
         tr, par, post_m, post_P, logw, f, src = weak_posterior(
             cfg.branches.band, k, tr, par, post_m, post_P, logw, f, Hp, prior_m, prior_P, Pinv,
@@ -322,15 +319,10 @@ class FilterTracker:
             new["cov"][in_plane] = cov_p[in_plane]
             new["prior_m"][in_plane] = mean_p[in_plane]
             new["prior_P"][in_plane] = cov_p[in_plane]
-            new["logw"][in_plane] = st["logw"][in_plane]
+            new["logw"][in_plane] = st_logw[in_plane]
             new["parent"][in_plane] = np.arange(H)
-            new["surprised"][in_plane] = st["surprised"][in_plane]
-        if self._history is not None:
-            self._history.append(dict(prior_m=new["prior_m"], prior_P=new["prior_P"],
-                                      parent=new["parent"], mean=new["mean"], cov=new["cov"],
-                                      logw=new["logw"], bearings=B, bad=bad))
-        st.update(mean=new["mean"], cov=new["cov"], logw=new["logw"], surprised=new["surprised"])
-        return self._estimate(B, st["mean"], st["cov"], st["logw"], in_plane)
+            new["surprised"][in_plane] = st_surprised[in_plane]
+        return new, in_plane
 
     # -- offline -------------------------------------------------------------------------------
     def smooth(self) -> list[Estimate]:
@@ -392,6 +384,17 @@ class FilterTracker:
         return C, R, P_world
 
     def _estimate(self, B, mean, cov, logw, in_plane) -> Estimate:
+        if not self._state["batch"] and logw[0, 0] == 0.0 and not np.isfinite(logw[0, 1:]).any():
+            # one track with one hypothesis: it is the estimate, its covariance the estimate's
+            p = mean[0, 0, :3]
+            C, R, P_world = self._world_pose(p[None], cov[:1, 0, :3, :3], B, self._bad)
+            d0 = abs(float(np.hypot(p[0], p[1])) - 1.0)
+            plane, bad = bool(in_plane[0]), bool(self._bad[0])
+            close, band = self.config.close, self.config.branches.band
+            return Estimate(C[0], R[0], LOCKED if d0 <= close else UNLOCKED, None,
+                            "coast" if plane else ("lock" if d0 <= band else "basic"),
+                            BAD_BEARINGS if bad else (IN_PLANE if plane else 0), P_world[0],
+                            Hypotheses(np.empty((0, 3)), np.empty(0)))
         n = len(mean)
         w = np.exp(logw)
         best = np.argmax(logw, axis=1)

@@ -15,17 +15,15 @@ Written in components, so one frame runs on plain floats and N frames on (N,) ar
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 
 from .. import _ops
 
 
-def _triad(a, b, c, sqrt):
+def _triad(a, b, c):
     """Orthonormal triad (e1, e2, e3) of three unit vectors given as component 3-tuples."""
     mx, my, mz = a[0] + b[0] + c[0], a[1] + b[1] + c[1], a[2] + b[2] + c[2]
-    s = 1.0 / sqrt(mx * mx + my * my + mz * mz)
+    s = 1.0 / _ops.sqrt(mx * mx + my * my + mz * mz)
     mx, my, mz = mx * s, my * s, mz * s
     px, py, pz = b[0] - a[0], b[1] - a[1], b[2] - a[2]
     qx, qy, qz = c[0] - a[0], c[1] - a[1], c[2] - a[2]
@@ -33,42 +31,53 @@ def _triad(a, b, c, sqrt):
     d = nx * mx + ny * my + nz * mz
     nx, ny, nz = nx - d * mx, ny - d * my, nz - d * mz
     # (Degenerate only for a camera absurdly far away; keep it finite rather than raise.)
-    s = 1.0 / sqrt(_ops.maximum(nx * nx + ny * ny + nz * nz, 1e-300))
+    s = 1.0 / _ops.sqrt(_ops.maximum(nx * nx + ny * ny + nz * nz, 1e-300))
     nx, ny, nz = nx * s, ny * s, nz * s
     return (mx, my, mz), (nx, ny, nz), (my * nz - mz * ny, mz * nx - mx * nz, mx * ny - my * nx)
+
+
+def _towards(p, C):
+    """The unit vector from C to the point p (component 3-tuples)."""
+    ux, uy, uz = p[0] - C[0], p[1] - C[1], p[2] - C[2]
+    s = 1.0 / _ops.sqrt(ux * ux + uy * uy + uz * uz)
+    return ux * s, uy * s, uz * s
+
+
+def _roll_terms(b, u, e2, e3, a2, a3):
+    """One vector's share of the roll's Procrustes sums: in (e2, e3) coordinates the bearing b
+    is (p, q), in (a2, a3) the world direction u is (s, t); returns (p t - q s, p s + q t)."""
+    p = b[0] * e2[0] + b[1] * e2[1] + b[2] * e2[2]
+    q = b[0] * e3[0] + b[1] * e3[1] + b[2] * e3[2]
+    s_ = u[0] * a2[0] + u[1] * a2[1] + u[2] * a2[2]
+    t_ = u[0] * a3[0] + u[1] * a3[1] + u[2] * a3[2]
+    return p * t_ - q * s_, p * s_ + q * t_
 
 
 def rotation_components(bearings, C, points):
     """R_world_cam as 3 rows of 3 components.
 
     bearings: three 3-tuples of components (camera frame); C: 3 components (world);
-    points: three 3-tuples of floats (world). Components are floats or (N,) arrays.
+    points: three 3-tuples of floats (world). Components are floats or (N,) arrays. Written in
+    arithmetic and :mod:`track._ops` alone, so the filter's far-step kernel compiles it as it is.
     """
-    sqrt = math.sqrt if type(C[0]) is float else np.sqrt
-    cx, cy, cz = C
-    U = []
-    for px, py, pz in points:
-        ux, uy, uz = px - cx, py - cy, pz - cz
-        s = 1.0 / sqrt(ux * ux + uy * uy + uz * uz)
-        U.append((ux * s, uy * s, uz * s))
-    w1, (a2x, a2y, a2z), (a3x, a3y, a3z) = _triad(U[0], U[1], U[2], sqrt)
-    e1, (e2x, e2y, e2z), (e3x, e3y, e3z) = _triad(bearings[0], bearings[1], bearings[2], sqrt)
+    U = (_towards(points[0], C), _towards(points[1], C), _towards(points[2], C))
+    w1, a2, a3 = _triad(U[0], U[1], U[2])
+    e1, e2, e3 = _triad(bearings[0], bearings[1], bearings[2])
     # The triads agree on e1 (the mean direction, stable under noise); e2 comes from the normal
     # of the tips' triangle, which is noisy when the points subtend a small angle. So fix the
     # roll about w1 by the 2D Procrustes angle of the bearings' components across w1 and e1:
     # in (e2, e3) coordinates the bearing is (p, q), in (w2, w3) the world direction is (s, t),
     # and the best roll is atan2(sum(p t - q s), sum(p s + q t)).
-    sin_sum = cos_sum = 0.0
-    for (bx, by, bz), (ux, uy, uz) in zip(bearings, U):
-        p = bx * e2x + by * e2y + bz * e2z
-        q = bx * e3x + by * e3y + bz * e3z
-        s_ = ux * a2x + uy * a2y + uz * a2z
-        t_ = ux * a3x + uy * a3y + uz * a3z
-        sin_sum = sin_sum + (p * t_ - q * s_)
-        cos_sum = cos_sum + (p * s_ + q * t_)
-    inv = 1.0 / sqrt(_ops.maximum(sin_sum * sin_sum + cos_sum * cos_sum, 1e-300))
+    s1, c1 = _roll_terms(bearings[0], U[0], e2, e3, a2, a3)
+    s2, c2 = _roll_terms(bearings[1], U[1], e2, e3, a2, a3)
+    s3, c3 = _roll_terms(bearings[2], U[2], e2, e3, a2, a3)
+    sin_sum = ((0.0 + s1) + s2) + s3
+    cos_sum = ((0.0 + c1) + c2) + c3
+    inv = 1.0 / _ops.sqrt(_ops.maximum(sin_sum * sin_sum + cos_sum * cos_sum, 1e-300))
     sn, cs = sin_sum * inv, cos_sum * inv
     # Rotating by the roll maps e2 -> cs w2 + sn w3 and e3 -> -sn w2 + cs w3; R = sum v_k e_k^T.
+    (a2x, a2y, a2z), (a3x, a3y, a3z) = a2, a3
+    (e2x, e2y, e2z), (e3x, e3y, e3z) = e2, e3
     v2 = (cs * a2x + sn * a3x, cs * a2y + sn * a3y, cs * a2z + sn * a3z)
     v3 = (cs * a3x - sn * a2x, cs * a3y - sn * a2y, cs * a3z - sn * a2z)
     e1x, e1y, e1z = e1
