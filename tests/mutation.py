@@ -41,13 +41,14 @@ MODULES = {
     "track/tracker/update.py": ["tests/track/test_filter.py"],
     "track/tracker/hypotheses.py": ["tests/track/test_filter.py"],
     "track/tracker/smoother.py": ["tests/track/test_filter.py", "tests/eval/test_smoothing.py"],
+    "track/tracker/_far_step.py": ["tests/track/test_filter_far_step.py"],
     "eval/metrics.py": ["tests/eval/test_metrics.py", "tests/eval/test_covariance.py"],
     "detect/bearings.py": ["tests/detect/test_bearings.py", "tests/detect/test_geometry.py"],
     "track/tracker/_kernels.py": ["tests/track/test_filter_kernels_reference.py"],
 }
 
 #: Modules of numba kernels, mutated with the JIT disabled (see the module's docstring).
-INTERPRETED = frozenset({"track/tracker/_kernels.py"})
+INTERPRETED = frozenset({"track/tracker/_kernels.py", "track/tracker/_far_step.py"})
 
 #: mutmut's exit-code classes, as `mutmut export-cicd-stats` names them.
 COUNTED = ("killed", "survived", "no_tests", "timeout", "suspicious", "skipped", "segfault")

@@ -1,8 +1,13 @@
+import math
+from fractions import Fraction
+
+import numba
 import numpy as np
 import pytest
 
 from track import DangerCylinder
 from track.testing import points_on_circle
+from track.tracker import _kernels
 
 
 def triangle_with_min_angle(rng, min_angle_deg=15.0):
@@ -24,3 +29,20 @@ def paper_cylinder():
 def camera_at(cyl, rho, phi, h):
     """Canonical point (rho cos phi, rho sin phi, h) in the cylinder's world frame."""
     return cyl.to_world(np.array([rho * np.cos(phi), rho * np.sin(phi), h]))
+
+
+def _exact_fma(a, b, c):
+    """a * b + c rounded once (Fraction arithmetic is exact, its float() correctly rounded)."""
+    a, b, c = float(a), float(b), float(c)
+    if not (math.isfinite(a) and math.isfinite(b) and math.isfinite(c)):
+        return a * b + c
+    r = Fraction(a) * Fraction(b) + Fraction(c)
+    return float(r) if r else a * b + c   # an exact zero keeps IEEE's sign rules
+
+
+@pytest.fixture(autouse=True)
+def _fma_without_the_jit(monkeypatch):
+    """With ``NUMBA_DISABLE_JIT=1`` (``./dev.sh mutate`` runs the compiled kernels as plain
+    Python) the LLVM fma intrinsic cannot run: a correctly rounded fma stands in for it."""
+    if numba.config.DISABLE_JIT:
+        monkeypatch.setattr(_kernels, "_fma", _exact_fma)

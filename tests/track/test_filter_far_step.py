@@ -7,6 +7,7 @@ must be the same bits on both, on paths that leave the band and enter it, with a
 a frame in the control points' plane among them, for one track and for a batch.
 """
 
+import numba
 import numpy as np
 import pytest
 
@@ -16,10 +17,15 @@ from track.tracker import _far_step
 from track.tracker.filter import FilterConfig, FilterTracker, MeasurementModel
 
 
-def _scene(seed, frames=80):
-    """A layout and five noisy paths in canonical units: two cross the cylinder (into the band
-    and out), one stays far outside, one far inside, and one far outside jumps by 0.1 R at
-    frame 40 (a manoeuvre); frame 30 of path 0 has a NaN bearing."""
+#: Frames per path; fewer when the kernels run as plain Python (``./dev.sh mutate``).
+FRAMES = 12 if numba.config.DISABLE_JIT else 80
+
+
+def _scene(seed, frames=FRAMES):
+    """A layout and six noisy paths in canonical units: three cross the cylinder or enter its
+    band (one within the first 12 frames), one stays far outside, one far inside, and one far
+    outside jumps by 0.1 R half way (a manoeuvre); frame 30 of path 0 (or its last) has a NaN
+    bearing."""
     rng = np.random.default_rng(seed)
     # three points on a circle of radius 1-2 at random angles at least 15 deg apart
     while True:
@@ -31,11 +37,11 @@ def _scene(seed, frames=80):
     t = np.arange(frames)
     paths = []
     for rho0, v, phi0 in ((1.4, -0.01, 0.3), (0.6, 0.008, 2.0), (1.7, 0.0, -1.0),
-                          (0.5, 0.001, 1.0)):
+                          (0.5, 0.001, 1.0), (1.13, -0.004, 0.8)):
         rho = rho0 + v * t
         phi = phi0 + 0.004 * t
         paths.append(np.stack([rho * np.cos(phi), rho * np.sin(phi), 2.0 + 0.005 * t], axis=1))
-    rho = 1.8 + 0.1 * (t >= 40)
+    rho = 1.8 + 0.1 * (t >= frames // 2)
     paths.append(np.stack([rho * np.cos(-2.0 + 0 * t), rho * np.sin(-2.0 + 0 * t), 2.5 + 0 * t],
                           axis=1))
     C = cyl.to_world(np.stack(paths))

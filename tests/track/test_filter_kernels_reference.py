@@ -5,11 +5,11 @@ steps in a plane, the Kalman update) from numpy's, to the bit where the kernels 
 numpy's bits.
 
 The file also runs with ``NUMBA_DISABLE_JIT=1``, as ``./dev.sh mutate`` runs these kernels: the
-LLVM fma intrinsic cannot run in Python, so a correctly rounded fma stands in for it there.
+LLVM fma intrinsic cannot run in Python, so a correctly rounded fma stands in for it there
+(tests/track/conftest.py).
 """
 
 import math
-from fractions import Fraction
 
 import numba
 import numpy as np
@@ -18,21 +18,6 @@ import pytest
 from track import DangerCylinder
 from track.testing import points_on_circle
 from track.tracker import _kernels
-
-
-def _exact_fma(a, b, c):
-    """a * b + c rounded once (Fraction arithmetic is exact, its float() correctly rounded)."""
-    a, b, c = float(a), float(b), float(c)
-    if not (math.isfinite(a) and math.isfinite(b) and math.isfinite(c)):
-        return a * b + c
-    r = Fraction(a) * Fraction(b) + Fraction(c)
-    return float(r) if r else a * b + c   # an exact zero keeps IEEE's sign rules
-
-
-@pytest.fixture(autouse=True)
-def _fma_without_the_jit(monkeypatch):
-    if numba.config.DISABLE_JIT:
-        monkeypatch.setattr(_kernels, "_fma", _exact_fma)
 
 
 @pytest.fixture(scope="module")
