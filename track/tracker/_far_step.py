@@ -12,7 +12,10 @@ is one pass over the rows here:
 - the prediction (:meth:`track.tracker.motion.ConstantVelocity.predict`);
 - the MAP position and the Kalman moments (:func:`track.tracker._kernels.map_position_rows`,
   :func:`track.tracker._kernels.update_rows`), and the manoeuvre's retry
-  (:func:`track.tracker.update.manoeuvre`) where the prior does not explain the frame.
+  (:func:`track.tracker.update.manoeuvre`) where the prior does not explain the frame;
+- the new state (one hypothesis, weight one), the estimate's world position and covariance,
+  and the orientation from the bearings (:func:`track.tracker.orientation.rotation_components`,
+  compiled as it is written).
 
 Each step is the filter's own: the same kernels, and the numpy expressions written out in the
 order numpy evaluates them, so a track gives the same bits on either path (a test checks it).
@@ -112,10 +115,10 @@ def far_rows(idx, state_mean, state_cov, B, model, geometry, new_mean, new_cov, 
     For each row r with ok[r] (K,), the track's slot 0 of the new state (new_mean (N, H, 6),
     new_cov, the prior it was updated from new_prior_m and new_prior_P, new_logw (N, H),
     new_parent (N, H), new_surprised (N,)) is written as the general path's selection writes a
-    track's only hypothesis (the other slots empty); ok[r] is False where the track is not a far
-    single-hypothesis frame
-    (the general path then steps it, and its rows here are left as they were): also where the
-    bearings are not finite or not of unit length (:func:`track.conventions.screen_bearings`).
+    track's only hypothesis (the other slots empty). ok[r] is False where the track is not a far
+    single-hypothesis frame (the general path then steps it, and its rows here are left as they
+    were), also where the bearings are not finite or not of unit length
+    (:func:`track.conventions.screen_bearings`).
 
     pose (K, 8, 3): each ok row's world position (row 0) and its covariance (rows 1-3), as
     :meth:`DangerCylinder.to_world` and the filter's estimate compute them, the orientation

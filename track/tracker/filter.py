@@ -39,7 +39,11 @@ the final best hypothesis's line (:mod:`track.tracker.smoother`).
 
 One implementation: the single-track step is the batch of one. The update of each hypothesis
 is :mod:`track.tracker.update`; where hypotheses start and which survive a frame,
-:mod:`track.tracker.hypotheses`.
+:mod:`track.tracker.hypotheses`. A track that holds a single hypothesis far from the cylinder
+(the common frame, which needs none of the branches) steps through one compiled kernel,
+:mod:`track.tracker._far_step`, built from the same row kernels and giving the same bits; a
+frame the kernel flags takes the general path. The configuration is
+:mod:`track.tracker.filter_config`.
 """
 
 from __future__ import annotations
