@@ -1,10 +1,13 @@
 """The filter's compiled far step (track/tracker/_far_step.py) against its general path.
 
 A track that holds one hypothesis far from the cylinder steps through one compiled kernel; the
-general path (numpy around the same row kernels) is the reference. Every figure a frame gives
-(position, orientation, covariance, state, event, flags, hypotheses) and the smoother's output
-must be the same bits on both, on paths that leave the band and enter it, with a bad frame and
-a frame in the control points' plane among them, for one track and for a batch.
+general path (numpy around the same row kernels) is the reference. For one track, every figure a
+frame gives (position, orientation, covariance, state, event, flags, hypotheses), the filter's
+state after it, and the smoother's output must be the same bits on both, on paths that leave the
+band and enter it, with a manoeuvre, a bad frame and a frame in the control points' plane among
+them; a batch must agree to its last bits. And the kernel must take exactly the frames it is
+for: a frame it turned down would still come out right (the general path steps it), only
+slower.
 """
 
 import numba
@@ -12,27 +15,29 @@ import numpy as np
 import pytest
 
 from track import DangerCylinder
-from track.testing import bearings, look_at, points_on_circle
+from track.conventions import UNIT_TOLERANCE
+from track.testing import bearings, look_at, points_on_circle, random_rotation
 from track.tracker import _far_step
 from track.tracker.filter import FilterConfig, FilterTracker, MeasurementModel
-
 
 #: Frames per path; fewer when the kernels run as plain Python (``./dev.sh mutate``).
 FRAMES = 12 if numba.config.DISABLE_JIT else 80
 
 
 def _scene(seed, frames=FRAMES):
-    """A layout and six noisy paths in canonical units: three cross the cylinder or enter its
-    band (one within the first 12 frames), one stays far outside, one far inside, and one far
-    outside jumps by 0.1 R half way (a manoeuvre); frame 30 of path 0 (or its last) has a NaN
-    bearing."""
+    """A layout anywhere in the world and six noisy paths, built in canonical units: three
+    cross the cylinder or enter its band (one within the first 12 frames), one stays far outside,
+    one far inside, and one far outside jumps by 0.1 R half way (a manoeuvre); frame 30 of path
+    0 (or its last) has a NaN bearing."""
     rng = np.random.default_rng(seed)
-    # three points on a circle of radius 1-2 at random angles at least 15 deg apart
+    # three points on a circle of radius 1-2 at random angles at least 15 deg apart, then
+    # rotated and moved, so no coordinate of theirs is special
     while True:
         phi = np.sort(rng.uniform(-np.pi, np.pi, 3))
         if np.min(np.diff(np.r_[phi, phi[0] + 2 * np.pi])) > np.radians(15):
             break
     P = points_on_circle(np.tan(phi / 2), radius=rng.uniform(1.0, 2.0))
+    P = P @ random_rotation(rng).T + rng.normal(scale=2.0, size=3)
     cyl = DangerCylinder(P)
     t = np.arange(frames)
     paths = []
@@ -52,9 +57,10 @@ def _scene(seed, frames=FRAMES):
     return P, C, B
 
 
-def _tracker(P, compiled, record=None):
-    trk = FilterTracker(P, FilterConfig(measurement=MeasurementModel(bearing_noise_rad=3e-5)),
-                        record=record)
+def _tracker(P, compiled, record=None, close=None):
+    extra = {} if close is None else {"close": close}
+    trk = FilterTracker(P, FilterConfig(measurement=MeasurementModel(bearing_noise_rad=3e-5),
+                                        **extra), record=record)
     trk.compiled_far_step = compiled
     return trk
 
@@ -66,73 +72,132 @@ def _fields(est):
             np.zeros(0) if hyp is None else hyp.C_world, np.zeros(0) if hyp is None else hyp.weight)
 
 
+def _equal(x, y):
+    x, y = np.asarray(x), np.asarray(y)
+    return np.array_equal(x, y, equal_nan=x.dtype.kind in "fc")
+
+
 def _same(a, b):
     for x, y in zip(_fields(a), _fields(b)):
-        x, y = np.asarray(x), np.asarray(y)
-        if x.dtype.kind in "fc":
-            assert np.array_equal(x, y, equal_nan=True)
-        else:
-            assert np.array_equal(x, y)
+        assert _equal(x, y)
+
+
+def _same_state(fast, slow):
+    for key in ("mean", "cov", "logw", "surprised"):
+        assert _equal(fast._state[key], slow._state[key]), key
+
+
+def _off_band(p, band=0.1):
+    return abs(np.hypot(p[..., 0], p[..., 1]) - 1.0) > band
+
+
+def _kernel_frame(state_before, state_after, B):
+    """Whether the far step is for this frame, from the general path's states before and after
+    it: one hypothesis, not surprised, good bearings off the points' plane, and its prediction
+    and posterior outside the band."""
+    logw = state_before["logw"]
+    if state_before["surprised"] or not np.isfinite(logw[0]) or np.isfinite(logw[1:]).any():
+        return None                                  # the kernel is not called
+    good = np.all(np.isfinite(B)) and np.all(np.abs(np.linalg.norm(B, axis=1) - 1) <= UNIT_TOLERANCE)
+    c = np.array([B[1] @ B[2], B[2] @ B[0], B[0] @ B[1]])
+    eta2 = 1 - c @ c + 2 * np.prod(c)
+    m = state_before["mean"][0]
+    return bool(good and eta2 >= 1e-12 and _off_band(m[:3] + m[3:])
+                and _off_band(state_after["mean"][0, :3]))
 
 
 @pytest.fixture
-def kernel_rows(monkeypatch):
-    """Counts the rows the compiled far step stepped (ok)."""
-    taken = []
+def kernel_calls(monkeypatch):
+    """The ok flags of every call of the compiled far step."""
+    calls = []
     inner = _far_step.far_rows
 
-    def counting(*args):
+    def recording(*args):
         inner(*args)
-        taken.append(int(args[-1].sum()))
-    monkeypatch.setattr(_far_step, "far_rows", counting)
-    return taken
+        calls.append(args[-1].copy())
+    monkeypatch.setattr(_far_step, "far_rows", recording)
+    return calls
 
 
 @pytest.mark.parametrize("seed", [0, 1])
-@pytest.mark.parametrize("record", [True, False])
-def test_one_track_steps_the_same_bits_on_the_compiled_path(seed, record, kernel_rows):
+@pytest.mark.parametrize("record, close", [(True, None), (False, None), (True, 0.5)])
+def test_one_track_steps_the_same_bits_on_the_compiled_path(seed, record, close, kernel_calls):
     P, C, B = _scene(seed)
+    taken = 0
     for n in range(len(C)):
-        fast, slow = _tracker(P, True, record), _tracker(P, False, record)
+        fast, slow = _tracker(P, True, record, close), _tracker(P, False, record, close)
         fast.reset(C[n, 0])
         slow.reset(C[n, 0])
         kept = []
         for f in range(B.shape[1]):
+            before = {k: np.array(v[0]) for k, v in slow._state.items() if k != "batch"}
+            calls = len(kernel_calls)
             a, b = fast.step(B[n, f]), slow.step(B[n, f])
             _same(a, b)
+            _same_state(fast, slow)
+            want = _kernel_frame(before, {"mean": slow._state["mean"][0]}, B[n, f])
+            got = None if len(kernel_calls) == calls else bool(kernel_calls[-1][0])
+            assert got == want, (n, f)
+            taken += bool(got)
             kept.append((a, tuple(np.copy(x) for x in _fields(a))))
         # the estimates of earlier frames are not written over by later ones
         for est, copies in kept:
             for x, y in zip(_fields(est), copies):
-                assert np.array_equal(np.asarray(x), y, equal_nan=np.asarray(y).dtype.kind == "f")
+                assert _equal(x, y)
         if record:
             for a, b in zip(fast.smooth(), slow.smooth()):
                 _same(a, b)
-    # the compiled path did step most frames, and not the ones near the cylinder or the NaN
-    stepped = sum(kernel_rows)
-    assert 0.5 * B.shape[0] * B.shape[1] < stepped < B.shape[0] * B.shape[1]
+    assert taken > 0.5 * B.shape[0] * B.shape[1]
 
 
-def test_a_batch_steps_the_same_bits_on_the_compiled_path(kernel_rows):
+def test_a_batch_steps_as_on_the_general_path(kernel_calls):
+    """In a batch the far rows share one Gauss-Newton loop among themselves, on the general path
+    with the near rows too; a row's loop runs until every row of its call has converged (steps
+    below 1e-12), so the last bits can differ, and the filter carries that on: 5e-8 here after
+    80 frames, on positions of metres."""
     P, C, B = _scene(2)
     fast, slow = _tracker(P, True), _tracker(P, False)
     fast.reset(C[:, 0])
     slow.reset(C[:, 0])
     for f in range(B.shape[1]):
-        _same(fast.step(B[:, f]), slow.step(B[:, f]))
-    assert 0 < sum(kernel_rows) < B.shape[0] * B.shape[1]
+        a, b = fast.step(B[:, f]), slow.step(B[:, f])
+        assert np.allclose(a.C_world, b.C_world, rtol=0, atol=1e-6)
+        scale = np.abs(b.covariance).max(axis=(1, 2), keepdims=True)
+        assert np.all(np.abs(a.covariance - b.covariance) <= 1e-6 * scale)
+        assert np.array_equal(a.event, b.event) and np.array_equal(a.flags, b.flags)
+    taken = sum(int(ok.sum()) for ok in kernel_calls)
+    assert 0.5 * B.shape[0] * B.shape[1] < taken < B.shape[0] * B.shape[1]
 
 
-def test_a_frame_in_the_points_plane_or_with_bad_bearings_takes_the_general_path(kernel_rows):
+def test_the_far_step_turns_down_bad_bearings_and_the_points_plane(kernel_calls):
     P, C, B = _scene(3, frames=5)
     trk = _tracker(P, True)
     trk.reset(C[2, 0])
     trk.step(B[2, 0])
-    assert kernel_rows == [1]
+    assert [bool(ok[0]) for ok in kernel_calls] == [True]
     bad = B[2, 1].copy()
-    bad[0] = [0.0, 0.0, 2.0]                       # not of unit length
+    bad[0] *= 1.0 + 10 * UNIT_TOLERANCE              # not quite of unit length
     est = trk.step(bad)
-    assert kernel_rows[-1] == 0 and est.flags != 0
-    flat = np.array([[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.5 ** 0.5, 0.5 ** 0.5, 0.0]])
-    est = trk.step(flat)                             # three bearings in a plane: eta = 0
-    assert kernel_rows[-1] == 0 and est.event == "coast"
+    assert not kernel_calls[-1][0] and est.flags != 0
+    # three distinct bearings in one plane (eta = 0), no two of them orthogonal
+    a = np.radians([0.0, 40.0, 100.0])
+    flat = np.stack([np.cos(a), np.sin(a), np.zeros(3)], axis=1)
+    est = trk.step(flat)
+    assert not kernel_calls[-1][0] and est.event == "coast"
+
+
+def test_the_far_step_turns_down_a_prediction_within_the_band(kernel_calls):
+    """A camera just outside the band, predicted into it by its velocity: the general path
+    starts the lock point and exit candidates there, so the kernel must not take the frame,
+    though its posterior lies outside the band."""
+    P = points_on_circle(radius=1.5)
+    cyl = DangerCylinder(P)
+    can = np.array([[1.13, 0.2, 2.0], [1.13, 0.2, 2.0]])
+    C = cyl.to_world(can)
+    Bs = bearings(P, C, look_at(C, P.mean(axis=0), cyl.axis_world))
+    trk = _tracker(P, True)
+    inward = cyl.to_world(can[0] + [-0.05, 0.0, 0.0]) - C[0]     # 0.05 R per frame inwards
+    trk.reset(C[0], velocity_world=inward)
+    est = trk.step(Bs[1])
+    assert not kernel_calls[-1][0]
+    assert _off_band(cyl.to_canonical(est.C_world))

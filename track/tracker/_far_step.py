@@ -141,8 +141,6 @@ def far_rows(idx, state_mean, state_cov, B, model, geometry, new_mean, new_cov, 
                 cov[r, i, j] = state_cov[idx[r], 0, i, j]
     c_meas, S_c, W = np.empty((N, 3)), np.empty((N, 3, 3)), np.empty((N, 3, 3))
     prior_m, prior_P = np.empty((N, 6)), np.empty((N, 6, 6))
-    post_m, post_P, f = np.empty((N, 6)), np.empty((N, 6, 6)), np.empty(N)
-    N = mean.shape[0]
     p = np.empty((N, 3))
     p_prior = np.empty((N, 3))
     Pinv = np.empty((N, 3, 3))
@@ -185,29 +183,40 @@ def far_rows(idx, state_mean, state_cov, B, model, geometry, new_mean, new_cov, 
                 Ppp[i, j] = Pm[i, j]
         _inv3(Ppp, Pinv[n])
         ok[n] = unit and eta2 >= 1e-12 and _off_band(prior_m[n, 0], prior_m[n, 1], band)
+    # Only the rows that pass so far go on (a frame in the points' plane, say, would make the
+    # Gauss-Newton system singular, as the general path, which predicts only there, never sees).
+    live = np.nonzero(ok)[0]
+    if live.shape[0] < N:
+        p, p_prior, Pinv, c_meas, W, S_c = (p[live], p_prior[live], Pinv[live], c_meas[live],
+                                            W[live], S_c[live])
+        prior_m, prior_P = prior_m[live], prior_P[live]
+    L = live.shape[0]
+    f, post_m, post_P = np.empty(L), np.empty((L, 6)), np.empty((L, 6, 6))
     map_position_rows(p, p_prior, Pinv, c_meas, W, k, iterations, f)
-    loglik, Hp = np.empty(N), np.empty((N, 3, 3))
+    loglik, Hp = np.empty(L), np.empty((L, 3, 3))
     update_rows(p, f, prior_m, prior_P, c_meas, S_c, k, post_m, post_P, loglik, Hp)
+    ok_live = np.ones(L, np.bool_)
     if manoeuvre_pi > 0.0:
         _manoeuvre(p, f, prior_m, prior_P, c_meas, S_c, W, k, iterations, band, Q_extra,
-                   manoeuvre_pi, test, post_m, post_P, loglik, ok)
-    for n in range(N):
-        ok[n] = ok[n] and math.isfinite(f[n]) and math.isfinite(loglik[n]) and \
-            _off_band(post_m[n, 0], post_m[n, 1], band)
+                   manoeuvre_pi, test, post_m, post_P, loglik, ok_live)
+    for r in range(L):
+        n = live[r]
+        ok[n] = ok_live[r] and math.isfinite(f[r]) and math.isfinite(loglik[r]) and \
+            _off_band(post_m[r, 0], post_m[r, 1], band)
         if ok[n]:
             t = idx[n]
             for i in range(6):
-                new_mean[t, 0, i], new_prior_m[t, 0, i] = post_m[n, i], prior_m[n, i]
+                new_mean[t, 0, i], new_prior_m[t, 0, i] = post_m[r, i], prior_m[r, i]
                 for j in range(6):
-                    new_cov[t, 0, i, j], new_prior_P[t, 0, i, j] = post_P[n, i, j], prior_P[n, i, j]
-            new_logw[t, 0], new_parent[t, 0], new_surprised[t] = 0.0, 0, f[n] > surprise
+                    new_cov[t, 0, i, j], new_prior_P[t, 0, i, j] = post_P[r, i, j], prior_P[r, i, j]
+            new_logw[t, 0], new_parent[t, 0], new_surprised[t] = 0.0, 0, f[r] > surprise
             for h in range(1, new_mean.shape[1]):  # the other slots empty
                 new_logw[t, h], new_parent[t, h] = -np.inf, -1
                 for i in range(6):
                     new_mean[t, h, i] = new_prior_m[t, h, i] = 0.0
                     for j in range(6):
                         new_cov[t, h, i, j] = new_prior_P[t, h, i, j] = 0.0
-            _to_world(post_m[n], post_P[n], world, pose[n, 0], pose[n, 1:4])
+            _to_world(post_m[r], post_P[r], world, pose[n, 0], pose[n, 1:4])
             b = B[t]
             R = _rotation(((b[0, 0], b[0, 1], b[0, 2]), (b[1, 0], b[1, 1], b[1, 2]),
                            (b[2, 0], b[2, 1], b[2, 2])),
@@ -218,7 +227,7 @@ def far_rows(idx, state_mean, state_cov, B, model, geometry, new_mean, new_cov, 
             for i in range(3):
                 for j in range(3):
                     pose[n, 4 + i, j] = R[i][j]
-            pose[n, 7, 0] = abs(math.hypot(post_m[n, 0], post_m[n, 1]) - 1.0)
+            pose[n, 7, 0] = abs(math.hypot(post_m[r, 0], post_m[r, 1]) - 1.0)
 
 
 @numba.njit(inline="always", error_model="numpy")
