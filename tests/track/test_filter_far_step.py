@@ -179,8 +179,9 @@ def test_the_far_step_turns_down_bad_bearings_and_the_points_plane(kernel_calls)
     bad[0] *= 1.0 + 10 * UNIT_TOLERANCE              # not quite of unit length
     est = trk.step(bad)
     assert not kernel_calls[-1][0] and est.flags != 0
-    # three distinct bearings in one plane (eta = 0), no two of them orthogonal
-    a = np.radians([0.0, 40.0, 100.0])
+    # three distinct bearings in one plane (eta = 0), their cosines all positive, as a
+    # camera's are (a check that only rises with the cosines' product must still see it)
+    a = np.radians([0.0, 20.0, 50.0])
     flat = np.stack([np.cos(a), np.sin(a), np.zeros(3)], axis=1)
     est = trk.step(flat)
     assert not kernel_calls[-1][0] and est.event == "coast"
