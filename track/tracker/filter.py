@@ -214,13 +214,18 @@ class FilterTracker:
                     new[key][rest] = value
             in_plane = np.zeros(n, bool)
             in_plane[rest] = in_plane_rest
+        self._keep(new, B, bad)
+        return self._estimate(B, st["mean"], st["cov"], st["logw"], in_plane)
+
+    def _keep(self, new, B, bad):
+        """The frame's new state becomes the filter's (and its history's, when it keeps one)."""
         if self._history is not None:
             self._history.append(dict(prior_m=new["prior_m"], prior_P=new["prior_P"],
                                       parent=new["parent"], mean=new["mean"], cov=new["cov"],
                                       logw=new["logw"], bearings=B, bad=bad))
         self._older, self._newer = self._newer, new
-        st.update(mean=new["mean"], cov=new["cov"], logw=new["logw"], surprised=new["surprised"])
-        return self._estimate(B, st["mean"], st["cov"], st["logw"], in_plane)
+        self._state.update(mean=new["mean"], cov=new["cov"], logw=new["logw"],
+                           surprised=new["surprised"])
 
     def _step_far(self, idx, B, n, H, new=None):
         """The tracks ``idx`` that hold one hypothesis (in slot 0), stepped by
@@ -257,12 +262,7 @@ class FilterTracker:
         if not ok[0]:
             return None
         self._bad = _NOT_BAD
-        if self._history is not None:
-            self._history.append(dict(prior_m=new["prior_m"], prior_P=new["prior_P"],
-                                      parent=new["parent"], mean=new["mean"], cov=new["cov"],
-                                      logw=new["logw"], bearings=B, bad=_NOT_BAD))
-        self._older, self._newer = self._newer, new
-        st.update(mean=new["mean"], cov=new["cov"], logw=new["logw"], surprised=new["surprised"])
+        self._keep(new, B, _NOT_BAD)
         pose = pose[0]
         return Estimate(pose[0], pose[4:7], LOCKED if pose[7, 0] <= self.config.close
                         else UNLOCKED, None, "basic", 0, pose[1:4], _NO_HYPOTHESES())
