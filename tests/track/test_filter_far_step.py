@@ -18,7 +18,9 @@ from track import DangerCylinder
 from track.conventions import UNIT_TOLERANCE
 from track.testing import bearings, look_at, points_on_circle, random_rotation
 from track.tracker import _far_step
+from track.tracker import update
 from track.tracker.filter import FilterConfig, FilterTracker, MeasurementModel
+from track.tracker.motion import ConstantVelocity
 
 #: Frames per path; fewer when the kernels run as plain Python (``./dev.sh mutate``).
 FRAMES = 12 if numba.config.DISABLE_JIT else 80
@@ -145,6 +147,10 @@ def test_one_track_steps_the_same_bits_on_the_compiled_path(seed, record, close,
             for x, y in zip(_fields(est), copies):
                 assert _equal(x, y)
         if record:
+            # every array a frame keeps for the smoother, the empty slots' parents included
+            for h_fast, h_slow in zip(fast._history, slow._history):
+                for key in h_slow:
+                    assert _equal(h_fast[key], h_slow[key]), key
             for a, b in zip(fast.smooth(), slow.smooth()):
                 _same(a, b)
     assert taken > 0.5 * B.shape[0] * B.shape[1]
@@ -202,3 +208,104 @@ def test_the_far_step_turns_down_a_prediction_within_the_band(kernel_calls):
     est = trk.step(Bs[1])
     assert not kernel_calls[-1][0]
     assert _off_band(cyl.to_canonical(est.C_world))
+
+
+def _jump_track(delta, compiled, pi):
+    """A camera at rest far outside the cylinder for six frames that jumps by ``delta`` (R)
+    in the seventh. Returns the tracker after the jump and its last estimate."""
+    P = points_on_circle(radius=1.5)
+    cyl = DangerCylinder(P)
+    direction = np.array([0.3, -0.5, 0.8]) / np.linalg.norm([0.3, -0.5, 0.8])
+    can = np.array([[1.6, 0.3, 2.0]] * 6 + [[1.6, 0.3, 2.0] + delta * direction])
+    C = cyl.to_world(can)
+    Bs = bearings(P, C, look_at(C, P.mean(axis=0), cyl.axis_world))
+    cfg = FilterConfig(measurement=MeasurementModel(bearing_noise_rad=3e-5),
+                       motion=ConstantVelocity(manoeuvre_probability=pi))
+    trk = FilterTracker(P, cfg, record=True)
+    trk.compiled_far_step = compiled
+    trk.reset(C[0])
+    for b in Bs:
+        est = trk.step(b)
+    return trk, est
+
+
+def _manoeuvred(trk):
+    """Whether the last frame's hypothesis was updated under the manoeuvre's process noise
+    (its prior's covariance is not the plain prediction's)."""
+    last, before = trk._history[-1], trk._history[-2]
+    _, P_pred = trk.config.motion.predict(before["mean"][0, 0], before["cov"][0, 0])
+    return not np.array_equal(last["prior_P"][0, 0], P_pred)
+
+
+@pytest.mark.parametrize("pi", [1e-3, 1e-2])
+def test_the_far_step_takes_the_manoeuvre_where_the_general_path_does(pi):
+    """At the jump where the manoeuvre's evidence first wins (found by bisection on the general
+    path, to the last bit of the jump), the kernel must decide as the general path does on
+    both sides. A decision moved by any margin (the log of pi or of 1 - pi with the wrong sign,
+    another cost threshold for trying the manoeuvre) flips one side."""
+    lo, hi = 0.0, 0.02
+    assert not _manoeuvred(_jump_track(lo, False, pi)[0])
+    assert _manoeuvred(_jump_track(hi, False, pi)[0])
+    while True:
+        mid = 0.5 * (lo + hi)
+        if mid in (lo, hi):
+            break
+        if _manoeuvred(_jump_track(mid, False, pi)[0]):
+            hi = mid
+        else:
+            lo = mid
+    for delta, manoeuvred in ((lo, False), (hi, True)):
+        fast, a = _jump_track(delta, True, pi)
+        slow, b = _jump_track(delta, False, pi)
+        assert _manoeuvred(slow) == manoeuvred and _manoeuvred(fast) == manoeuvred
+        _same(a, b)
+        _same_state(fast, slow)
+    if pi == 1e-2:
+        # the jump's cost without a manoeuvre lies between the two thresholds (above the
+        # manoeuvre's, or it would not have been tried; not surprising), so a kernel that tried
+        # the manoeuvre only on surprising frames would miss it
+        still, _ = _jump_track(hi, False, 0.0)
+        assert not still._state["surprised"][0]
+
+
+def test_the_manoeuvre_kernel_flags_a_map_within_the_band():
+    """The general path's manoeuvre keeps what the past says along u where the MAP lies within
+    the band, which the kernel leaves to it: rows whose MAP lies there are flagged, the others
+    get the general path's numbers."""
+    P = points_on_circle(radius=1.5)
+    trk = _tracker(P, False)
+    k, cfg = trk._k, trk.config
+    # canonical MAP positions: within the band (x, y chosen so that neither swapped nor mixed-up
+    # coordinates would put them inside it too), and outside
+    p = np.array([[0.96, 0.2, 2.0], [0.2, 0.99, 1.5], [1.5, 0.3, 2.0], [0.3, 0.6, 2.5]])
+    within = np.array([True, True, False, False])
+    C = trk.cylinder.to_world(p + [0.02, -0.01, 0.01])      # the frames' cameras, off the MAP
+    Bs = bearings(P, C, look_at(C, P.mean(axis=0), trk.cylinder.axis_world))
+    c_meas = np.stack([np.einsum("mi,mi->m", Bs[:, 1], Bs[:, 2]),
+                       np.einsum("mi,mi->m", Bs[:, 2], Bs[:, 0]),
+                       np.einsum("mi,mi->m", Bs[:, 0], Bs[:, 1])], axis=1)
+    S_c = update.cosine_covariance(c_meas, trk.sigma_rad)
+    W = update.inv3(S_c)
+    prior_m = np.concatenate([p - [0.01, 0.0, 0.0], np.full((4, 3), 0.001)], axis=1)
+    prior_P = np.broadcast_to(cfg.motion.Q + 1e-4 * np.eye(6), (4, 6, 6)).copy()
+    Pinv = update.inv3(prior_P[:, :3, :3])
+    f = np.full(4, 50.0)                                    # above the manoeuvre's test
+    post_m, post_P, loglik, Hp = update.update_moments(p, f, prior_m, prior_P, c_meas, S_c, k)
+    want = update.manoeuvre(cfg, k, np.arange(4), prior_m, c_meas, S_c, W, p, f, post_m,
+                            post_P, loglik, Hp, prior_P, Pinv)
+    got = [a.copy() for a in (p, f, prior_m, prior_P, post_m, post_P, loglik)]
+    ok = np.ones(4, bool)
+    _far_step._manoeuvre(got[0], got[1], got[2], got[3], c_meas, S_c, W, update._constants(k),
+                         cfg.iterations,
+                         cfg.branches.band, cfg.motion.Q_manoeuvre_extra,
+                         cfg.motion.manoeuvre_probability, update.MANOEUVRE_TEST, got[4], got[5],
+                         got[6], ok)
+    assert np.array_equal(ok, ~within)
+    out = np.nonzero(~within)[0]
+    p_w, f_w, m_w, P_w, ll_w, _, prior_P_w, _ = want
+    for x, y in ((got[0], p_w), (got[1], f_w), (got[4], m_w), (got[5], P_w), (got[6], ll_w),
+                 (got[3], prior_P_w)):
+        assert _equal(x[out], y[out])
+    # within the band the general path's numbers differ from the plain manoeuvre's, which is
+    # why the kernel must not give them
+    assert not _equal(prior_P_w[within], got[3][within])
