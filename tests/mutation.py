@@ -38,7 +38,7 @@ MODULES = {
     "track/cylinder.py": ["tests/track/test_cylinder.py"],
     "track/tracker/motion.py": ["tests/track/test_filter.py"],
     "track/tracker/filter.py": ["tests/track/test_filter.py"],
-    "track/tracker/update.py": ["tests/track/test_filter.py"],
+    "track/tracker/update.py": ["tests/track/test_filter.py", "tests/track/test_filter_update.py"],
     "track/tracker/hypotheses.py": ["tests/track/test_filter.py",
                                     "tests/track/test_filter_hypotheses.py"],
     "track/tracker/smoother.py": ["tests/track/test_filter.py", "tests/eval/test_smoothing.py"],
