@@ -82,11 +82,12 @@ def _normalised(w):
 
 
 def test_rows_that_met_merge_and_the_h_most_likely_others_are_kept():
-    """Merge threshold 1.5 (Mahalanobis distance squared 2.25 in the summed covariance, here
-    I6): row B (md 2.0 from A, another parent) merges into A and adds its weight; row D (md 1.0
-    from A, A's parent) merges without adding it; rows C (md 2.6) and E are kept apart, E only
-    while a slot is free; row F, below the pruning threshold, is dropped. The row that merges
-    after the slots are full (B, after E) still adds its weight."""
+    """Merge threshold 1.5 (Mahalanobis distance squared 2.25 in the pair's summed
+    covariance): row B (md 2.0 from A, another parent) merges into A and adds its weight; row D
+    (md 1 / 1.1 from A, A's parent) merges without adding it; rows C (md 2.6 / 0.9, below
+    1.5 * 2) and E are kept apart, E only while a slot is free; row F, below the pruning
+    threshold, is dropped. The row that merges after the slots are full (B, after E) still adds
+    its weight."""
     cfg = Branches(merge=1.5)
     e = np.eye(6)
     #            A        C                    E           B                   D       F
@@ -94,7 +95,9 @@ def test_rows_that_met_merge_and_the_h_most_likely_others_are_kept():
              20 * e[4]]
     logw = [0.0, -1.0, -2.0, -3.0, -4.0, -30.0]
     par = [0, 0, 1, 1, 0, 2]
-    rows = _track_rows(means, logw, par, [0.5] * 6)
+    # covariances that all differ, so that a merge test on anything but their sum decides
+    # otherwise (A's sums with B's and D's are I6 and 1.1 I6, with C's 0.9 I6)
+    rows = _track_rows(means, logw, par, [0.3, 0.6, 0.5, 0.7, 0.8, 0.4])
     for h, kept in ((3, ["A", "C", "E"]), (2, ["A", "C"])):
         out = select_hypotheses(cfg, *rows, 1, h)
         index = {"A": 0, "C": 1, "E": 2}
@@ -111,10 +114,11 @@ def test_rows_that_met_merge_and_the_h_most_likely_others_are_kept():
 def test_a_singular_pair_the_merge_never_compares_does_not_stop_it():
     """B's covariance (0.2 I6 but for a zero last entry) and C's (zero) share a null direction,
     so their pair's summed covariance is singular; B merges into A first (md 1 / 0.7 in A's and
-    B's summed covariance), so the pair (B, C) is never compared, and C (md 4) is kept."""
+    B's summed covariance), so the pair (B, C) is never compared, and C (md 2.6, above the
+    threshold 1.5^2 but below 1.5 * 2) is kept."""
     cfg = Branches(merge=1.5)
     e = np.eye(6)
-    rows = _track_rows([0 * e[0], 1.0 * e[0], math.sqrt(2.0) * e[1]], [0.0, -1.0, -2.0],
+    rows = _track_rows([0 * e[0], 1.0 * e[0], math.sqrt(1.3) * e[1]], [0.0, -1.0, -2.0],
                        [0, 1, 0], [0.5, 0.0, 0.0])
     rows[3][1] = 0.2 * np.diag([1.0, 1.0, 1.0, 1.0, 1.0, 0.0])
     out = select_hypotheses(cfg, *rows, 1, H)
