@@ -21,9 +21,12 @@ say() { printf 'dev.sh: %s\n' "$*" >&2; }
 
 have_llvm19() {
     # Dr.Jit loads the newest libLLVM it finds in the system library folders (or DRJIT_LIBLLVM_PATH).
+    # grep reads its whole input (no -q): under pipefail, a grep -q that stops at the first match
+    # can kill the writer with SIGPIPE and make the pipeline fail although the library is there.
     [ -n "${DRJIT_LIBLLVM_PATH:-}" ] && [ -e "${DRJIT_LIBLLVM_PATH}" ] && return 0
-    ldconfig -p 2>/dev/null | grep -Eq 'libLLVM(-|\.so\.)(19|[2-9][0-9])' && return 0
-    ls /usr/lib/*/libLLVM*.so.* /usr/lib/libLLVM*.so.* 2>/dev/null | grep -Eq 'libLLVM(-|\.so\.)(19|[2-9][0-9])'
+    ldconfig -p 2>/dev/null | grep -E 'libLLVM(-|\.so\.)(19|[2-9][0-9])' >/dev/null && return 0
+    ls /usr/lib/*/libLLVM*.so.* /usr/lib/libLLVM*.so.* 2>/dev/null |
+        grep -E 'libLLVM(-|\.so\.)(19|[2-9][0-9])' >/dev/null
 }
 
 have_vulkan_driver() {
