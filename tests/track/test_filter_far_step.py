@@ -309,3 +309,19 @@ def test_the_manoeuvre_kernel_flags_a_map_within_the_band():
     # within the band the general path's numbers differ from the plain manoeuvre's, which is
     # why the kernel must not give them
     assert not _equal(prior_P_w[within], got[3][within])
+
+
+@pytest.mark.skipif(numba.config.DISABLE_JIT, reason="the JIT is disabled: nothing to compile")
+def test_warm_up_compiles_every_kernel_a_frame_needs():
+    """Set-up's warm_up() leaves a fresh process with the far step, the row kernels, the
+    profile along u (near the cylinder only) and the smoother's inputs compiled or loaded."""
+    import subprocess
+    import sys
+
+    code = ("from track.tracker.filter import warm_up\n"
+            "warm_up()\n"
+            "from track.tracker import _far_step, _kernels\n"
+            "print(*(len(k.signatures) for k in (_far_step.far_rows, _kernels.map_position_rows,"
+            " _kernels.update_rows, _kernels.profile_rows, _kernels.inv_rows)))\n")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert all(int(n) >= 1 for n in out.stdout.split()), out.stdout
