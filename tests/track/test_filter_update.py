@@ -121,6 +121,10 @@ def test_the_dip_next_to_the_second_peak_is_found():
     dens[30], dens[31], dens[32] = 0.3, 0.001, 0.9          # the dip at 31 beside the peak at 32
     dens[33] = 0.4
     assert update.modes(dens[None]).tolist() == [31]
+    # and it stops at the second peak: a deeper fall right after it is no dip between the two
+    dens = np.full(41, 0.5)
+    dens[10], dens[20], dens[30], dens[31] = 1.0, 0.2, 1.0, 0.01
+    assert update.modes(dens[None]).tolist() == [20]
 
 
 @pytest.mark.parametrize("edge", ["left", "right"])
