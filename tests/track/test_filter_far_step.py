@@ -318,6 +318,9 @@ def test_warm_up_compiles_every_kernel_a_frame_needs():
     import subprocess
     import sys
 
+    from track.tracker.filter import warm_up
+
+    warm_up()                       # here too, so that it runs (and raises) in this process
     code = ("from track.tracker.filter import warm_up\n"
             "warm_up()\n"
             "from track.tracker import _far_step, _kernels\n"
