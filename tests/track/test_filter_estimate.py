@@ -46,11 +46,13 @@ def _tracker(compiled=True):
     return trk
 
 
-def _check(est, B, frame, cfg):
-    """One frame's estimate against the definitions."""
+def _check(est, B, frame, cfg, bad=None, plane=None):
+    """One frame's estimate against the definitions (frame 9 has a bad bearing, frame 5 lies in
+    the points' plane, unless said otherwise)."""
     can = CYL.to_canonical(np.asarray(est.C_world))
     d = abs(math.hypot(can[0], can[1]) - 1.0)
-    bad, plane = frame == 9, frame == 5
+    bad = frame == 9 if bad is None else bad
+    plane = frame == 5 if plane is None else plane
     assert est.state == (LOCKED if d <= cfg.close else UNLOCKED)
     assert est.event == ("coast" if bad or plane else "lock" if d <= cfg.branches.band
                          else "basic")
@@ -107,9 +109,46 @@ def test_one_tracks_estimates_follow_their_definitions(compiled):
     assert events == {"coast", "lock", "basic"} and others > 0
 
 
+def test_a_track_holding_several_hypotheses_reports_them_and_their_spread():
+    """A camera crossing the cylinder slowly, with noisy bearings, holds several hypotheses of
+    weight: the covariance is their mixture about the best, and a frame in the plane or with a
+    bad bearing then reports as such, the hypotheses kept."""
+    t = np.arange(40)
+    phi, rho = 0.5 + 0.004 * t, 1.02 - 0.002 * t
+    C = CYL.to_world(np.stack([rho * np.cos(phi), rho * np.sin(phi), 2.0 + 0 * t], axis=1))
+    B = bearings(P, C, look_at(C, P.mean(axis=0), CYL.axis_world))
+    B = B + np.random.default_rng(1).normal(scale=5e-5, size=B.shape)
+    B /= np.linalg.norm(B, axis=-1, keepdims=True)
+    trk = FilterTracker(P, FilterConfig(measurement=MeasurementModel(bearing_noise_rad=5e-5)))
+    trk.reset(C[0])
+    spread = 0
+    for f in range(len(B)):
+        est = trk.step(B[f])
+        _check(est, B[f], f, trk.config, bad=False, plane=False)
+        assert np.allclose(est.covariance, _mixture_covariance(trk._state), rtol=1e-10, atol=0)
+        spread += bool(np.any(np.asarray(est.hypotheses.weight) >= SIGNIFICANT))
+    assert spread >= 5 and len(est.hypotheses.weight) >= 1
+    est = trk.step(FLAT)
+    assert _check(est, FLAT, -1, trk.config, bad=False, plane=True) >= 1
+    bad = B[-1].copy()
+    bad[1] = np.nan
+    est = trk.step(bad)
+    assert _check(est, bad, -1, trk.config, bad=True, plane=False) >= 1
+
+
 def test_a_batchs_estimates_follow_their_definitions():
     C, B = _paths()
     trk = _tracker()
+    two = _tracker()                                     # and a batch of two
+    two.reset(C[[0, 3], 0])
+    for f in range(B.shape[1]):
+        est = two.step(B[[0, 3], f])
+        assert np.asarray(est.R_world_cam).shape == (2, 3, 3)
+        for n in range(2):
+            if f != 5 and f != 9:
+                towards = P - np.asarray(est.C_world[n])
+                towards /= np.linalg.norm(towards, axis=1, keepdims=True)
+                assert np.allclose(B[[0, 3][n], f] @ est.R_world_cam[n].T, towards, atol=1e-3)
     trk.reset(C[:, 0])
     others = 0
     for f in range(B.shape[1]):
@@ -128,6 +167,29 @@ def test_a_batchs_estimates_follow_their_definitions():
                                               weight=w[keep]))))
             others += _check(one, B[n, f], f, trk.config)
     assert others > 0
+
+
+def test_a_frame_no_motion_explains_leaves_the_track_surprised(monkeypatch):
+    """A camera far from the cylinder that jumps 0.6 R: the frame's MAP cost exceeds
+    ``surprise``, so the filter is surprised, and its next frame tries every algebraic solution
+    (it calls the solver); that frame is explained again and the surprise ends."""
+    from track.tracker import hypotheses
+
+    can = np.array([[1.6, 0.3, 2.0]] * 4 + [[1.6, 0.3, 2.6]] * 3)
+    C = CYL.to_world(can)
+    B = bearings(P, C, look_at(C, P.mean(axis=0), CYL.axis_world))
+    trk = _tracker()
+    trk.reset(C[0])
+    calls = []
+    solve = hypotheses.solve_p3p
+    monkeypatch.setattr(hypotheses, "solve_p3p", lambda *a, **k: calls.append(1) or solve(*a, **k))
+    surprised = []
+    for b in B:
+        n = len(calls)
+        trk.step(b)
+        surprised.append((bool(trk._state["surprised"][0]), len(calls) > n))
+    # (surprised after the frame, the frame called the solver)
+    assert surprised == [(False, False)] * 4 + [(True, False), (False, True), (False, False)]
 
 
 def test_a_coasting_frame_moves_by_the_reset_velocity_with_the_start_covariance():
