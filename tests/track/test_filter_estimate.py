@@ -136,6 +136,25 @@ def test_a_track_holding_several_hypotheses_reports_them_and_their_spread():
     assert _check(est, bad, -1, trk.config, bad=True, plane=False) >= 1
 
 
+def test_several_hypotheses_within_close_and_beyond_the_band():
+    """A slower crossing that holds other hypotheses while the best one lies within CLOSE, and
+    later while it lies beyond the band: locked and "lock", then unlocked and "basic"."""
+    t = np.arange(60)
+    phi, rho = 0.5 + 0.004 * t, 1.03 - 0.003 * t
+    C = CYL.to_world(np.stack([rho * np.cos(phi), rho * np.sin(phi), 2.0 + 0 * t], axis=1))
+    B = bearings(P, C, look_at(C, P.mean(axis=0), CYL.axis_world))
+    B = B + np.random.default_rng(3).normal(scale=5e-5, size=B.shape)
+    B /= np.linalg.norm(B, axis=-1, keepdims=True)
+    trk = FilterTracker(P, FilterConfig(measurement=MeasurementModel(bearing_noise_rad=5e-5)))
+    trk.reset(C[0])
+    seen = set()
+    for f in range(len(B)):
+        est = trk.step(B[f])
+        if _check(est, B[f], f, trk.config, bad=False, plane=False):
+            seen.add((est.state, est.event))
+    assert {(LOCKED, "lock"), (UNLOCKED, "basic")} <= seen
+
+
 def test_a_batchs_estimates_follow_their_definitions():
     C, B = _paths()
     trk = _tracker()
