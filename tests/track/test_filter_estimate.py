@@ -194,9 +194,10 @@ def test_a_frame_no_motion_explains_leaves_the_track_surprised(monkeypatch):
     (it calls the solver); that frame is explained again and the surprise ends."""
     from track.tracker import hypotheses
 
-    can = np.array([[1.6, 0.3, 2.0]] * 4 + [[1.6, 0.3, 2.6]] * 3)
+    can = np.array([[1.6, 0.3, 2.0]] * 4 + [[1.6, 0.3, 2.6]] * 4)
     C = CYL.to_world(can)
     B = bearings(P, C, look_at(C, P.mean(axis=0), CYL.axis_world))
+    B[5] = FLAT                    # a frame that only predicts keeps the surprise for the next
     trk = _tracker()
     trk.reset(C[0])
     calls = []
@@ -208,7 +209,8 @@ def test_a_frame_no_motion_explains_leaves_the_track_surprised(monkeypatch):
         trk.step(b)
         surprised.append((bool(trk._state["surprised"][0]), len(calls) > n))
     # (surprised after the frame, the frame called the solver)
-    assert surprised == [(False, False)] * 4 + [(True, False), (False, True), (False, False)]
+    assert surprised == [(False, False)] * 4 + [(True, False), (True, False), (False, True),
+                                                (False, False)]
 
 
 def test_a_coasting_frame_moves_by_the_reset_velocity_with_the_start_covariance():

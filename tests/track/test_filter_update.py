@@ -152,6 +152,15 @@ def test_a_one_point_mode_at_the_edge_beside_the_dip(edge):
     assert update.modes(dens[None]).tolist() == [want]
 
 
+def test_the_right_edges_mode_is_compared_with_its_own_neighbour():
+    """A right edge above its neighbour is a mode even where the grid's third point is higher
+    still."""
+    dens = np.full(41, 0.05)
+    dens[2] = 1.2                                          # the heaviest mode, near the left edge
+    dens[37:41] = [0.4, 0.6, 0.01, 1.0]                    # a mode, the dip, the edge's mode
+    assert update.modes(dens[None]).tolist() == [39]
+
+
 def test_a_plateau_peak_counts_once():
     """Two equal neighbours at the top of a bump make one peak (the plateau's right end)."""
     dens = _bumps(41, (10, 3, 1.0), (30, 3, 1.0))
