@@ -109,18 +109,25 @@ def test_one_tracks_estimates_follow_their_definitions(compiled):
     assert events == {"coast", "lock", "basic"} and others > 0
 
 
+def _slow_crossing(frames, rho0, rate, seed):
+    """A camera crossing the cylinder inwards from rho0 at ``rate`` R per frame, with 5e-5 rad
+    of bearing noise: a filter reset at its first position, and the bearings."""
+    t = np.arange(frames)
+    phi, rho = 0.5 + 0.004 * t, rho0 - rate * t
+    C = CYL.to_world(np.stack([rho * np.cos(phi), rho * np.sin(phi), 2.0 + 0 * t], axis=1))
+    B = bearings(P, C, look_at(C, P.mean(axis=0), CYL.axis_world))
+    B = B + np.random.default_rng(seed).normal(scale=5e-5, size=B.shape)
+    B /= np.linalg.norm(B, axis=-1, keepdims=True)
+    trk = FilterTracker(P, FilterConfig(measurement=MeasurementModel(bearing_noise_rad=5e-5)))
+    trk.reset(C[0])
+    return trk, B
+
+
 def test_a_track_holding_several_hypotheses_reports_them_and_their_spread():
     """A camera crossing the cylinder slowly, with noisy bearings, holds several hypotheses of
     weight: the covariance is their mixture about the best, and a frame in the plane or with a
     bad bearing then reports as such, the hypotheses kept."""
-    t = np.arange(40)
-    phi, rho = 0.5 + 0.004 * t, 1.02 - 0.002 * t
-    C = CYL.to_world(np.stack([rho * np.cos(phi), rho * np.sin(phi), 2.0 + 0 * t], axis=1))
-    B = bearings(P, C, look_at(C, P.mean(axis=0), CYL.axis_world))
-    B = B + np.random.default_rng(1).normal(scale=5e-5, size=B.shape)
-    B /= np.linalg.norm(B, axis=-1, keepdims=True)
-    trk = FilterTracker(P, FilterConfig(measurement=MeasurementModel(bearing_noise_rad=5e-5)))
-    trk.reset(C[0])
+    trk, B = _slow_crossing(frames=40, rho0=1.02, rate=0.002, seed=1)
     spread = 0
     for f in range(len(B)):
         est = trk.step(B[f])
@@ -139,14 +146,7 @@ def test_a_track_holding_several_hypotheses_reports_them_and_their_spread():
 def test_several_hypotheses_within_close_and_beyond_the_band():
     """A slower crossing that holds other hypotheses while the best one lies within CLOSE, and
     later while it lies beyond the band: locked and "lock", then unlocked and "basic"."""
-    t = np.arange(60)
-    phi, rho = 0.5 + 0.004 * t, 1.03 - 0.003 * t
-    C = CYL.to_world(np.stack([rho * np.cos(phi), rho * np.sin(phi), 2.0 + 0 * t], axis=1))
-    B = bearings(P, C, look_at(C, P.mean(axis=0), CYL.axis_world))
-    B = B + np.random.default_rng(3).normal(scale=5e-5, size=B.shape)
-    B /= np.linalg.norm(B, axis=-1, keepdims=True)
-    trk = FilterTracker(P, FilterConfig(measurement=MeasurementModel(bearing_noise_rad=5e-5)))
-    trk.reset(C[0])
+    trk, B = _slow_crossing(frames=60, rho0=1.03, rate=0.003, seed=3)
     seen = set()
     for f in range(len(B)):
         est = trk.step(B[f])

@@ -311,7 +311,12 @@ def test_the_manoeuvre_kernel_flags_a_map_within_the_band():
     assert not _equal(prior_P_w[within], got[3][within])
 
 
-@pytest.mark.skipif(numba.config.DISABLE_JIT, reason="the JIT is disabled: nothing to compile")
+# Skipped only where the JIT is off, which is the mutation run of the compiled kernels
+# (tests/mutation.py sets NUMBA_DISABLE_JIT=1 there): nothing is compiled, so there is nothing for
+# warm_up() to leave behind. The default suite runs it.
+@pytest.mark.skipif(numba.config.DISABLE_JIT,
+                    reason="NUMBA_DISABLE_JIT is set (the compiled kernels' mutation run): "
+                           "warm_up() has nothing to compile")
 def test_warm_up_compiles_every_kernel_a_frame_needs():
     """Set-up's warm_up() leaves a fresh process with the far step, the row kernels, the
     profile along u (near the cylinder only) and the smoother's inputs compiled or loaded."""
