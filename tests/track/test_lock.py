@@ -2,6 +2,7 @@
 
 import importlib.util
 import math
+import warnings
 import sys
 
 import numpy as np
@@ -217,3 +218,61 @@ def test_lock_defaults_and_what_it_returns():
         assert z > 0 and Z == pytest.approx(z * z, rel=1e-15)
         assert np.allclose(r, distances(x, y, z, k), rtol=0, atol=1e-15)
         assert np.allclose(c_lock, cosines(*r, k), rtol=0, atol=1e-15)
+
+
+def test_refine_on_cylinder_ends_exactly_on_the_circle_and_stays_in_the_plane():
+    """The step's normalisation puts its result on the unit circle whatever the start's radius
+    (it removes the drift of repeated rotations), and in the points' plane (z = 0, where
+    dc/dz = 0 and the normal equations are singular) the point does not move."""
+    for cyl, X in cameras_on_cylinder(40, 10, min_angle=15.0):
+        k = cyl.canonical
+        c_hat = cosines(*distances(*X, k), k)
+        phi = math.atan2(X[1], X[0]) + 0.03
+        for rho in (0.7, 1.3):
+            x, y, z = refine_on_cylinder(rho * math.cos(phi), rho * math.sin(phi), X[2] + 0.02,
+                                         *c_hat, k)
+            assert abs(math.hypot(x, y) - 1.0) < 1e-14
+        start = (math.cos(phi), math.sin(phi), 0.0)
+        with np.errstate(all="raise"):
+            moved = refine_on_cylinder(*(np.array([v]) for v in start), *c_hat, k)
+        assert np.allclose(np.ravel(moved), start, rtol=0, atol=1e-15)
+        assert refine_on_cylinder(*start, *c_hat, k) == pytest.approx(start, abs=1e-15)
+
+
+def test_follow_on_cylinder_on_the_axis_and_without_steps_keeps_to_floats():
+    """One track is computed in Python floats (track._ops): a start on the axis or on the
+    y axis, with or without steps, gives floats and no floating-point warning."""
+    cyl, X = next(cameras_on_cylinder(1, 11, min_angle=20.0))
+    k = cyl.canonical
+    c_hat = tuple(float(c) for c in cosines(*distances(*X, k), k))
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        for start, steps, expect in (((0.0, 0.0, 2.0), 0, (1.0, 0.0, 2.0)),
+                                     ((0.0, 5.0, 2.0), 0, (0.0, 1.0, 2.0)),
+                                     ((0.0, 0.0, 2.0), 2, None)):
+            (x, y, z), res, moved = follow_on_cylinder(*start, *c_hat, k, steps=steps)
+            assert all(type(v) is float for v in (x, y, z, res, moved))
+            if expect is not None:
+                assert (x, y, z) == expect and moved == 0.0
+        (x, y, z), res, moved = follow_on_cylinder(np.zeros(2), np.zeros(2), np.full(2, 2.0),
+                                                   *c_hat, k, steps=1)
+        assert np.all(np.isfinite([x, y, z, res, moved]))
+
+
+def test_polish_stops_after_the_first_step_shorter_than_exact():
+    """The stopping rule with the step's length as the Euclidean distance between iterates:
+    with ``exact`` just above the second step's length the polish ends at the second iterate,
+    and with it just below the first step's length it does not end at the first."""
+    for cyl, X in cameras_on_cylinder(20, 12, min_angle=20.0):
+        k = cyl.canonical
+        c_hat = cosines(*distances(*X, k), k)
+        phi = math.atan2(X[1], X[0]) + 0.08
+        p = [(math.cos(phi), math.sin(phi), X[2] - 0.06)]
+        for _ in range(3):
+            p.append(refine_on_cylinder(*p[-1], *c_hat, k))
+        s1, s2, s3 = (math.dist(a, b) for a, b in zip(p, p[1:]))
+        assert s1 > 2 * s2 > 4 * s3 > 0   # converging, every iterate distinct
+        ends = _polish_on_cylinder(*p[0], *c_hat, k, True, s2 * (1 + 1e-6), 5)
+        assert ends == pytest.approx(p[2], abs=1e-15)
+        ends = _polish_on_cylinder(*p[0], *c_hat, k, True, s1 * (1 - 1e-6), 5)
+        assert ends == pytest.approx(p[2], abs=1e-15) and ends != pytest.approx(p[1], abs=1e-12)
