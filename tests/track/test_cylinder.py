@@ -205,8 +205,9 @@ def test_directions_and_heights():
         assert np.allclose(cyl.directions_to_canonical(v[0]), moved[0], atol=1e-10)
         h = cyl.height(X)
         assert np.allclose(h, cyl.to_canonical(X)[:, 2] * cyl.radius, atol=1e-10)
-        assert isinstance(cyl.height(X[0]), float) and np.isclose(cyl.height(X[0]), h[0])
-        assert isinstance(cyl.signed_distance(X[0]), float)
+        # one point gives a Python float (not numpy's float64, which isinstance also accepts)
+        assert type(cyl.height(X[0])) is float and np.isclose(cyl.height(X[0]), h[0])
+        assert type(cyl.signed_distance(X[0])) is float
         assert cyl.signed_distance(X).shape == (5,)
     with pytest.raises(TrackError, match=r"^C_world must have shape \(3,\) or \(N, 3\), got \(2,\)$"):
         cyl.signed_distance([1.0, 2.0])
