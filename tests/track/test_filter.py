@@ -882,6 +882,17 @@ def test_predict_is_F_m_and_F_P_F_T_plus_Q_in_floating_point():
         assert np.allclose(P1, F @ P @ F.T + noise)
 
 
+def test_the_models_matrices_are_read_only():
+    """The model is frozen and its matrices are cached: writing into one would change every
+    later prediction of the model, so numpy refuses it."""
+    model = ConstantVelocity()
+    for name in ("F", "Q", "Q_manoeuvre", "Q_manoeuvre_extra"):
+        M = getattr(model, name)
+        with pytest.raises(ValueError, match="read-only"):
+            M[0, 0] = 1.0
+        assert getattr(model, name) is M
+
+
 def test_bad_use_gets_a_clear_error():
     P = points_on_circle()
     trk = FilterTracker(P)
