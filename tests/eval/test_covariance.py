@@ -1,6 +1,7 @@
 """Trackers that give a covariance and hypotheses: the estimate files keep them, metrics.json
 and the report give the 95 % covariance coverage, and the recording draws the 95 % ellipsoid."""
 
+import dataclasses
 import json
 
 import numpy as np
@@ -11,9 +12,9 @@ from eval.cli import main
 from eval.metrics import (CHI2_3DOF_95, covariance_coverage, evaluate, mahalanobis_sq,
                           method_errors, summarise)
 from eval.rerun_log import method_path
-from eval.sequence import GroundTruth
+from eval.sequence import GroundTruth, read_control_tags
 from eval.tracking import read_estimates
-from track import Estimate
+from track import DangerCylinder, Estimate
 from track.estimate import Hypotheses
 
 from .test_rerun_log import entity_paths, read_entity
@@ -82,6 +83,11 @@ def test_mahalanobis_distance_of_known_errors():
     assert mahalanobis_sq([1e-3, 0.0, 0.0], np.diag([0.0, 1.0, 1.0])) == np.inf
     assert mahalanobis_sq([0.0, 1.0, 0.0], np.diag([0.0, 1.0, 1.0])) == pytest.approx(1.0)
     assert np.isnan(mahalanobis_sq([0.0, 1.0, 0.0], np.full((3, 3), np.nan)))
+    # scale-free: the error and its covariance in other units (here 1e-7 of them) give the
+    # same value; no eigenvalue counts as flat for being small in absolute terms
+    s = 1e-7
+    assert mahalanobis_sq(s * (R @ [1.0, 2.0, 3.0]), s * s * cov) == pytest.approx(3.0)
+    assert mahalanobis_sq([0.0, s, 0.0], s * s * np.diag([0.0, 1.0, 1.0])) == pytest.approx(1.0)
 
 
 def _ground_truth(n):
@@ -155,6 +161,10 @@ def test_metrics_and_report_give_the_coverage(uncertain_dataset):
     assert (written["radius"], written["frames"], written["units"]) == (
         pytest.approx(ev.radius), len(ev.gt), "world units (metres)")
     assert all(e.name == m for m, e in ev.errors.items())
+    # each frame's distance from the cylinder in R: the canonical frame's radial distance
+    X = DangerCylinder(read_control_tags(uncertain_dataset).points_world).to_canonical(
+        ev.gt.C_world)
+    assert np.allclose(ev.distance_R, np.hypot(X[:, 0], X[:, 1]) - 1.0, atol=1e-12)
     n = len(read_estimates(uncertain_dataset, "rieck-basic"))
     assert metrics[PLUGINS[0]]["covariance_coverage_95"] == 1.0
     assert metrics[PLUGINS[1]]["covariance_coverage_95"] == 0.0
@@ -167,6 +177,47 @@ def test_metrics_and_report_give_the_coverage(uncertain_dataset):
     assert rows[PLUGINS[0]].endswith("| 100.0 % |")
     assert rows[PLUGINS[1]].endswith("| 0.0 % |")
     assert rows["rieck-basic"].endswith("| - |")
+
+
+def test_the_metrics_in_R_do_not_depend_on_the_world_unit(uncertain_dataset, monkeypatch):
+    """The same run in a world three times larger (every position and tag times 3, the
+    covariances times 9): errors and the radius scale by 3, the distances in R, the bands and
+    the coverage stay as they are."""
+    import eval.metrics as metrics
+
+    ev = evaluate(uncertain_dataset)
+    gt, tags, read = metrics.read_groundtruth, metrics.read_control_tags, metrics.read_estimates
+
+    def scaled_truth(root):
+        g = gt(root)
+        return GroundTruth(g.index, g.timestamp, 3.0 * g.C_world, g.R_world_cam,
+                           3.0 * g.cylinder_distance)
+
+    def scaled_tags(root):
+        t = tags(root)
+        return dataclasses.replace(t, points_world=3.0 * t.points_world)
+
+    def scaled_estimates(root, method):
+        rows = read(root, method)
+        for r in rows:
+            if r["C_world"] is not None:
+                r["C_world"] = (3.0 * np.asarray(r["C_world"])).tolist()
+            if r.get("covariance") is not None:
+                r["covariance"] = (9.0 * np.asarray(r["covariance"])).tolist()
+        return rows
+
+    monkeypatch.setattr(metrics, "read_groundtruth", scaled_truth)
+    monkeypatch.setattr(metrics, "read_control_tags", scaled_tags)
+    monkeypatch.setattr(metrics, "read_estimates", scaled_estimates)
+    big = evaluate(uncertain_dataset)
+    assert big.radius == pytest.approx(3.0 * ev.radius)
+    assert np.allclose(big.distance_R, ev.distance_R, atol=1e-12)
+    for m, small in ev.metrics["methods"].items():
+        b = big.metrics["methods"][m]
+        assert b["position_error_median"] == pytest.approx(3.0 * small["position_error_median"])
+        assert b["covariance_coverage_95"] == small["covariance_coverage_95"]
+        for band, row in small["by_cylinder_distance"].items():
+            assert b["by_cylinder_distance"][band]["frames"] == row["frames"]
 
 
 def test_the_recording_draws_the_95_percent_ellipsoid_of_the_covariance(uncertain_dataset,

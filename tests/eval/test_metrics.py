@@ -39,11 +39,22 @@ def test_an_error_along_the_weak_direction_is_reported_as_such():
     keep = np.abs(d) >= 1e-3
     assert np.isclose(split["error_over_distance_median"], np.median(0.003 / np.abs(d[keep])),
                       rtol=1e-6)
+    assert split["along_weak_median"] <= 1.0 + 1e-9   # a share of each frame's own error
     # the same size of error across u
     w = np.cross(u, [0.0, 0.0, 1.0])
     w /= np.linalg.norm(w, axis=1, keepdims=True)
     across = cyl.to_world(X + 0.003 * w)
     assert weak_direction_split(_errors(across, gt), gt, d, cyl)["along_weak_median"] < 0.01
+    # half-way between: cos 45 deg in every frame
+    halfway = cyl.to_world(X + 0.003 * (u + w) / np.sqrt(2.0))
+    assert weak_direction_split(_errors(halfway, gt), gt, d, cyl)["along_weak_median"] == \
+        pytest.approx(np.sqrt(0.5), abs=1e-6)
+    # an exact estimate has no share along u (0, not 0 / 0): 21 exact frames of 50
+    mixed = along.copy()
+    mixed[:21] = gt[:21]
+    shares = np.r_[np.zeros(21), np.ones(29)]
+    assert weak_direction_split(_errors(mixed, gt), gt, d, cyl)["along_weak_median"] == \
+        pytest.approx(np.median(shares), abs=1e-6)
 
 
 def test_the_split_ignores_far_and_lost_frames():
@@ -65,8 +76,8 @@ def test_an_estimate_between_the_true_solution_and_its_ghost_is_not_on_the_ghost
     from eval.sequence import GroundTruth
 
     radius, n = 2.0, 6
-    true = np.zeros((n, 3))
-    ghost = np.tile([0.03 * radius, 0.0, 0.0], (n, 1))  # 0.03 R apart: distinct solutions
+    true = np.tile([3.0, -2.0, 4.0], (n, 1))  # away from the origin: differences matter
+    ghost = true + [0.03 * radius, 0.0, 0.0]   # 0.03 R apart: distinct solutions
     gt = GroundTruth(np.arange(n), np.arange(n) / 30.0, true, np.tile(np.eye(3), (n, 1, 1)),
                      np.zeros(n))
     sols = [np.stack([t, g]) for t, g in zip(true, ghost)]
@@ -77,13 +88,13 @@ def test_an_estimate_between_the_true_solution_and_its_ghost_is_not_on_the_ghost
         return method_errors("m", recs, gt, sols, np.zeros(n, int), radius)
 
     # slightly nearer the ghost, but between the two (a point locked onto the cylinder)
-    assert not errors(0.55 * ghost).on_ghost.any()
+    assert not errors(true + 0.55 * (ghost - true)).on_ghost.any()
     # on the ghost
     assert errors(ghost + 0.001).on_ghost.all()
     # two solutions closer than 0.01 R are one
     near = [np.stack([t, t + [0.005 * radius, 0, 0]]) for t in true]
-    recs = [{"C_world": [0.005 * radius, 0, 0], "R_world_cam": np.eye(3).tolist(),
-             "state": "unlocked", "event": "basic"}] * n
+    recs = [{"C_world": (true[0] + [0.005 * radius, 0, 0]).tolist(),
+             "R_world_cam": np.eye(3).tolist(), "state": "unlocked", "event": "basic"}] * n
     assert not method_errors("m", recs, gt, near, np.zeros(n, int), radius).on_ghost.any()
 
 
@@ -147,6 +158,8 @@ def test_method_errors_counts_lost_and_coasting_frames_and_measures_the_rest():
         r["covariance"] = (np.eye(3) * 1e-4).tolist()
     e = method_errors("m", recs, gt, sols, np.zeros(n, int), radius)
     assert e.name == "m"
+    # boolean masks, which index the frames (a float array of 0 and 1 would not)
+    assert e.lost.dtype == e.locked.dtype == e.on_ghost.dtype == bool
     assert e.lost.tolist() == [k in (2, 5) for k in range(n)]
     assert e.locked.tolist() == [k != 6 for k in range(n)]
     # e^T Sigma^-1 e of the error itself (0.01 (k + 1) along y), not of the position
@@ -211,10 +224,46 @@ def test_the_frames_solutions_hold_the_true_pose():
     gt = GroundTruth(np.arange(3), np.arange(3) / 30.0, C, R, cyl.signed_distance(C))
     sols, true_idx = frame_solutions(gt, P)
     for k in range(3):
-        assert 1 <= len(sols[k]) <= 4 and sols[k].shape[1] == 3
+        # these cameras have more than one solution; each sees the points at the angles the
+        # true camera sees them at
+        assert 2 <= len(sols[k]) <= 4 and sols[k].shape[1] == 3
         assert np.linalg.norm(sols[k][true_idx[k]] - C[k]) < 1e-8
         others = np.delete(sols[k], true_idx[k], axis=0)
         assert np.all(np.linalg.norm(others - C[k], axis=1) > 1e-6)
+        for S in sols[k]:
+            assert np.allclose(_angles(P, S), _angles(P, C[k]), atol=1e-8)
+
+
+def _angles(P, C):
+    """The cosines of the angles between the directions from C to the three points."""
+    b = (P - C) / np.linalg.norm(P - C, axis=1, keepdims=True)
+    return np.array([b[1] @ b[2], b[2] @ b[0], b[0] @ b[1]])
+
+
+def test_a_frame_without_solutions_keeps_the_truth_as_its_only_one(monkeypatch):
+    """Where the solver finds nothing for a frame's exact bearings (round-off on a
+    degenerate frame), the true pose stands in as the frame's only solution."""
+    import track.solvers
+    from eval.metrics import frame_solutions
+    from eval.sequence import GroundTruth
+    from track.testing import look_at
+
+    P = points_on_circle(radius=2.0)
+    cyl = DangerCylinder(P)
+    C = cyl.to_world(np.array([[1.6, 0.3, 2.0], [0.2, -0.5, 1.5]]))
+    R = np.stack([look_at(c, cyl.center_world) for c in C])
+    gt = GroundTruth(np.arange(2), np.arange(2) / 30.0, C, R, cyl.signed_distance(C))
+    solve = track.solvers.solve_p3p
+
+    def none_for_the_second(B, points, **kw):
+        out = solve(B, points, **kw)
+        out.valid[1] = False
+        return out
+
+    monkeypatch.setattr(track.solvers, "solve_p3p", none_for_the_second)
+    sols, true_idx = frame_solutions(gt, P)
+    assert len(sols[0]) >= 2 and np.linalg.norm(sols[0][true_idx[0]] - C[0]) < 1e-8
+    assert sols[1].shape == (1, 3) and np.array_equal(sols[1][0], C[1]) and true_idx[1] == 0
 
 
 def test_methods_in_names_the_estimates_and_says_what_to_run(tmp_path):
