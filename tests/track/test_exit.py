@@ -172,3 +172,15 @@ def test_where_the_nearby_solutions_are_complex_the_two_candidates_are_one():
     # l . Delta c is symmetric about 0 for isotropic noise, so about half the pairs are complex:
     # binomial(40, 1/2) lies in [5, 35] with probability 1 - 2e-7.
     assert 5 <= complex_pairs <= 35
+
+
+def test_one_track_is_computed_in_python_floats():
+    """The scalar path (track._ops) stays in Python floats from end to end: candidates, their
+    polish and kappa, as the one-track step relies on."""
+    rng = np.random.default_rng(9)
+    k = DangerCylinder(triangle_with_min_angle(rng, 20)).canonical
+    Q, P = moved_off(k, rng, 0.02)
+    Q = tuple(float(v) for v in Q)
+    c = tuple(float(v) for v in cosines(*distances(*P, k), k))
+    for plus, minus, kappa in (exit_points(*Q, *c, k), exit_cylinder(*Q, *c, k)):
+        assert all(type(v) is float for v in (*plus, *minus, kappa))
