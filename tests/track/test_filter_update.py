@@ -313,3 +313,36 @@ def test_a_profile_the_frame_resolves_to_one_cell_has_the_cells_variance(prior_s
     Lam = np.linalg.inv(r["post_P"][0, :3, :3])
     assert np.allclose(E @ P[0, :3, :3] @ E.T, np.linalg.inv(E @ Lam @ E.T), rtol=1e-6, atol=0)
     assert np.allclose(mean[0, :3], r["post_m"][0, :3], rtol=0, atol=1e-3 * step)
+
+
+def test_the_profiles_valley_points_are_two_gauss_newton_steps_across_u():
+    """Each grid point p_hat + alpha u is moved by two Gauss-Newton steps on the MAP cost within
+    the plane across u (E's rows), as the profile's docstring says: written out here with numpy's
+    solver, and a third step would move the points further."""
+    from track.cosines import cosines, distances
+
+    p_hat = np.array([[1.02 * np.cos(0.7), 1.02 * np.sin(0.7), 2.0],
+                      [0.97 * np.cos(-2.0), 0.97 * np.sin(-2.0), 1.2]])
+    c_meas = np.array([cosines(*distances(*p, K), K) for p in p_hat]) + 2e-5
+    _, Hp = update.cosines_and_jacobian(p_hat, K)
+    W = np.stack([np.eye(3) / 1e-5 ** 2] * 2)
+    Pinv = np.stack([np.eye(3) / 0.05 ** 2] * 2)
+    prior = p_hat + [[0.01, 0.0, 0.0], [0.0, -0.02, 0.01]]
+    span = np.array([0.15, 0.3])
+    u, alpha, q, _ = update.profile_along_weak(p_hat, Hp, prior, Pinv, c_meas, W, K, span,
+                                               points=11)
+    E = np.linalg.svd(Hp)[2][:, :2, :]
+
+    def step(m, x):
+        c, H = update.cosines_and_jacobian(x, K)
+        A = H.T @ W[m] @ H + Pinv[m]
+        g = H.T @ W[m] @ (c_meas[m] - c) - Pinv[m] @ (x - prior[m])
+        return x + E[m].T @ np.linalg.solve(E[m] @ A @ E[m].T, E[m] @ g)
+
+    third = 0.0
+    for m in range(2):
+        for gi, a in enumerate(alpha[m]):
+            x = step(m, step(m, p_hat[m] + a * u[m]))
+            assert np.allclose(q[m, gi], x, rtol=0, atol=1e-12)
+            third = max(third, float(np.linalg.norm(step(m, x) - x)))
+    assert third > 1e-9
