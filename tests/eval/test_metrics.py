@@ -91,6 +91,12 @@ def test_an_estimate_between_the_true_solution_and_its_ghost_is_not_on_the_ghost
     assert not errors(true + 0.55 * (ghost - true)).on_ghost.any()
     # on the ghost
     assert errors(ghost + 0.001).on_ghost.all()
+    # also where the two solutions lie either side of the world's origin
+    a = np.array([0.05 * radius, 0.0, 0.0])
+    mirrored = [np.stack([-a, a])] * n
+    recs = [{"C_world": (a + 0.001).tolist(), "R_world_cam": np.eye(3).tolist(),
+             "state": "unlocked", "event": "basic"}] * n
+    assert method_errors("m", recs, gt, mirrored, np.zeros(n, int), radius).on_ghost.all()
     # two solutions closer than 0.01 R are one
     near = [np.stack([t, t + [0.005 * radius, 0, 0]]) for t in true]
     recs = [{"C_world": (true[0] + [0.005 * radius, 0, 0]).tolist(),
