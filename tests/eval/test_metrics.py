@@ -8,8 +8,9 @@ import pytest
 from eval.errors import EvalError
 from eval.metrics import MethodErrors, weak_direction_split
 from track import DangerCylinder
+from track.conventions import cosines_from_bearings
 from track.cosines import weak_direction
-from track.testing import points_on_circle
+from track.testing import bearings, points_on_circle
 
 
 def _errors(C_est, C_gt):
@@ -241,9 +242,9 @@ def test_the_frames_solutions_hold_the_true_pose():
 
 
 def _angles(P, C):
-    """The cosines of the angles between the directions from C to the three points."""
-    b = (P - C) / np.linalg.norm(P - C, axis=1, keepdims=True)
-    return np.array([b[1] @ b[2], b[2] @ b[0], b[0] @ b[1]])
+    """The cosines of the angles between the directions from C to the three points (the
+    camera's orientation does not change them)."""
+    return cosines_from_bearings(bearings(P, C, np.eye(3)))
 
 
 def test_a_frame_without_solutions_keeps_the_truth_as_its_only_one(monkeypatch):
