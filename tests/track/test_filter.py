@@ -217,6 +217,48 @@ def test_the_speed_prior_prefers_the_slow_branch_of_two_that_explain_every_frame
         assert weight_of_other[None] > 0.5, (seed, weight_of_other)
 
 
+def _benchmark_run(motion, sigma, layout, run, frames=200, seed=0):
+    """One run of ``python -m eval.bench.motions`` (its default 50 runs over 10 layouts, 5 runs a
+    layout): the layout's control points, the true centres (frames, 3) and the noisy bearings
+    (frames, 3, 3), drawn as the benchmark draws them."""
+    from eval.bench import motions as M
+
+    m_idx = M.MOTIONS.index(motion)
+    P = M.random_layout(np.random.default_rng([seed, 0, layout]))
+    cyl = DangerCylinder(P)
+    path_rng = np.random.default_rng([seed, 1, m_idx, layout])
+    C_can = np.stack([M.motion_path(motion, path_rng, frames) for _ in range(5)])
+    C = cyl.to_world(C_can)
+    R = look_at(C, P.mean(axis=0), cyl.axis_world)
+    B = M.noisy_bearings(P, C, R, sigma, np.random.default_rng(
+        [seed, 2, m_idx, layout, int(round(sigma * 1e12))]))
+    return P, C[run], B[run]
+
+
+@pytest.mark.parametrize("quiet_probability, lost", [(0.0, True), (0.5, False)])
+def test_a_camera_leaving_the_cylinder_outwards_is_kept_by_the_quiet_model(quiet_probability,
+                                                                           lost):
+    """The benchmark's rest-then-leave run at 1e-5 rad in layout 7, run 3: the camera rests on
+    the cylinder for 100 frames, then leaves it outwards in a straight line. Both P3P branches
+    explain every frame and move in nearly straight lines, well inside the process noise;
+    under the plain prior each frame's evidence is about the prior's density at the branch
+    divided by |det dc/dp|, and the mirror branch, 1.1 R away, where the cosines are less
+    sensitive, gains about 0.3 nats a frame until it wins. The quiet model's evidence is the
+    cosines' density about each branch's straight-line prediction, which keeps the camera;
+    without it the run is lost."""
+    sigma = 1e-5
+    P, C, B = _benchmark_run("rest-leave", sigma, layout=7, run=3)
+    cyl = DangerCylinder(P)
+    trk = _filter(P, sigma, motion=ConstantVelocity(quiet_probability=quiet_probability))
+    trk.reset(C[0])
+    err = np.array([np.linalg.norm(trk.step(b).C_world - c) for b, c in zip(B, C)]) / cyl.radius
+    assert err[:100].max() < 0.05                          # the rest is tracked either way
+    if lost:
+        assert err.max() > 0.5
+    else:
+        assert err.max() < 0.05
+
+
 def test_the_speed_prior_is_minus_log_of_one_plus_v_squared_over_sigma_squared():
     m = ConstantVelocity(speed_prior=0.02)
     v = np.array([[0.01, -0.02, 0.005], [0.0, 0.0, 0.0]])
@@ -720,6 +762,12 @@ def test_selection_merges_branches_that_met_prunes_the_unlikely_and_keeps_the_be
     (lambda: FilterTracker(points_on_circle()).reset([0.5, 0.5, 2.0],
                                                      velocity_world=[0.0, np.inf, 0.0]),
      "velocity_world contains NaN or infinite values"),
+    (lambda: ConstantVelocity(quiet_noise=0.0),
+     "ConstantVelocity.quiet_noise must be a positive number (R, per frame), got 0.0"),
+    (lambda: ConstantVelocity(quiet_probability=1.0),
+     "ConstantVelocity.quiet_probability must be a number in [0, 1), got 1.0"),
+    (lambda: ConstantVelocity(quiet_probability=float("nan")),
+     "ConstantVelocity.quiet_probability must be a number in [0, 1), got nan"),
 ])
 def test_bad_configuration_is_a_one_line_error_naming_the_field(make, message):
     with pytest.raises(TrackError) as e:
@@ -865,6 +913,15 @@ def test_the_manoeuvre_adds_an_independent_jump_to_position_and_velocity():
         ConstantVelocity(manoeuvre_noise=0.0)
 
 
+def test_the_quiet_prior_is_the_plain_one_with_the_quiet_acceleration_noise():
+    model = ConstantVelocity(process_noise=3e-3, quiet_noise=4e-4)
+    quiet = ConstantVelocity(process_noise=4e-4)
+    assert np.allclose(model.Q + model.Q_quiet_swap, quiet.Q, rtol=1e-12, atol=0)
+    _, P_q = model.predict(np.zeros(6), np.eye(6) * 1e-4)
+    assert np.allclose(P_q + model.Q_quiet_swap, quiet.predict(np.zeros(6), np.eye(6) * 1e-4)[1],
+                       rtol=1e-12, atol=0)
+
+
 def test_predict_is_F_m_and_F_P_F_T_plus_Q_in_floating_point():
     """The block formulas of predict against the matrix products, for integer-valued input too."""
     model = ConstantVelocity(process_noise=0.1, manoeuvre_noise=0.2)
@@ -886,7 +943,7 @@ def test_the_models_matrices_are_read_only():
     """The model is frozen and its matrices are cached: writing into one would change every
     later prediction of the model, so numpy refuses it."""
     model = ConstantVelocity()
-    for name in ("F", "Q", "Q_manoeuvre", "Q_manoeuvre_extra"):
+    for name in ("F", "Q", "Q_manoeuvre", "Q_manoeuvre_extra", "Q_quiet_swap"):
         M = getattr(model, name)
         with pytest.raises(ValueError, match="read-only"):
             M[0, 0] = 1.0

@@ -2,8 +2,9 @@
 computation: the cosines from the bearings' geometry, their Jacobian by finite differences,
 their covariance by linearising the bearings' noise numerically, the profile's mode split on
 hand-made densities, the moments' replacement by the Gaussian conditional written out, the
-manoeuvre's choice by the two models' evidences, and the profile's variance where the frame
-resolves u to one grid cell."""
+manoeuvre's choice by the two models' evidences, the profile's variance where the frame
+resolves u to one grid cell, and the quiet model's evidence by the Laplace approximation written
+in position space."""
 
 import math
 
@@ -346,3 +347,105 @@ def test_the_profiles_valley_points_are_two_gauss_newton_steps_across_u():
             assert np.allclose(q[m, gi], x, rtol=0, atol=1e-12)
             third = max(third, float(np.linalg.norm(step(m, x) - x)))
     assert third > 1e-9
+
+
+def _laplace_log_evidence(p, prior_mean, prior_cov, c_meas, S_c):
+    """The Laplace approximation of log int N(c^; c(q), S_c) N(q; prior_mean, prior_cov) dq
+    taken at the point p (3,), written in position space: the integrand at p times the volume
+    (2 pi)^(3/2) det(H^T S_c^-1 H + prior_cov^-1)^(-1/2), c from the bearings' geometry and H
+    by central differences."""
+    h = 1e-6
+    H = np.stack([(_geometric_cosines(p + h * e) - _geometric_cosines(p - h * e)) / (2 * h)
+                  for e in np.eye(3)], axis=1)
+    r = c_meas - _geometric_cosines(p)
+    d = p - prior_mean
+
+    def log_normal(x, S):
+        return (-0.5 * x @ np.linalg.solve(S, x) - 0.5 * np.linalg.slogdet(S)[1]
+                - 1.5 * math.log(2 * math.pi))
+
+    info = H.T @ np.linalg.solve(S_c, H) + np.linalg.inv(prior_cov)
+    return (log_normal(r, S_c) + log_normal(d, prior_cov) + 1.5 * math.log(2 * math.pi)
+            - 0.5 * np.linalg.slogdet(info)[1])
+
+
+def test_the_quiet_evidence_mixes_the_laplace_evidence_of_both_priors_at_the_rows_own_map():
+    """Far from the cylinder and 0.01 R from it, with noisy cosines and a prior off the camera:
+    the evidence without a manoeuvre is (1 - p_q) L + p_q L_q, each the Laplace evidence at the
+    row's MAP point under its own prior, F P F^T + Q(q) with q the plain or the quiet model's
+    noise (the update's evidence omits the 1.5 log 2 pi both share)."""
+    from track.tracker.motion import ConstantVelocity
+
+    rng = np.random.default_rng(21)
+    p_true = np.array([[1.6, 0.4, 2.0], [1.01 * math.cos(0.7), 1.01 * math.sin(0.7), 1.5]])
+    p_prior = p_true + rng.normal(scale=3e-4, size=p_true.shape)
+    sigma, prior_sd = 2e-5, np.array([1e-4, 3e-4])
+    cfg, r = _frame_rows(p_true, p_prior, sigma, prior_sd)
+    c_noisy = r["c_meas"] + rng.normal(scale=3 * sigma, size=r["c_meas"].shape)
+    S_c = update.cosine_covariance(c_noisy, sigma)
+    W = update.inv3(S_c)
+    p_hat, f = update.map_position(r["prior_m"][:, :3], r["prior_m"][:, :3], r["Pinv"], c_noisy,
+                                   W, K, cfg.iterations)
+    _, _, loglik, _ = update.update_moments(p_hat, f, r["prior_m"], r["prior_P"], c_noisy, S_c, K)
+    model = ConstantVelocity(quiet_noise=5e-4, quiet_probability=0.3)
+    got = update.quiet_evidence(model, p_hat, loglik, r["prior_m"], r["prior_P"], c_noisy, W,
+                                S_c, K)
+    F = np.block([[np.eye(3), np.eye(3)], [np.zeros((3, 3)), np.eye(3)]])
+
+    def prior_cov(m, q):
+        Qq = q ** 2 * np.block([[np.eye(3) / 4, np.eye(3) / 2], [np.eye(3) / 2, np.eye(3)]])
+        return (F @ (prior_sd[m] ** 2 * np.eye(6)) @ F.T + Qq)[:3, :3]
+
+    for m in range(2):
+        plain = _laplace_log_evidence(p_hat[m], r["prior_m"][m, :3],
+                                      prior_cov(m, model.process_noise), c_noisy[m], S_c[m])
+        quiet = _laplace_log_evidence(p_hat[m], r["prior_m"][m, :3],
+                                      prior_cov(m, model.quiet_noise), c_noisy[m], S_c[m])
+        shift = 1.5 * math.log(2 * math.pi)
+        assert loglik[m] == pytest.approx(plain + shift, abs=1e-5)
+        assert quiet != pytest.approx(plain, abs=0.1)              # the two priors differ
+        expected = np.logaddexp(math.log(0.7) + plain, math.log(0.3) + quiet) + shift
+        assert got[m] == pytest.approx(expected, abs=1e-5)
+    # p_q = 0: the plain model's evidence as it is
+    off = ConstantVelocity(quiet_probability=0.0)
+    assert update.quiet_evidence(off, p_hat, loglik, r["prior_m"], r["prior_P"], c_noisy, W,
+                                 S_c, K) is loglik
+
+
+def test_the_manoeuvre_is_chosen_against_the_plain_model_and_weighed_against_the_evidence():
+    """Given the frame's evidence without a manoeuvre (the quiet mixture), the manoeuvre is
+    still chosen where its evidence beats the plain model's, and the weight is the mixture of
+    the given evidence and the manoeuvre's: (1 - pi) E + pi L_m."""
+    from track.tracker.motion import ConstantVelocity
+
+    base = np.array([1.6, 0.3, 2.0])
+    direction = np.array([0.3, -0.5, 0.8]) / np.linalg.norm([0.3, -0.5, 0.8])
+    jumps = np.array([0.0, 0.05])
+    cfg, r = _frame_rows(base + jumps[:, None] * direction, np.tile(base, (2, 1)), 3e-5, 1e-3)
+    assert r["f"][0] < update.MANOEUVRE_TEST < r["f"][1]
+    pi = cfg.motion.manoeuvre_probability
+    # the manoeuvre's own evidence for row 1, under Q + Q_extra from the plain MAP
+    Pm = r["prior_P"][1:] + cfg.motion.Q_manoeuvre_extra
+    p_m, f_m = update.map_position(r["p_hat"][1:], r["prior_m"][1:, :3],
+                                   update.inv3(Pm[:, :3, :3]), r["c_meas"][1:], r["W"][1:], K,
+                                   cfg.iterations)
+    _, _, ll_m, _ = update.update_moments(p_m, f_m, r["prior_m"][1:], Pm, r["c_meas"][1:],
+                                          r["S_c"][1:], K)
+    lm = ll_m[0] + math.log(pi)
+    assert lm > r["loglik"][1] + math.log1p(-pi)        # the manoeuvre beats the plain model
+    # an evidence far above the manoeuvre's: the weight follows it, the choice does not
+    evidence = r["loglik"] + 300.0
+    assert evidence[1] + math.log1p(-pi) > lm
+    args = (K, np.arange(2), r["prior_m"], r["c_meas"], r["S_c"], r["W"], r["p_hat"], r["f"],
+            r["post_m"], r["post_P"], r["loglik"], r["Hp"], r["prior_P"], r["Pinv"])
+    plain_out = update.manoeuvre(cfg, *args)
+    out = update.manoeuvre(cfg, *args, evidence)
+    for a, b in zip(out[:4] + out[5:], plain_out[:4] + plain_out[5:]):
+        assert np.array_equal(a, b)                      # the same rows took the manoeuvre
+    assert np.allclose(out[0][1], p_m[0], rtol=0, atol=1e-12)     # row 1 is one of them
+    assert np.array_equal(out[0][0], r["p_hat"][0])
+    assert out[4][0] == pytest.approx(evidence[0] + math.log1p(-pi), abs=1e-9)
+    assert out[4][1] == pytest.approx(np.logaddexp(evidence[1] + math.log1p(-pi), lm), abs=1e-9)
+    # without a manoeuvre probability the evidence is the weight
+    none = FilterConfig(motion=ConstantVelocity(manoeuvre_probability=0.0))
+    assert update.manoeuvre(none, *args, evidence)[4] is evidence

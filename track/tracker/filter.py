@@ -20,7 +20,9 @@ filter carries what one frame cannot decide:
 - Manoeuvres: a hypothesis whose prior does not explain the frame is also updated under
   :class:`track.tracker.motion.ConstantVelocity`'s manoeuvre noise (a position jump and a velocity
   change), and keeps the model the evidence prefers. Within the band of the cylinder the
-  velocity change is limited to the plane across u, which the frame can see.
+  velocity change is limited to the plane across u, which the frame can see. The frame's
+  evidence without a manoeuvre also mixes in the quiet model's (a nearly straight line,
+  :class:`track.tracker.motion.ConstantVelocity`), which weighs but does not move.
 - Branches: near the cylinder, Rieck's lock point (Appendix C) and the two exit-cylinder
   candidates around it (section 5.2) start hypotheses of their own, and so do the algebraic
   solutions of :func:`track.solvers.solve_p3p` near a prediction (or anywhere, once the best
@@ -64,8 +66,8 @@ from .filter_config import (DEFAULT_BEARING_NOISE_RAD, DETECTOR_PIXEL_NOISE_PX, 
 from .hypotheses import candidates, nearest_parent, select_hypotheses
 from .orientation import rotation_components
 from .smoother import rts_smooth
-from .update import (MANOEUVRE_TEST, SIGNIFICANT, cosine_covariance, inv3,
-                     manoeuvre, map_position, update_moments, weak_posterior)
+from .update import (MANOEUVRE_TEST, SIGNIFICANT, cosine_covariance, inv3, manoeuvre,
+                     map_position, quiet_evidence, update_moments, weak_posterior)
 
 ETA2_MIN = 1e-12
 _ONE = np.zeros(1, np.int64)
@@ -306,9 +308,11 @@ class FilterTracker:
         p_hat, f = map_position(p0, prior_m[:, :3], Pinv, c_meas[tr], W[tr], k, cfg.iterations)
         post_m, post_P, loglik, Hp = update_moments(p_hat, f, prior_m, prior_P, c_meas[tr],
                                                     S_c[tr], k)
+        evidence = quiet_evidence(cfg.motion, p_hat, loglik, prior_m, prior_P, c_meas[tr], W[tr],
+                                  S_c[tr], k)
         p_hat, f, post_m, post_P, loglik, Hp, prior_P, Pinv = manoeuvre(
             cfg, k, tr, prior_m, c_meas, S_c, W, p_hat, f, post_m, post_P, loglik, Hp, prior_P,
-            Pinv)
+            Pinv, evidence)
         logw = (st_logw[tr, par] + cfg.branches.tempering * loglik
                 + cfg.motion.log_speed_prior(post_m[:, 3:]))
         tr, par, post_m, post_P, logw, f, src = weak_posterior(

@@ -17,6 +17,17 @@ acceleration 2 d, the velocity would overshoot by as much and the next frames wo
 alpha-beta filter with beta = 2, on the edge of stability). This is the two-model mixture of
 Bar-Shalom's section 11.6, of which the filter keeps, per hypothesis and frame, the model the
 frame's evidence prefers.
+
+A camera also often moves in a nearly straight line for many frames, far straighter than the
+process noise allows for. A third model, the quiet one, says so: the same constant velocity with
+the much smaller acceleration noise q_quiet, Q_quiet = Q(q_quiet), with prior probability p_q
+among the frames without a manoeuvre. It enters a hypothesis's weight only (its evidence is
+mixed into the frame's evidence); the moments stay those of the plain model or the manoeuvre's.
+Near the cylinder it tells apart two P3P branches that both explain every frame: under the
+plain model's wide prior each frame's evidence is about the prior's density at the branch's
+position divided by |det dc/dp|, which favours the branch where the cosines are less sensitive,
+whatever its path; under the quiet prior the evidence is the density of the cosines about the
+branch's straight-line prediction, which favours the branch that the past predicts.
 """
 
 from __future__ import annotations
@@ -43,6 +54,10 @@ class ConstantVelocity:
     manoeuvre_noise : q_m, the standard deviation per axis of the position jump (R) and of the
         velocity change (R per frame) in a frame of manoeuvre.
     manoeuvre_probability : pi, the prior probability of a manoeuvre in a frame, in [0, 1).
+    quiet_noise : q_quiet, the acceleration's standard deviation per axis in the quiet model,
+        R per frame^2 (meant to be well below process_noise).
+    quiet_probability : p_q, the quiet model's prior probability in a frame without a
+        manoeuvre, in [0, 1); 0 turns the quiet model off.
     speed_prior : sigma_s, R per frame, or None: a heavy-tailed prior on the velocity,
         p(v) proportional to 1 / (1 + |v|^2 / sigma_s^2), which weighs the branches (each frame
         multiplies a hypothesis's weight by it) and leaves the prediction as it is. Two P3P
@@ -55,10 +70,12 @@ class ConstantVelocity:
     process_noise: float = 3e-3
     manoeuvre_noise: float = 0.05
     manoeuvre_probability: float = 0.01
+    quiet_noise: float = 3e-4
+    quiet_probability: float = 0.5
     speed_prior: float | None = 0.01
 
     def __post_init__(self):
-        for name in ("process_noise", "manoeuvre_noise"):
+        for name in ("process_noise", "manoeuvre_noise", "quiet_noise"):
             q = getattr(self, name)
             if not (isinstance(q, (int, float)) and math.isfinite(q) and q > 0):
                 raise TrackError(f"ConstantVelocity.{name} must be a positive number (R, per "
@@ -71,6 +88,10 @@ class ConstantVelocity:
         if not (isinstance(pi, (int, float)) and math.isfinite(pi) and 0 <= pi < 1):
             raise TrackError(f"ConstantVelocity.manoeuvre_probability must be a number in "
                              f"[0, 1), got {pi!r}")
+        pq = self.quiet_probability
+        if not (isinstance(pq, (int, float)) and math.isfinite(pq) and 0 <= pq < 1):
+            raise TrackError(f"ConstantVelocity.quiet_probability must be a number in [0, 1), "
+                             f"got {pq!r}")
 
     # The matrices are computed once per model and read-only (the model is frozen).
     @cached_property
@@ -94,6 +115,11 @@ class ConstantVelocity:
     def Q_manoeuvre_extra(self) -> np.ndarray:
         """(6, 6) Q_manoeuvre - Q: what a manoeuvre adds to the process noise."""
         return _read_only(self.Q_manoeuvre - self.Q)
+
+    @cached_property
+    def Q_quiet_swap(self) -> np.ndarray:
+        """(6, 6) Q(q_quiet) - Q: what the quiet model's prior differs by from the plain one's."""
+        return _read_only(self._Q(self.quiet_noise) - self.Q)
 
     @staticmethod
     def _Q(q):

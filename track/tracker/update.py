@@ -170,16 +170,44 @@ def update_moments(p_hat, f, prior_m, prior_P, c_meas, S_c, k):
     return mean, P, loglik, Hp
 
 
+def quiet_evidence(motion, p_hat, loglik, prior_m, prior_P, c_meas, W, S_c, k):
+    """The frame's log evidence (M,) without a manoeuvre: the plain model's ``loglik`` mixed
+    with the quiet model's (:class:`track.tracker.motion.ConstantVelocity`), prior p_q.
+
+    The quiet model's evidence is the Laplace approximation taken at each row's own MAP point
+    p_hat, not re-optimised under the quiet prior, -f_q/2 - log det S_q / 2 with
+    f_q = |c^ - c(p_hat)|^2_W + |p_hat - p^-|^2 under the quiet prior's position covariance
+    and S_q = H P_q H^T + S_c: it weighs how well the quiet prior explains the position the
+    hypothesis holds. (Re-optimised, it would also reward a hypothesis stuck in a worse fit
+    that the quiet prior would pull elsewhere.)
+    """
+    pq = motion.quiet_probability
+    if pq == 0.0:
+        return loglik
+    Pq = prior_P + motion.Q_quiet_swap
+    d = p_hat - prior_m[:, :3]
+    r = c_meas - cosines_at(p_hat, k)
+    f_q = (np.einsum("mi,mij,mj->m", r, W, r)
+           + np.einsum("mi,mij,mj->m", d, inv3(Pq[:, :3, :3]), d))
+    _, _, ll_q, _ = update_moments(p_hat, f_q, prior_m, Pq, c_meas, S_c, k)
+    return np.logaddexp(loglik + math.log1p(-pq), ll_q + math.log(pq))
+
+
 def manoeuvre(config, k, tr, prior_m, c_meas, S_c, W, p_hat, f, post_m, post_P, loglik, Hp,
-              prior_P, Pinv):
+              prior_P, Pinv, evidence=None):
     """Rows whose prior does not explain the frame (MAP cost above :data:`MANOEUVRE_TEST`)
     are updated again under the manoeuvre's process noise; each keeps the model with the
-    larger evidence, and its weight the two models' mixture evidence."""
+    larger evidence (the manoeuvre's against the plain model's ``loglik``), and its weight the
+    mixture evidence of the manoeuvre and ``evidence``, the frame's evidence without a
+    manoeuvre (:func:`quiet_evidence`; None: the plain model's)."""
     mot = config.motion
     pi = mot.manoeuvre_probability
+    if evidence is None:
+        evidence = loglik
     if pi == 0.0:
-        return p_hat, f, post_m, post_P, loglik, Hp, prior_P, Pinv
-    loglik = loglik + math.log1p(-pi)
+        return p_hat, f, post_m, post_P, evidence, Hp, prior_P, Pinv
+    plain = loglik + math.log1p(-pi)
+    loglik = evidence + math.log1p(-pi)
     test = np.nonzero(f > MANOEUVRE_TEST)[0]
     if test.size == 0:
         return p_hat, f, post_m, post_P, loglik, Hp, prior_P, Pinv
@@ -199,7 +227,7 @@ def manoeuvre(config, k, tr, prior_m, c_meas, S_c, W, p_hat, f, post_m, post_P, 
                             config.iterations)
     m_m, P_m, ll_m, H_m = update_moments(p_m, f_m, prior_m[test], Pm, c_meas[t], S_c[t], k)
     ll_m = ll_m + math.log(pi)
-    use = ll_m > loglik[test]
+    use = ll_m > plain[test]
     loglik[test] = np.logaddexp(loglik[test], ll_m)
     rows = test[use]
     p_hat, f, post_m, post_P, Hp, prior_P, Pinv = (a.copy() for a in (
