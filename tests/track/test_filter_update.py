@@ -449,3 +449,41 @@ def test_the_manoeuvre_is_chosen_against_the_plain_model_and_weighed_against_the
     # without a manoeuvre probability the evidence is the weight
     none = FilterConfig(motion=ConstantVelocity(manoeuvre_probability=0.0))
     assert update.manoeuvre(none, *args, evidence)[4] is evidence
+
+
+def test_the_manoeuvre_is_taken_where_its_evidence_beats_the_plain_models_by_a_fraction_of_a_nat():
+    """With pi = 0.5 both models have the same prior, so the manoeuvre's moments are kept
+    exactly where L_m > L: a jump (found on a grid) whose manoeuvre evidence is 0.1-0.9 nats
+    above the plain model's takes the manoeuvre, one 0.1-0.9 nats below keeps the plain update."""
+    from track.tracker.motion import ConstantVelocity
+
+    base = np.array([1.6, 0.3, 2.0])
+    direction = np.array([0.3, -0.5, 0.8]) / np.linalg.norm([0.3, -0.5, 0.8])
+    pi = 0.5
+    cfg = FilterConfig(motion=ConstantVelocity(manoeuvre_probability=pi),
+                       measurement=MeasurementModel(bearing_noise_rad=3e-5))
+
+    def margin(delta):
+        """L_m - L (nats) of a frame after a jump delta, and the frame's rows."""
+        _, r = _frame_rows((base + delta * direction)[None], base[None], 3e-5, 1e-3)
+        Pm = r["prior_P"] + cfg.motion.Q_manoeuvre_extra
+        p_m, f_m = update.map_position(r["p_hat"], r["prior_m"][:, :3],
+                                       update.inv3(Pm[:, :3, :3]), r["c_meas"], r["W"], K,
+                                       cfg.iterations)
+        _, _, ll_m, _ = update.update_moments(p_m, f_m, r["prior_m"], Pm, r["c_meas"], r["S_c"],
+                                              K)
+        return ll_m[0] - r["loglik"][0], r, p_m[0]
+
+    deltas = np.arange(2e-3, 0.03, 1e-4)
+    margins = [margin(d)[0] for d in deltas]
+    above = next(d for d, m in zip(deltas, margins) if 0.1 < m < 0.9)
+    below = next(d for d, m in zip(deltas[::-1], margins[::-1]) if -0.9 < m < -0.1)
+    for delta, taken in ((above, True), (below, False)):
+        m, r, p_m = margin(delta)
+        assert r["f"][0] > update.MANOEUVRE_TEST
+        out = update.manoeuvre(cfg, K, np.zeros(1, np.int64), r["prior_m"], r["c_meas"], r["S_c"],
+                               r["W"], r["p_hat"], r["f"], r["post_m"], r["post_P"], r["loglik"],
+                               r["Hp"], r["prior_P"], r["Pinv"])
+        expected = p_m if taken else r["p_hat"][0]
+        assert np.allclose(out[0][0], expected, rtol=0, atol=1e-12), (delta, m)
+        assert not np.allclose(p_m, r["p_hat"][0], rtol=0, atol=1e-9)
