@@ -494,6 +494,43 @@ def test_the_geometry_candidates_hold_the_camera_on_either_side_of_the_plane():
     assert all(idx.size == 0 for idx, _ in far)
 
 
+def test_one_tracks_geometry_candidates_on_floats_are_the_batchs():
+    """For one track the lock point and exit candidates come from the kernels' scalar path on
+    Python floats; they agree with the same track's row of a batch (numpy's path) to rounding,
+    and where a float overflows (a far exit candidate) the track takes the array path, so the
+    gate drops the same candidates."""
+    from track.tracker import hypotheses
+
+    P = points_on_circle()
+    cyl = DangerCylinder(P)
+    k = cyl.canonical
+    rng = np.random.default_rng(0)
+    compared = fell_back = 0
+    for _ in range(200):
+        rho, phi = 1.0 + rng.uniform(-0.1, 0.1), rng.uniform(-np.pi, np.pi)
+        can = np.array([[rho * np.cos(phi), rho * np.sin(phi),
+                         rng.uniform(0.5, 3.5) * rng.choice([-1.0, 1.0])]])
+        C, B = _path(cyl, can)
+        c = cosines_from_bearings(_noisy(rng, B, 3e-5))
+        pb = can + rng.normal(scale=0.02, size=(1, 3))
+        try:
+            hypotheses._geometry_points(*(float(v) for v in c[0]), k, float(np.sign(pb[0, 2])))
+        except OverflowError:
+            fell_back += 1
+        with np.errstate(all="ignore"):  # as candidates() calls it: far candidates overflow
+            one = list(geometry_candidates(np.array([0]), pb, c, k, 0.3))
+            two = list(geometry_candidates(np.array([0, 1]), np.repeat(pb, 2, axis=0),
+                                           np.repeat(c, 2, axis=0), k, 0.3))
+        assert len(one) == len(two) == 3
+        for (i1, p1), (i2, p2) in zip(one, two):
+            p2 = p2[i2 == 0]
+            assert len(p1) == len(p2)
+            if len(p1):
+                compared += 1
+                assert np.allclose(p1, p2, rtol=0, atol=1e-11)
+    assert compared > 300 and fell_back > 0
+
+
 def test_branches_start_near_the_cylinder_and_where_the_filter_is_surprised():
     """Which tracks get candidate branches in a frame: near the cylinder, the lock point, the exit
     candidates and the algebraic solutions within the gate; far from it, none unless the filter

@@ -50,17 +50,35 @@ def candidates(branches, k, cylinder, points_world, bearings, logw, surprised, m
 
 def geometry_candidates(i, pb, c_meas, k, gate):
     """Rieck's lock point (Appendix C) and the two exit-cylinder candidates around it
-    (section 5.2), within ``gate`` of the best prediction pb."""
+    (section 5.2), within ``gate`` of the best prediction pb.
+
+    For one track the geometry's kernels run on Python floats (their scalar path, without
+    numpy's overhead); where a float overflows or divides by zero, as far exit candidates do,
+    the frame takes the array path, whose inf and NaN the gate drops."""
     side = np.where(pb[i, 2] >= 0, 1.0, -1.0)
     c1, c2, c3 = c_meas[i, 0], c_meas[i, 1], c_meas[i, 2]
-    (lx, ly, lz), *_ = lock_onto_cylinder(c1, c2, c3, k, side, refine_steps=2)
-    plus, minus, _ = exit_points(lx, ly, lz, c1, c2, c3, k)
-    plus = polish(plus, c1, c2, c3, k, steps=1, max_step=0.25)
-    minus = polish(minus, c1, c2, c3, k, steps=1, max_step=0.25)
-    for pt in ((lx, ly, lz), plus, minus):
-        P = np.stack(pt, axis=-1)
+    points = None
+    if len(i) == 1:
+        try:
+            points = [np.array([pt], dtype=float) for pt in _geometry_points(
+                float(c1[0]), float(c2[0]), float(c3[0]), k, float(side[0]))]
+        except (OverflowError, ZeroDivisionError, ValueError):
+            points = None
+    if points is None:
+        points = [np.stack(pt, axis=-1) for pt in _geometry_points(c1, c2, c3, k, side)]
+    for P in points:
         ok = np.all(np.isfinite(P), axis=1) & (np.linalg.norm(P - pb[i], axis=1) <= gate)
         yield i[ok], P[ok]
+
+
+def _geometry_points(c1, c2, c3, k, side):
+    """The lock point and the two polished exit candidates, (x, y, z) each, from the cosines
+    (floats, or (N,) arrays)."""
+    lock, *_ = lock_onto_cylinder(c1, c2, c3, k, side, refine_steps=2)
+    plus, minus, _ = exit_points(*lock, c1, c2, c3, k)
+    plus = polish(plus, c1, c2, c3, k, steps=1, max_step=0.25)
+    minus = polish(minus, c1, c2, c3, k, steps=1, max_step=0.25)
+    return lock, plus, minus
 
 
 def nearest_parent(tr, p, mean_p, cov_p, active):
