@@ -1,6 +1,6 @@
 """The filter's update of each hypothesis: the MAP position under the prior and the frame's
-cosines (an iterated EKF), the Kalman moments linearised there, the manoeuvre's retry, and the
-posterior along the weak direction u profiled instead of linearised.
+cosines (an iterated EKF), the Kalman moments linearised there, the quiet model's evidence, the
+manoeuvre's retry, and the posterior along the weak direction u profiled instead of linearised.
 
 Positions are canonical (units of R, :class:`track.cylinder.DangerCylinder`); a hypothesis's
 state is s = (p, v), (M, 6), with covariance (M, 6, 6); cosines c (M, 3) as in
