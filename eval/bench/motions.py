@@ -36,6 +36,9 @@ camera looks at the control points' centroid. Bearings are exact, plus isotropic
 renormalised. Every tracker is reset at the true position of frame 0 and steps every frame,
 frame 0 included. ``--start-velocity`` also gives the trackers that take one the true velocity:
 a camera that starts on the cylinder leaves it by a side that its frames alone cannot tell.
+``--lost`` lists every run with a frame more than 0.5 R off after the table: where it first went
+more than 0.1 R off, and how well that frame's cosines tell the camera from its mirror
+(:func:`mirror_barrier`).
 
 Columns, per noise level, motion and method: the median and 95th percentile of the position
 error (units of R) over all frames of all runs, the share of frames more than 0.1 R off, the
@@ -178,6 +181,48 @@ def noisy_bearings(points_world, C_world, R_world_cam, sigma_rad: float,
     return B
 
 
+def mirror_barrier(points_world, C_world, R_world_cam, sigma_rad: float,
+                   points: int = 41) -> tuple[float, float]:
+    """How well one frame's cosines tell the camera from its mirror: (barrier, distance R).
+
+    The frame's P3P solutions from its exact bearings (:func:`track.solvers.solve_p3p`); the
+    true one is the nearest the camera, the mirror the next. Each of ``points`` points of the
+    segment between them is moved to the cosine cost's minimum in the plane across the
+    segment (Gauss-Newton), which follows the valley that joins the two; the barrier is the
+    highest cost |c^ - c(p)|^2_W along it, W the inverse of the cosines' covariance under
+    bearing noise ``sigma_rad`` (chi-square units). Below about 1 every point between the two
+    explains the frame within its noise: only the motion can tell them apart. (nan, nan) where
+    the frame has a single solution.
+    """
+    from track.conventions import cosines_from_bearings
+    from track.solvers import solve_p3p
+    from track.tracker.update import cosine_covariance, cosines_and_jacobian, cosines_at
+
+    cyl = DangerCylinder(points_world)
+    B = bearings(points_world, np.asarray(C_world, float), np.asarray(R_world_cam, float))
+    C_sol = np.array([s.C_world for s in solve_p3p(B, points_world)]).reshape(-1, 3)
+    if len(C_sol) < 2:
+        return float("nan"), float("nan")
+    order = np.argsort(np.linalg.norm(C_sol - C_world, axis=1))
+    true, mirror = cyl.to_canonical(C_sol[order[:2]])
+    c = cosines_from_bearings(B[None])[0]
+    W = np.linalg.inv(cosine_covariance(c, sigma_rad))
+    k = cyl.canonical
+    u = (mirror - true) / np.linalg.norm(mirror - true)
+    E = np.linalg.svd(np.eye(3) - np.outer(u, u))[0][:, :2].T     # the plane across u
+    p = true + np.linspace(0.0, 1.0, points)[:, None] * (mirror - true)
+    for _ in range(20):
+        cp, H = cosines_and_jacobian(p, k)
+        J = H @ E.T                                                # (points, 3, 2)
+        r = c - cp
+        JtW = np.swapaxes(J, 1, 2) @ W
+        step = np.linalg.solve(JtW @ J, (JtW @ r[..., None]))[..., 0]
+        p = p + step @ E
+    r = c - cosines_at(p, k)
+    cost = np.einsum("pi,ij,pj->p", r, W, r)
+    return float(cost.max()), float(np.linalg.norm(mirror - true))
+
+
 # -- metrics -----------------------------------------------------------------------------------
 
 def position_errors(C_est_world, C_true_world, radius: float) -> np.ndarray:
@@ -315,12 +360,14 @@ def _track(name: str, points_world, C_true_world, B_cam, noise_rad=None,
 
 
 def simulate_motion(motion: str, methods, sigma_rad: float, runs: int, frames: int,
-                    layouts: int, seed: int, progress=None, start_velocity: bool = False) -> dict:
+                    layouts: int, seed: int, progress=None, start_velocity: bool = False,
+                    lost: list | None = None) -> dict:
     """Track ``runs`` runs of one motion at one noise level with every method.
 
     The layouts depend on the seed only (every motion uses the same ones), the paths on (seed,
     motion), the noise also on the noise level: every method and noise level sees the same
-    paths, and every method the same noise.
+    paths, and every method the same noise. ``lost``, a list, gets one dict per run with a
+    frame more than RUN_LOST_R off (:func:`lost_run`).
 
     Returns
     -------
@@ -342,7 +389,14 @@ def simulate_motion(motion: str, methods, sigma_rad: float, runs: int, frames: i
         for method in methods:
             C_est, cov = _track(method, points_world, C_true_world, B_cam, sigma_rad,
                                 start_velocity)
-            per_method[method][0].append(position_errors(C_est, C_true_world, cyl.radius))
+            errors = position_errors(C_est, C_true_world, cyl.radius)
+            per_method[method][0].append(errors)
+            if lost is not None:
+                for n in np.nonzero(np.any(errors > RUN_LOST_R, axis=1))[0]:
+                    lost.append(lost_run(points_world, C_true_world[n], R_world_cam[n],
+                                         errors[n], sigma_rad) | dict(
+                        noise_rad=sigma_rad, motion=motion, method=method, layout=g,
+                        run=int(n)))
             if cov is not None:
                 per_method[method][1].append(mahalanobis_sq(C_est - C_true_world, cov))
                 # frames without a covariance stay NaN (not covered)
@@ -363,11 +417,21 @@ def simulate_motion(motion: str, methods, sigma_rad: float, runs: int, frames: i
     return out
 
 
+def lost_run(points_world, C_true_world, R_world_cam, errors_R, sigma_rad: float) -> dict:
+    """One lost run (frames, ...): the first frame more than FRAME_OFF_R off (``first_off``),
+    the largest error (``max_R``), and at that first frame :func:`mirror_barrier`
+    (``barrier``, ``mirror_R``)."""
+    f0 = int(np.argmax(errors_R > FRAME_OFF_R))
+    barrier, mirror_R = mirror_barrier(points_world, C_true_world[f0], R_world_cam[f0], sigma_rad)
+    return dict(first_off=f0, max_R=float(np.max(errors_R)), barrier=barrier, mirror_R=mirror_R)
+
+
 def benchmark_rows(methods=DEFAULT_METHODS, motions=MOTIONS, noise_rad=DEFAULT_NOISE_RAD,
                    runs: int = 50, frames: int = 200, layouts: int = 10, seed: int = 0,
-                   progress: bool = False, start_velocity: bool = False) -> list[dict]:
+                   progress: bool = False, start_velocity: bool = False,
+                   lost: list | None = None) -> list[dict]:
     """The table as data: one dict per (noise, motion, method), then per (noise, method) over all
-    motions.
+    motions. ``lost``, a list, gets the lost runs (:func:`simulate_motion`).
 
     Each row has ``noise_rad``, ``motion`` (``"all"`` for the pooled rows), ``method``,
     ``median_R``, ``p95_R``, ``frames_over_0.1R``, ``runs_over_0.5R`` and ``coverage95`` (None
@@ -392,7 +456,7 @@ def benchmark_rows(methods=DEFAULT_METHODS, motions=MOTIONS, noise_rad=DEFAULT_N
                 if bar is not None:
                     bar.set_postfix_str(f"{motion} sigma={sigma:g}")
                 res = simulate_motion(motion, methods, sigma, runs, frames, layouts, seed, bar,
-                                      start_velocity)
+                                      start_velocity, lost)
                 for method in methods:
                     e, d2 = res[method]
                     row = {"noise_rad": sigma, "motion": motion, "method": method}
@@ -402,10 +466,10 @@ def benchmark_rows(methods=DEFAULT_METHODS, motions=MOTIONS, noise_rad=DEFAULT_N
                     pooled[method][1].append(np.full(e.shape, np.nan) if d2 is None else d2)
                     pooled[method][2].append((row["runs_over_0.5R"], motion))
             for method in methods:
-                errs, d2s, lost = pooled[method]
+                errs, d2s, shares = pooled[method]
                 e = np.concatenate([x.ravel() for x in errs])
                 d2 = np.concatenate([x.ravel() for x in d2s])
-                worst_share, worst_motion = max(lost, key=lambda t: t[0])
+                worst_share, worst_motion = max(shares, key=lambda t: t[0])
                 row = {"noise_rad": sigma, "motion": "all", "method": method,
                        "median_R": error_quantile(e, 0.5), "p95_R": error_quantile(e, 0.95),
                        "frames_over_0.1R": share_frames_over(e),
@@ -446,6 +510,18 @@ def format_table(rows) -> str:
     return "\n".join(lines)
 
 
+def format_lost(lost) -> str:
+    """The lost runs of :func:`benchmark_rows` as a fixed-width text table."""
+    head = (f"{'noise':>7}  {'motion':<13} {'method':<18} {'layout':>6} {'run':>4} "
+            f"{'first >0.1R':>11} {'max R':>7} {'mirror R':>8} {'barrier':>8}")
+    lines = [head, "-" * len(head)]
+    for r in lost:
+        lines.append(f"{r['noise_rad']:7.0e}  {r['motion']:<13} {r['method']:<18} "
+                     f"{r['layout']:>6} {r['run']:>4} {r['first_off']:>11} {r['max_R']:>7.3f} "
+                     f"{r['mirror_R']:>8.3f} {r['barrier']:>8.2f}")
+    return "\n".join(lines)
+
+
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(
         prog="python -m eval.bench.motions", description=__doc__,
@@ -466,6 +542,12 @@ def main(argv=None) -> int:
                         help="also give the trackers that take one (rieck) the true velocity "
                              "of frame 0 at the reset: separates what a start on the cylinder "
                              "leaves to chance from what tracking loses")
+    parser.add_argument("--lost", action="store_true",
+                        help="after the table, list every run with a frame more than 0.5 R off: "
+                             "its layout and run, the first frame more than 0.1 R off, and "
+                             "there the distance to the mirror solution and the highest "
+                             "cosine cost (chi-square) along the valley between the two; "
+                             "below about 1 that frame cannot tell them apart")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
     args = parser.parse_args(argv)
     if args.runs < 1 or args.frames < 1 or args.layouts < 1:
@@ -476,9 +558,10 @@ def main(argv=None) -> int:
     except Exception as exc:  # noqa: BLE001 - a bad name is the user's to see
         parser.error(str(exc))
     t0 = time.perf_counter()
+    lost = [] if args.lost else None
     rows = benchmark_rows(methods, args.motions, args.noise, args.runs, args.frames,
                           args.layouts, args.seed, progress=not args.no_progress,
-                          start_velocity=args.start_velocity)
+                          start_velocity=args.start_velocity, lost=lost)
     start = ("started at the true position and velocity (trackers that take one)"
              if args.start_velocity else "started at the true position")
     print(f"{args.runs} runs x {args.frames} frames per motion over "
@@ -488,6 +571,13 @@ def main(argv=None) -> int:
           f"> 0.5 R off (pooled rows: the worst motion's), cov95 = share of frames with "
           f"e^T S^-1 e <= {CHI2_3DOF_95}")
     print(format_table(rows))
+    if lost is not None:
+        print(f"\nRuns with a frame more than {RUN_LOST_R} R off ({len(lost)}): layout and run "
+              f"as drawn (runs numbered within their layout), the first frame more than "
+              f"{FRAME_OFF_R} R off, the largest error, and at that first frame the mirror "
+              f"solution's distance and the valley's highest cosine cost between the two "
+              f"(chi-square; below about 1 the frame cannot tell them apart)")
+        print(format_lost(lost))
     print(f"({time.perf_counter() - t0:.0f} s)")
     return 0
 

@@ -278,3 +278,103 @@ def test_start_velocity_reaches_only_the_trackers_that_take_one(monkeypatch):
     assert resets[0] == ("rieck", ["velocity_world"])
     assert all(r == ("rieck-rules", []) for r in resets[1:-1]) and len(resets) > 2
     assert resets[-1] == ("rieck", [])
+
+
+def _frame(rho, phi, z):
+    """The paper's layout (circumradius 1) and a camera at canonical (rho, phi, z) looking at
+    the control points' centroid: points (3, 3), C (3,), R (3, 3)."""
+    from track import DangerCylinder
+    from track.testing import look_at, points_on_circle
+
+    P = points_on_circle(radius=1.0)
+    cyl = DangerCylinder(P)
+    C = cyl.to_world(np.array([[rho * np.cos(phi), rho * np.sin(phi), z]]))[0]
+    return P, C, look_at(C, P.mean(axis=0), cyl.axis_world)
+
+
+def test_the_mirror_barrier_is_the_highest_cost_of_a_brute_force_valley():
+    """0.08 R inside the cylinder, 3 R up: the frame's two solutions 0.1-0.4 R apart. Each point
+    of the segment between them moved to the minimum of the cosine cost over a grid in the
+    plane across the segment (three zooms of 41 x 41), the cost from the bearings' geometry:
+    its highest value is mirror_barrier's, which Gauss-Newton finds a little lower."""
+    from track import DangerCylinder
+    from track.solvers import solve_p3p
+    from track.testing import bearings
+    from track.tracker.update import cosine_covariance
+
+    sigma = 5e-5
+    P, C, R = _frame(0.92, 0.7, 3.0)
+    barrier, mirror_R = M.mirror_barrier(P, C, R, sigma)
+    cyl = DangerCylinder(P)
+    sols = np.array([s.C_world for s in solve_p3p(bearings(P, C, R), P)])
+    order = np.argsort(np.linalg.norm(sols - C, axis=1))
+    true, mirror = cyl.to_canonical(sols[order[:2]])
+    assert mirror_R == pytest.approx(np.linalg.norm(mirror - true), rel=1e-12)
+    assert 0.1 < mirror_R < 0.4
+    Pc = cyl.to_canonical(P)
+
+    def cosines(p):                                    # p (..., 3): c1 = b2.b3, c2, c3
+        b = Pc - p[..., None, :]
+        b /= np.linalg.norm(b, axis=-1, keepdims=True)
+        return np.stack([np.sum(b[..., 1, :] * b[..., 2, :], -1),
+                         np.sum(b[..., 2, :] * b[..., 0, :], -1),
+                         np.sum(b[..., 0, :] * b[..., 1, :], -1)], axis=-1)
+
+    c = cosines(cyl.to_canonical(C[None])[0])
+    W = np.linalg.inv(cosine_covariance(c, sigma))
+    u = (mirror - true) / np.linalg.norm(mirror - true)
+    e1 = np.cross(u, [0.0, 0.0, 1.0])
+    e1 /= np.linalg.norm(e1)
+    e2 = np.cross(u, e1)
+    highest = 0.0
+    for a in np.linspace(0.0, 1.0, 41):
+        centre, width = true + a * (mirror - true), 0.05
+        for _ in range(3):
+            g = np.linspace(-width, width, 41)
+            q = centre + g[:, None, None] * e1 + g[None, :, None] * e2
+            r = c - cosines(q)
+            cost = np.einsum("abi,ij,abj->ab", r, W, r)
+            i, j = np.unravel_index(np.argmin(cost), cost.shape)
+            centre, width, best = q[i, j], 2.5 * width / 20, cost[i, j]
+        highest = max(highest, best)
+    assert barrier <= highest * (1 + 1e-6) + 1e-9
+    assert barrier == pytest.approx(highest, rel=0.05)
+    assert barrier > 0.0
+
+
+def test_the_mirror_barrier_scales_with_one_over_sigma_squared_and_grows_off_the_cylinder():
+    near = _frame(0.95, -1.2, 2.5)
+    b1, d1 = M.mirror_barrier(*near, 1e-5)
+    b5, d5 = M.mirror_barrier(*near, 5e-5)
+    assert d1 == d5 and b1 == pytest.approx(25.0 * b5, rel=1e-6)
+    far = _frame(0.6, -1.2, 2.5)
+    assert M.mirror_barrier(*far, 5e-5)[0] > 100.0 * b5
+
+
+def test_lost_runs_are_listed_at_every_noise_level_and_printed():
+    """rieck-paper loses fast oblique crossings at both noise levels: each lost run is listed
+    with its first frame off, its largest error and the barrier there, as many as the table's
+    share says."""
+    lost = []
+    rows = M.benchmark_rows(methods=["rieck-paper"], motions=["oblique-fast"],
+                            noise_rad=[1e-5, 5e-5], runs=2, frames=200, layouts=1, seed=0,
+                            lost=lost)
+    assert [r["runs_over_0.5R"] for r in rows] == [1.0, 1.0, 1.0, 1.0]
+    assert [(r["noise_rad"], r["layout"], r["run"]) for r in lost] == [
+        (1e-5, 0, 0), (1e-5, 0, 1), (5e-5, 0, 0), (5e-5, 0, 1)]
+    for r in lost:
+        assert r["motion"] == "oblique-fast" and r["method"] == "rieck-paper"
+        assert 0 <= r["first_off"] < 200 and r["max_R"] > 0.5
+        assert r["barrier"] >= 0.0 or np.isnan(r["barrier"])
+    text = M.format_lost(lost)
+    assert len(text.splitlines()) == 2 + 4 and "oblique-fast" in text
+
+
+def test_the_lost_option_prints_the_lost_runs(capsys):
+    assert M.main(["--methods", "rieck-paper", "--motions", "oblique-fast", "--runs", "1",
+                   "--frames", "200", "--layouts", "1", "--noise", "1e-5", "--lost",
+                   "--no-progress"]) == 0
+    out = capsys.readouterr().out
+    assert "Runs with a frame more than 0.5 R off (1)" in out
+    lines = out.splitlines()
+    assert "barrier" in lines[-4] and "oblique-fast" in lines[-2] and "rieck-paper" in lines[-2]
