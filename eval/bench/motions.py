@@ -37,8 +37,8 @@ renormalised. Every tracker is reset at the true position of frame 0 and steps e
 frame 0 included. ``--start-velocity`` also gives the trackers that take one the true velocity:
 a camera that starts on the cylinder leaves it by a side that its frames alone cannot tell.
 ``--lost`` lists every run with a frame more than 0.5 R off after the table: where it first went
-more than 0.1 R off, and how well that frame's cosines tell the camera from its mirror
-(:func:`mirror_barrier`).
+more than 0.1 R off, and whether that frame's cosines separate the camera's solution from its
+mirror's (:func:`mirror_barrier`).
 
 Columns, per noise level, motion and method: the median and 95th percentile of the position
 error (units of R) over all frames of all runs, the share of frames more than 0.1 R off, the
@@ -183,16 +183,19 @@ def noisy_bearings(points_world, C_world, R_world_cam, sigma_rad: float,
 
 def mirror_barrier(points_world, C_world, R_world_cam, sigma_rad: float,
                    points: int = 41) -> tuple[float, float]:
-    """How well one frame's cosines tell the camera from its mirror: (barrier, distance R).
+    """Whether one frame's cosines separate the camera's solution from its mirror's:
+    (barrier, distance R).
 
     The frame's P3P solutions from its exact bearings (:func:`track.solvers.solve_p3p`); the
     true one is the nearest the camera, the mirror the next. Each of ``points`` points of the
     segment between them is moved to the cosine cost's minimum in the plane across the
     segment (Gauss-Newton), which follows the valley that joins the two; the barrier is the
     highest cost |c^ - c(p)|^2_W along it, W the inverse of the cosines' covariance under
-    bearing noise ``sigma_rad`` (chi-square units). Below about 1 every point between the two
-    explains the frame within its noise: only the motion can tell them apart. (nan, nan) where
-    the frame has a single solution.
+    bearing noise ``sigma_rad`` (chi-square units). Both solutions explain the frame exactly;
+    below a barrier of about 1 so does every point between them, within the noise, and an
+    estimate can slide from one to the other without a frame objecting: only the motion holds
+    it. Well above 1 they are two distinct solutions, which a tracker keeps apart by its
+    continuity. (nan, nan) where the frame has a single solution.
     """
     from track.conventions import cosines_from_bearings
     from track.solvers import solve_p3p
@@ -547,7 +550,7 @@ def main(argv=None) -> int:
                              "its layout and run, the first frame more than 0.1 R off, and "
                              "there the distance to the mirror solution and the highest "
                              "cosine cost (chi-square) along the valley between the two; "
-                             "below about 1 that frame cannot tell them apart")
+                             "below about 1 that frame does not separate them")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
     args = parser.parse_args(argv)
     if args.runs < 1 or args.frames < 1 or args.layouts < 1:
@@ -576,7 +579,7 @@ def main(argv=None) -> int:
               f"as drawn (runs numbered within their layout), the first frame more than "
               f"{FRAME_OFF_R} R off, the largest error, and at that first frame the mirror "
               f"solution's distance and the valley's highest cosine cost between the two "
-              f"(chi-square; below about 1 the frame cannot tell them apart)")
+              f"(chi-square; below about 1 the frame does not separate them)")
         print(format_lost(lost))
     print(f"({time.perf_counter() - t0:.0f} s)")
     return 0
