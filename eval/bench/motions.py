@@ -62,6 +62,12 @@ from eval.metrics import CHI2_3DOF_95
 from track import DangerCylinder
 from track.testing import bearings, look_at
 
+# the table's numbers and the lost runs' diagnosis, part of this module's API too
+from .lost_runs import format_lost, lost_run, mirror_barrier  # noqa: F401
+from .motion_metrics import (FRAME_OFF_R, RUN_LOST_R, coverage, error_quantile,  # noqa: F401
+                             mahalanobis_sq, position_errors, share_frames_over,
+                             share_runs_over, summarize)
+
 #: The motions, in table order.
 MOTIONS = ("along-arc", "weave", "random-walk", "rest-leave", "radial-slow", "along-axis",
            "oblique-fast")
@@ -75,9 +81,6 @@ DEFAULT_NOISE_RAD = (1e-5, 5e-5)
 #: Heights of the camera above the control points' plane (units of R).
 HEIGHTS_R = (1.5, 3.5)
 
-#: Error thresholds (units of R) of the frame and run shares.
-FRAME_OFF_R = 0.1
-RUN_LOST_R = 0.5
 
 
 # -- motions -----------------------------------------------------------------------------------
@@ -179,123 +182,6 @@ def noisy_bearings(points_world, C_world, R_world_cam, sigma_rad: float,
         B = B + rng.normal(scale=sigma_rad, size=B.shape)
         B /= np.linalg.norm(B, axis=-1, keepdims=True)
     return B
-
-
-def mirror_barrier(points_world, C_world, R_world_cam, sigma_rad: float,
-                   points: int = 41) -> tuple[float, float]:
-    """Whether one frame's cosines separate the camera's solution from its mirror's:
-    (barrier, distance R).
-
-    The frame's P3P solutions from its exact bearings (:func:`track.solvers.solve_p3p`); the
-    true one is the nearest the camera, the mirror the next. Each of ``points`` points of the
-    segment between them is moved to the cosine cost's minimum in the plane across the
-    segment (Gauss-Newton), which follows the valley that joins the two; the barrier is the
-    highest cost |c^ - c(p)|^2_W along it, W the inverse of the cosines' covariance under
-    bearing noise ``sigma_rad`` (chi-square units). Both solutions explain the frame exactly;
-    below a barrier of about 1 so does every point between them, within the noise, and an
-    estimate can slide from one to the other without a frame objecting: only the motion holds
-    it. Well above 1 they are two distinct solutions, which a tracker keeps apart by its
-    continuity. (nan, nan) where the frame has a single solution.
-    """
-    from track.conventions import cosines_from_bearings
-    from track.solvers import solve_p3p
-    from track.tracker.update import cosine_covariance, cosines_and_jacobian, cosines_at
-
-    cyl = DangerCylinder(points_world)
-    B = bearings(points_world, np.asarray(C_world, float), np.asarray(R_world_cam, float))
-    C_sol = np.array([s.C_world for s in solve_p3p(B, points_world)]).reshape(-1, 3)
-    if len(C_sol) < 2:
-        return float("nan"), float("nan")
-    order = np.argsort(np.linalg.norm(C_sol - C_world, axis=1))
-    true, mirror = cyl.to_canonical(C_sol[order[:2]])
-    c = cosines_from_bearings(B[None])[0]
-    W = np.linalg.inv(cosine_covariance(c, sigma_rad))
-    k = cyl.canonical
-    u = (mirror - true) / np.linalg.norm(mirror - true)
-    E = np.linalg.svd(np.eye(3) - np.outer(u, u))[0][:, :2].T     # the plane across u
-    p = true + np.linspace(0.0, 1.0, points)[:, None] * (mirror - true)
-    for _ in range(20):
-        cp, H = cosines_and_jacobian(p, k)
-        J = H @ E.T                                                # (points, 3, 2)
-        r = c - cp
-        JtW = np.swapaxes(J, 1, 2) @ W
-        step = np.linalg.solve(JtW @ J, (JtW @ r[..., None]))[..., 0]
-        p = p + step @ E
-    r = c - cosines_at(p, k)
-    cost = np.einsum("pi,ij,pj->p", r, W, r)
-    return float(cost.max()), float(np.linalg.norm(mirror - true))
-
-
-# -- metrics -----------------------------------------------------------------------------------
-
-def position_errors(C_est_world, C_true_world, radius: float) -> np.ndarray:
-    """Euclidean errors ||C_est - C_true|| / R, (...,); non-finite estimates give inf."""
-    e = np.linalg.norm(np.asarray(C_est_world, float) - np.asarray(C_true_world, float),
-                       axis=-1) / radius
-    return np.where(np.isfinite(e), e, np.inf)
-
-
-def mahalanobis_sq(e_world, covariance_world) -> np.ndarray:
-    """e^T Sigma^-1 e (...,) for errors (..., 3) and covariances (..., 3, 3), world units
-    (:func:`eval.metrics.mahalanobis_sq` frame by frame).
-
-    A non-finite covariance or error gives inf, as does an error outside a singular
-    covariance's range.
-    """
-    from eval.metrics import mahalanobis_sq as one_frame
-
-    e = np.asarray(e_world, dtype=float)
-    S = np.asarray(covariance_world, dtype=float)
-    flat_e, flat_S = e.reshape(-1, 3), S.reshape(-1, 3, 3)
-    out = np.full(len(flat_e), np.inf)
-    for i in np.nonzero(np.isfinite(flat_e).all(axis=1))[0]:
-        d2 = one_frame(flat_e[i], flat_S[i])
-        if np.isfinite(d2):
-            out[i] = d2
-    return out.reshape(e.shape[:-1])
-
-
-def coverage(mahalanobis_sq_values, threshold: float = CHI2_3DOF_95) -> float | None:
-    """Share of frames with e^T Sigma^-1 e <= threshold; None when no frame has a covariance.
-
-    ``mahalanobis_sq_values`` is an array with NaN for frames without a covariance; those
-    frames count as not covered unless every frame lacks one (then None).
-    """
-    d2 = np.asarray(mahalanobis_sq_values, dtype=float)
-    if d2.size == 0 or np.isnan(d2).all():
-        return None
-    return float(np.mean(np.nan_to_num(d2, nan=np.inf) <= threshold))
-
-
-def share_frames_over(errors_R, threshold_R: float = FRAME_OFF_R) -> float:
-    """Share of all frames (of all runs) whose error exceeds ``threshold_R``."""
-    return float(np.mean(np.asarray(errors_R, dtype=float) > threshold_R))
-
-
-def share_runs_over(errors_R, threshold_R: float = RUN_LOST_R) -> float:
-    """Share of runs (rows of a (runs, frames) array) with some frame over ``threshold_R``."""
-    e = np.asarray(errors_R, dtype=float)
-    return float(np.mean(np.any(e > threshold_R, axis=-1)))
-
-
-def error_quantile(errors_R, q: float) -> float:
-    """Quantile ``q`` of the errors (inf counted as larger than any finite error)."""
-    e = np.asarray(errors_R, dtype=float).ravel()
-    big = np.finfo(float).max
-    val = float(np.quantile(np.where(np.isfinite(e), e, big), q))
-    return np.inf if val >= big / 2 else val
-
-
-def summarize(errors_R, mahalanobis_sq_values=None) -> dict:
-    """The table's numbers for one cell: errors_R (runs, frames), Mahalanobis (runs, frames)."""
-    d2 = None if mahalanobis_sq_values is None else coverage(mahalanobis_sq_values)
-    return {
-        "median_R": error_quantile(errors_R, 0.5),
-        "p95_R": error_quantile(errors_R, 0.95),
-        "frames_over_0.1R": share_frames_over(errors_R),
-        "runs_over_0.5R": share_runs_over(errors_R),
-        "coverage95": d2,
-    }
 
 
 # -- running -----------------------------------------------------------------------------------
@@ -420,15 +306,6 @@ def simulate_motion(motion: str, methods, sigma_rad: float, runs: int, frames: i
     return out
 
 
-def lost_run(points_world, C_true_world, R_world_cam, errors_R, sigma_rad: float) -> dict:
-    """One lost run (frames, ...): the first frame more than FRAME_OFF_R off (``first_off``),
-    the largest error (``max_R``), and at that first frame :func:`mirror_barrier`
-    (``barrier``, ``mirror_R``)."""
-    f0 = int(np.argmax(errors_R > FRAME_OFF_R))
-    barrier, mirror_R = mirror_barrier(points_world, C_true_world[f0], R_world_cam[f0], sigma_rad)
-    return dict(first_off=f0, max_R=float(np.max(errors_R)), barrier=barrier, mirror_R=mirror_R)
-
-
 def benchmark_rows(methods=DEFAULT_METHODS, motions=MOTIONS, noise_rad=DEFAULT_NOISE_RAD,
                    runs: int = 50, frames: int = 200, layouts: int = 10, seed: int = 0,
                    progress: bool = False, start_velocity: bool = False,
@@ -510,18 +387,6 @@ def format_table(rows) -> str:
                      f"{num(r['median_R']):>9} {num(r['p95_R']):>9} "
                      f"{share(r['frames_over_0.1R']):>9} {share(r['runs_over_0.5R']):>9} "
                      f"{share(r['coverage95']):>7}  {r.get('worst_motion', '')}".rstrip())
-    return "\n".join(lines)
-
-
-def format_lost(lost) -> str:
-    """The lost runs of :func:`benchmark_rows` as a fixed-width text table."""
-    head = (f"{'noise':>7}  {'motion':<13} {'method':<18} {'layout':>6} {'run':>4} "
-            f"{'first >0.1R':>11} {'max R':>7} {'mirror R':>8} {'barrier':>8}")
-    lines = [head, "-" * len(head)]
-    for r in lost:
-        lines.append(f"{r['noise_rad']:7.0e}  {r['motion']:<13} {r['method']:<18} "
-                     f"{r['layout']:>6} {r['run']:>4} {r['first_off']:>11} {r['max_R']:>7.3f} "
-                     f"{r['mirror_R']:>8.3f} {r['barrier']:>8.2f}")
     return "\n".join(lines)
 
 
