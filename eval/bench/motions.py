@@ -248,6 +248,25 @@ def _track(name: str, points_world, C_true_world, B_cam, noise_rad=None,
     return C_est, (cov if any_cov else None)
 
 
+def layout_runs(motion: str, sigma_rad: float, layout: int, n_runs: int, frames: int,
+                seed: int):
+    """The runs of one layout group as :func:`simulate_motion` draws them: the control points
+    (3, 3), the true centres (n_runs, frames, 3), the orientations (n_runs, frames, 3, 3) and
+    the noisy bearings (n_runs, frames, 3, 3). The layout depends on (seed, layout), the paths
+    also on the motion, the noise also on the noise level."""
+    m_idx = MOTIONS.index(motion)
+    points_world = random_layout(np.random.default_rng([seed, 0, layout]))
+    cyl = DangerCylinder(points_world)
+    path_rng = np.random.default_rng([seed, 1, m_idx, layout])
+    C_can = np.stack([motion_path(motion, path_rng, frames) for _ in range(n_runs)])
+    C_true_world = cyl.to_world(C_can)
+    R_world_cam = look_at(C_true_world, points_world.mean(axis=0), cyl.axis_world)
+    noise_key = int(round(sigma_rad * 1e12))
+    B_cam = noisy_bearings(points_world, C_true_world, R_world_cam, sigma_rad,
+                           np.random.default_rng([seed, 2, m_idx, layout, noise_key]))
+    return points_world, C_true_world, R_world_cam, B_cam
+
+
 def simulate_motion(motion: str, methods, sigma_rad: float, runs: int, frames: int,
                     layouts: int, seed: int, progress=None, start_velocity: bool = False,
                     lost: list | None = None) -> dict:
@@ -263,18 +282,11 @@ def simulate_motion(motion: str, methods, sigma_rad: float, runs: int, frames: i
     dict method -> (errors_R (runs, frames), mahalanobis_sq (runs, frames) with NaN where a
     frame has no covariance, or None when the method gives none).
     """
-    m_idx = MOTIONS.index(motion)
-    noise_key = int(round(sigma_rad * 1e12))
     per_method = {m: ([], []) for m in methods}
     for g, n_runs in enumerate(_split(runs, layouts)):
-        points_world = random_layout(np.random.default_rng([seed, 0, g]))
+        points_world, C_true_world, R_world_cam, B_cam = layout_runs(motion, sigma_rad, g,
+                                                                     n_runs, frames, seed)
         cyl = DangerCylinder(points_world)
-        path_rng = np.random.default_rng([seed, 1, m_idx, g])
-        C_can = np.stack([motion_path(motion, path_rng, frames) for _ in range(n_runs)])
-        C_true_world = cyl.to_world(C_can)
-        R_world_cam = look_at(C_true_world, points_world.mean(axis=0), cyl.axis_world)
-        B_cam = noisy_bearings(points_world, C_true_world, R_world_cam, sigma_rad,
-                               np.random.default_rng([seed, 2, m_idx, g, noise_key]))
         for method in methods:
             C_est, cov = _track(method, points_world, C_true_world, B_cam, sigma_rad,
                                 start_velocity)

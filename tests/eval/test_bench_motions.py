@@ -295,9 +295,10 @@ def _frame(rho, phi, z):
 def test_the_mirror_barrier_is_the_highest_cost_of_a_brute_force_valley():
     """0.08 R inside the cylinder, 3 R up: the frame's two solutions 0.1-0.4 R apart. Each point
     of the segment between them moved to the minimum of the cosine cost over a grid in the
-    plane across the segment (three zooms of 41 x 41), the cost from the bearings' geometry:
+    plane across the segment (three zooms of 41 x 41), the cost from the bearings' dot products:
     its highest value is mirror_barrier's, which Gauss-Newton finds a little lower."""
     from track import DangerCylinder
+    from track.conventions import cosines_from_bearings
     from track.solvers import solve_p3p
     from track.testing import bearings
     from track.tracker.update import cosine_covariance
@@ -314,11 +315,7 @@ def test_the_mirror_barrier_is_the_highest_cost_of_a_brute_force_valley():
     Pc = cyl.to_canonical(P)
 
     def cosines(p):                                    # p (..., 3): c1 = b2.b3, c2, c3
-        b = Pc - p[..., None, :]
-        b /= np.linalg.norm(b, axis=-1, keepdims=True)
-        return np.stack([np.sum(b[..., 1, :] * b[..., 2, :], -1),
-                         np.sum(b[..., 2, :] * b[..., 0, :], -1),
-                         np.sum(b[..., 0, :] * b[..., 1, :], -1)], axis=-1)
+        return cosines_from_bearings(bearings(Pc, p, np.eye(3)))
 
     c = cosines(cyl.to_canonical(C[None])[0])
     W = np.linalg.inv(cosine_covariance(c, sigma))

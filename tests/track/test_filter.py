@@ -220,18 +220,10 @@ def test_the_speed_prior_prefers_the_slow_branch_of_two_that_explain_every_frame
 def _benchmark_run(motion, sigma, layout, run, frames=200, seed=0):
     """One run of ``python -m eval.bench.motions`` (its default 50 runs over 10 layouts, 5 runs a
     layout): the layout's control points, the true centres (frames, 3) and the noisy bearings
-    (frames, 3, 3), drawn as the benchmark draws them."""
-    from eval.bench import motions as M
+    (frames, 3, 3), drawn by the benchmark's own :func:`eval.bench.motions.layout_runs`."""
+    from eval.bench.motions import layout_runs
 
-    m_idx = M.MOTIONS.index(motion)
-    P = M.random_layout(np.random.default_rng([seed, 0, layout]))
-    cyl = DangerCylinder(P)
-    path_rng = np.random.default_rng([seed, 1, m_idx, layout])
-    C_can = np.stack([M.motion_path(motion, path_rng, frames) for _ in range(5)])
-    C = cyl.to_world(C_can)
-    R = look_at(C, P.mean(axis=0), cyl.axis_world)
-    B = M.noisy_bearings(P, C, R, sigma, np.random.default_rng(
-        [seed, 2, m_idx, layout, int(round(sigma * 1e12))]))
+    P, C, _, B = layout_runs(motion, sigma, layout, 5, frames, seed)
     return P, C[run], B[run]
 
 
