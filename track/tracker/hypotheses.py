@@ -63,7 +63,7 @@ def geometry_candidates(i, pb, c_meas, k, gate):
             points = [np.array([pt], dtype=float) for pt in _geometry_points(
                 float(c1[0]), float(c2[0]), float(c3[0]), k, float(side[0]))]
         except (OverflowError, ZeroDivisionError, ValueError):
-            points = None
+            pass
     if points is None:
         points = [np.stack(pt, axis=-1) for pt in _geometry_points(c1, c2, c3, k, side)]
     for P in points:
